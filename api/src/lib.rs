@@ -1,0 +1,10 @@
+//! Wire types of the weldvision API: what crosses HTTP and the WebSocket, as serde + utoipa types.
+//! Owns the JSON shapes and their OpenAPI schemas only; no OpenCV, no I/O, no maths beyond validation.
+
+pub mod model;
+pub mod pattern;
+pub mod problem;
+
+pub use model::*;
+pub use pattern::*;
+pub use problem::Problem;

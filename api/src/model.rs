@@ -1,0 +1,251 @@
+//! Camera models as the API shows them: a calibration with its diagnostics, and its revisions.
+//! Owns the JSON shapes; computing them is the service's vision layer, storing them its store.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::pattern::{CalibrationOptions, Pattern};
+
+/// Image size in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ImageSize {
+    pub width: u32,
+    pub height: u32,
+}
+
+impl std::fmt::Display for ImageSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}×{}", self.width, self.height)
+    }
+}
+
+/// What became of one uploaded calibration image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ViewStatus {
+    /// The pattern was found and the view is part of the solution.
+    Used,
+    /// The view was left out; `reason` says why.
+    Rejected,
+}
+
+/// One calibration image and how it served.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ViewReport {
+    /// The file name as uploaded.
+    pub file: String,
+    /// SHA-256 of the uploaded bytes: the key of the stored copy.
+    pub sha256: String,
+    pub status: ViewStatus,
+    /// Why the view was rejected (absent for used views).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// RMS reprojection error of this view in pixels (absent where no pattern was found).
+    pub error_px: Option<f64>,
+    /// How many pattern points were found in it.
+    pub points: usize,
+    /// Which detector found the pattern (`chessboard_sb`, `chessboard_classic`, `circles`, `charuco`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector: Option<String>,
+    /// Angle between the board normal and the optical axis, degrees (used views).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_deg: Option<f64>,
+}
+
+/// Standard deviations of the solved intrinsics (OpenCV `calibrateCameraExtended`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct IntrinsicsStd {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Standard deviation of each distortion coefficient, in the order of `dist`.
+    pub dist: Vec<f64>,
+}
+
+/// Where the pattern points fell in the image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Coverage {
+    /// Share of the grid cells (0–1) that at least one point of a used view fell in.
+    pub fraction: f64,
+    /// The grid: `cols` × `rows` cells over the image.
+    pub cols: u32,
+    pub rows: u32,
+    /// Points per cell, row-major (`rows` arrays of `cols` counts).
+    pub counts: Vec<Vec<u32>>,
+}
+
+/// Something the user should know about a result; `code` is stable, `message` plain words.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Warning {
+    pub code: String,
+    pub message: String,
+}
+
+impl Warning {
+    pub fn new(code: &str, message: impl Into<String>) -> Self {
+        Self {
+            code: code.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+/// How the current revision came to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelSource {
+    /// Solved by the service from uploaded images.
+    Calibrated,
+    /// Imported as numbers (`POST /v1/models`).
+    Imported,
+}
+
+/// The calibration a model revision holds (absent fields: not known for this revision).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Model {
+    pub id: String,
+    pub name: String,
+    pub revision: u32,
+    /// When this revision was made (RFC 3339, UTC).
+    pub created_at: String,
+    pub source: ModelSource,
+    pub image_size: ImageSize,
+    /// Camera matrix, row-major: [[fx, 0, cx], [0, fy, cy], [0, 0, 1]].
+    #[serde(rename = "K")]
+    #[schema(rename = "K")]
+    pub k: [[f64; 3]; 3],
+    /// Distortion coefficients in OpenCV order: [k1, k2, p1, p2, k3, (k4, k5, k6)].
+    pub dist: Vec<f64>,
+    /// RMS reprojection error over all used views, pixels.
+    pub rms_px: Option<f64>,
+    /// Every uploaded view, used or rejected, in upload order.
+    pub per_view: Vec<ViewReport>,
+    pub std: Option<IntrinsicsStd>,
+    pub coverage: Option<Coverage>,
+    pub warnings: Vec<Warning>,
+    /// True when the pattern looks the same turned half a turn, so the grid origin
+    /// follows the detector's order instead of the board's colouring.
+    pub origin_ambiguous: bool,
+    /// The pattern the model was calibrated with (the default for later grid images).
+    pub pattern: Option<Pattern>,
+    /// The options the calibration ran with.
+    pub options: Option<CalibrationOptions>,
+}
+
+/// A line of `GET /v1/models`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ModelSummary {
+    pub id: String,
+    pub name: String,
+    /// The latest revision.
+    pub revision: u32,
+    pub created_at: String,
+    pub rms_px: Option<f64>,
+}
+
+/// A line of `GET /v1/models/{id}/revisions`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RevisionInfo {
+    pub revision: u32,
+    pub created_at: String,
+    pub source: ModelSource,
+    pub rms_px: Option<f64>,
+}
+
+/// Body of `POST /v1/models`: a calibration made elsewhere.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ImportModel {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub image_size: ImageSize,
+    #[serde(rename = "K")]
+    #[schema(rename = "K")]
+    pub k: [[f64; 3]; 3],
+    /// 4, 5, 8, 12 or 14 coefficients in OpenCV order.
+    pub dist: Vec<f64>,
+    #[serde(default)]
+    pub rms_px: Option<f64>,
+}
+
+impl ImportModel {
+    /// Checks the numbers describe a camera; the message says what to change.
+    pub fn validate(&self) -> Result<(), String> {
+        let s = self.image_size;
+        if s.width == 0 || s.height == 0 || s.width > 65_535 || s.height > 65_535 {
+            return Err(format!(
+                "image_size must be 1–65535 pixels each way (got {s})"
+            ));
+        }
+        let k = &self.k;
+        if k.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("K must hold finite numbers".into());
+        }
+        if !(k[0][0] > 0.0 && k[1][1] > 0.0) {
+            return Err(format!(
+                "K[0][0] (fx) and K[1][1] (fy) must be positive pixels (got {} and {})",
+                k[0][0], k[1][1]
+            ));
+        }
+        if k[1][0] != 0.0 || k[2][0] != 0.0 || k[2][1] != 0.0 || k[2][2] != 1.0 {
+            return Err("K must be upper triangular with K[2] = [0, 0, 1]".into());
+        }
+        if ![4, 5, 8, 12, 14].contains(&self.dist.len()) {
+            return Err(format!(
+                "dist must hold 4, 5, 8, 12 or 14 coefficients in OpenCV order (got {})",
+                self.dist.len()
+            ));
+        }
+        if self.dist.iter().any(|v| !v.is_finite()) {
+            return Err("dist must hold finite numbers".into());
+        }
+        if let Some(r) = self.rms_px {
+            if !(r.is_finite() && r >= 0.0) {
+                return Err(format!("rms_px must be a non-negative number (got {r})"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn import() -> ImportModel {
+        serde_json::from_str(
+            r#"{"name":"cam","image_size":{"width":800,"height":600},
+                "K":[[8077.7,0,399.5],[0,8077.7,299.5],[0,0,1]],"dist":[2.95,1755.86,0,0,5.31]}"#,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_paw_papers_camera_imports() {
+        assert_eq!(import().validate(), Ok(()));
+    }
+
+    #[test]
+    fn broken_cameras_are_refused_with_a_reason() {
+        let mut m = import();
+        m.k[0][0] = -1.0;
+        assert!(m.validate().unwrap_err().contains("fx"));
+        let mut m = import();
+        m.dist = vec![0.0; 3];
+        assert!(m.validate().unwrap_err().contains("dist"));
+        let mut m = import();
+        m.k[2][2] = 2.0;
+        assert!(m.validate().is_err());
+        let mut m = import();
+        m.image_size.width = 0;
+        assert!(m.validate().unwrap_err().contains("image_size"));
+    }
+
+    #[test]
+    fn k_is_spelled_capital_on_the_wire() {
+        let v = serde_json::to_value(import()).unwrap();
+        assert!(v.get("K").is_some());
+    }
+}

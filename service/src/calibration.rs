@@ -1,0 +1,117 @@
+//! Calibration as a product operation: the vision solve turned into an API model, once, for both
+//! the HTTP route and the offline CLI. Owns that conversion; stores nothing itself.
+
+use weldvision_api::{
+    CalibrationOptions, Coverage, ImageSize, IntrinsicsStd, Model, ModelSource, Pattern, ViewReport,
+    ViewStatus, Warning,
+};
+
+use crate::store::images::digest;
+use crate::vision::calibrate::{calibrate, CalibInput, Calibration};
+use crate::vision::decode::DecodeLimits;
+use crate::vision::VisionError;
+
+/// One image as received: its file name and bytes.
+pub struct Upload {
+    pub file: String,
+    pub bytes: Vec<u8>,
+}
+
+/// Now, as RFC 3339 UTC with millisecond precision.
+pub fn now_rfc3339() -> String {
+    let now = time::OffsetDateTime::now_utc();
+    let now = now.replace_nanosecond(now.millisecond() as u32 * 1_000_000).unwrap_or(now);
+    now.format(&time::format_description::well_known::Rfc3339)
+        .unwrap_or_else(|_| "1970-01-01T00:00:00Z".into())
+}
+
+/// A fresh opaque model id.
+pub fn new_id() -> String {
+    uuid::Uuid::new_v4().simple().to_string()
+}
+
+/// Runs the calibration and returns revision 1 of a new model named `name`.
+pub fn calibrate_model(
+    uploads: &[Upload],
+    pattern: &Pattern,
+    options: &CalibrationOptions,
+    limits: &DecodeLimits,
+    name: Option<String>,
+) -> Result<Model, VisionError> {
+    let inputs: Vec<CalibInput> = uploads
+        .iter()
+        .map(|u| CalibInput {
+            file: &u.file,
+            bytes: &u.bytes,
+        })
+        .collect();
+    let cal = calibrate(&inputs, pattern, options, limits)?;
+    Ok(to_model(&cal, uploads, pattern, options, name))
+}
+
+fn matrix_rows(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
+    [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ]
+}
+
+fn to_model(
+    cal: &Calibration,
+    uploads: &[Upload],
+    pattern: &Pattern,
+    options: &CalibrationOptions,
+    name: Option<String>,
+) -> Model {
+    let per_view = cal
+        .views
+        .iter()
+        .zip(uploads)
+        .map(|(v, u)| ViewReport {
+            file: v.file.clone(),
+            sha256: digest(&u.bytes),
+            status: if v.used { ViewStatus::Used } else { ViewStatus::Rejected },
+            reason: v.reason.clone(),
+            error_px: v.error_px,
+            points: v.points,
+            detector: v.detector.map(str::to_string),
+            tilt_deg: v.pose.map(|p| p.tilt_deg()),
+        })
+        .collect();
+    let std = (cal.std.len() >= 4).then(|| IntrinsicsStd {
+        fx: cal.std[0],
+        fy: cal.std[1],
+        cx: cal.std[2],
+        cy: cal.std[3],
+        dist: cal.std[4..].to_vec(),
+    });
+    let ImageSize { width, height } = cal.image_size;
+    Model {
+        id: new_id(),
+        name: name.unwrap_or_else(|| format!("camera {width}×{height}")),
+        revision: 1,
+        created_at: now_rfc3339(),
+        source: ModelSource::Calibrated,
+        image_size: cal.image_size,
+        k: matrix_rows(&cal.k),
+        dist: cal.dist.clone(),
+        rms_px: Some(cal.rms_px),
+        per_view,
+        std,
+        coverage: Some(Coverage {
+            fraction: cal.coverage.fraction(),
+            cols: cal.coverage.cols,
+            rows: cal.coverage.rows,
+            counts: cal.coverage.counts.clone(),
+        }),
+        warnings: cal
+            .warnings
+            .iter()
+            .map(|n| Warning::new(n.code, n.message.clone()))
+            .collect(),
+        origin_ambiguous: cal.origin_ambiguous,
+        pattern: Some(pattern.clone()),
+        options: Some(options.clone()),
+    }
+}

@@ -1,0 +1,112 @@
+//! Model exports other tools read: OpenCV FileStorage YAML and ROS camera_info YAML.
+//! Owns the text formats only; the numbers come from the stored model unchanged.
+
+use weldvision_api::Model;
+
+fn list(values: impl IntoIterator<Item = f64>) -> String {
+    values
+        .into_iter()
+        .map(|v| format!("{v:.17e}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn opencv_matrix(name: &str, rows: usize, cols: usize, data: impl IntoIterator<Item = f64>) -> String {
+    format!(
+        "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n",
+        list(data)
+    )
+}
+
+fn quoted(s: &str) -> String {
+    serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
+}
+
+/// OpenCV `FileStorage` YAML, readable by `cv::FileStorage` / `cv2.FileStorage`.
+pub fn opencv_yaml(m: &Model) -> String {
+    let mut s = String::from("%YAML:1.0\n---\n");
+    s += &format!("model_id: {}\nname: {}\nrevision: {}\ncreated_at: {}\n", quoted(&m.id), quoted(&m.name), m.revision, quoted(&m.created_at));
+    s += &format!("image_width: {}\nimage_height: {}\n", m.image_size.width, m.image_size.height);
+    s += &opencv_matrix("camera_matrix", 3, 3, m.k.iter().flatten().copied());
+    s += &opencv_matrix("distortion_coefficients", 1, m.dist.len(), m.dist.iter().copied());
+    if let Some(rms) = m.rms_px {
+        s += &format!("avg_reprojection_error: {rms:.17e}\n");
+    }
+    s
+}
+
+/// ROS `camera_info` YAML (camera_calibration_parsers format).
+pub fn ros_yaml(m: &Model) -> String {
+    let k = m.k;
+    let model = if m.dist.len() > 5 { "rational_polynomial" } else { "plumb_bob" };
+    let mut d = m.dist.clone();
+    if d.len() < 5 {
+        d.resize(5, 0.0);
+    }
+    let p = [k[0][0], k[0][1], k[0][2], 0.0, k[1][0], k[1][1], k[1][2], 0.0, 0.0, 0.0, 1.0, 0.0];
+    format!(
+        "image_width: {}\nimage_height: {}\ncamera_name: {}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}]\n\
+         distortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {}\n  data: [{}]\n\
+         rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n\
+         projection_matrix:\n  rows: 3\n  cols: 4\n  data: [{}]\n",
+        m.image_size.width,
+        m.image_size.height,
+        quoted(&m.name),
+        list(k.iter().flatten().copied()),
+        d.len(),
+        list(d.iter().copied()),
+        list(p),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{FileStorage, FileStorage_Mode, Mat};
+    use opencv::prelude::*;
+    use weldvision_api::{ImageSize, ModelSource};
+
+    fn model() -> Model {
+        Model {
+            id: "abc".into(),
+            name: "cell \"7\" camera".into(),
+            revision: 3,
+            created_at: "2026-12-13T05:00:00Z".into(),
+            source: ModelSource::Imported,
+            image_size: ImageSize { width: 800, height: 600 },
+            k: [[8077.7, 0.0, 399.5], [0.0, 8077.7, 299.5], [0.0, 0.0, 1.0]],
+            dist: vec![2.95, 1755.86, 0.0, 0.0, 5.31],
+            rms_px: Some(0.964),
+            per_view: vec![],
+            std: None,
+            coverage: None,
+            warnings: vec![],
+            origin_ambiguous: false,
+            pattern: None,
+            options: None,
+        }
+    }
+
+    #[test]
+    fn opencv_reads_back_the_exact_numbers() {
+        let text = opencv_yaml(&model());
+        let fs = FileStorage::new(&text, FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32, "").unwrap();
+        let k: Mat = fs.get("camera_matrix").unwrap().mat().unwrap();
+        assert_eq!(*k.at_2d::<f64>(0, 0).unwrap(), 8077.7);
+        assert_eq!(*k.at_2d::<f64>(1, 2).unwrap(), 299.5);
+        let d: Mat = fs.get("distortion_coefficients").unwrap().mat().unwrap();
+        assert_eq!(*d.at_2d::<f64>(0, 1).unwrap(), 1755.86);
+        assert_eq!(fs.get("image_width").unwrap().to_i32().unwrap(), 800);
+        assert_eq!(fs.get("name").unwrap().to_string().unwrap(), "cell \"7\" camera");
+    }
+
+    #[test]
+    fn ros_export_names_the_model_and_pads_nothing_wrongly() {
+        let text = ros_yaml(&model());
+        assert!(text.contains("distortion_model: plumb_bob"));
+        assert!(text.contains("cols: 5"));
+        assert!(text.contains("camera_name: \"cell \\\"7\\\" camera\""));
+        let fs = FileStorage::new(&format!("%YAML:1.0\n---\n{text}"), FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32, "").unwrap();
+        assert_eq!(fs.get("image_height").unwrap().to_i32().unwrap(), 600);
+    }
+}

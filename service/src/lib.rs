@@ -1,0 +1,8 @@
+//! The weldvision service as a library: geometry, vision, storage, HTTP and the synthetic renderer.
+//! Arrows go one way: http → vision + geometry + store; vision → geometry; nothing imports http.
+
+pub mod calibration;
+pub mod geometry;
+pub mod store;
+pub mod synth;
+pub mod vision;

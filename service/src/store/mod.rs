@@ -1,0 +1,62 @@
+//! Persistence of camera models behind one trait, and the content-addressed image store.
+//! Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
+
+pub mod images;
+pub mod sqlite;
+
+use std::future::Future;
+use std::pin::Pin;
+
+use weldvision_api::{Model, ModelSummary, RevisionInfo};
+
+pub use images::ImageStore;
+pub use sqlite::SqliteStore;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("model {0:?} does not exist")]
+    ModelNotFound(String),
+    #[error("model {id:?} has no revision {revision}")]
+    RevisionNotFound { id: String, revision: u32 },
+    #[error("revision {revision} of model {id:?} was written by another request first; read the model again and retry")]
+    Conflict { id: String, revision: u32 },
+    #[error("stored image {0} is missing")]
+    ImageMissing(String),
+    #[error("database error: {0}")]
+    Database(String),
+    #[error("storage I/O error: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("stored model is unreadable: {0}")]
+    Corrupt(String),
+}
+
+impl From<sqlx::Error> for StoreError {
+    fn from(e: sqlx::Error) -> Self {
+        StoreError::Database(e.to_string())
+    }
+}
+
+impl From<sqlx::migrate::MigrateError> for StoreError {
+    fn from(e: sqlx::migrate::MigrateError) -> Self {
+        StoreError::Database(e.to_string())
+    }
+}
+
+pub type StoreFuture<'a, T> = Pin<Box<dyn Future<Output = Result<T, StoreError>> + Send + 'a>>;
+
+/// Where camera models live. Revisions are immutable: a change is a new revision.
+pub trait ModelStore: Send + Sync {
+    /// Whether the store answers (for `/readyz`).
+    fn ping(&self) -> StoreFuture<'_, ()>;
+    /// Stores a new model as its revision 1 (`model.revision` must be 1).
+    fn create<'a>(&'a self, model: &'a Model) -> StoreFuture<'a, ()>;
+    /// Stores `model` as the next revision of its model; fails with `Conflict` when
+    /// another writer took that revision number first.
+    fn add_revision<'a>(&'a self, model: &'a Model) -> StoreFuture<'a, ()>;
+    /// The latest revision, or the one asked for.
+    fn get<'a>(&'a self, id: &'a str, revision: Option<u32>) -> StoreFuture<'a, Model>;
+    fn list(&self) -> StoreFuture<'_, Vec<ModelSummary>>;
+    fn revisions<'a>(&'a self, id: &'a str) -> StoreFuture<'a, Vec<RevisionInfo>>;
+    /// Removes a model and all its revisions.
+    fn delete<'a>(&'a self, id: &'a str) -> StoreFuture<'a, ()>;
+}

@@ -1,0 +1,11 @@
+//! Synthetic scenes with known truth: targets rendered through an exact OpenCV camera model.
+//! Owns rendering and the truth that goes with it; used by tests, the demo and benchmarks, never by measuring.
+
+pub mod calib;
+pub mod render;
+pub mod rng;
+pub mod target;
+
+pub use calib::{CalibScene, SynthView};
+pub use render::{RenderOptions, Renderer};
+pub use target::Target;

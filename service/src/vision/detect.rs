@@ -1,0 +1,188 @@
+//! Finding a calibration pattern in one grey image, with its points in the canonical grid order.
+//! Owns detection (chessboard SB then classic + cornerSubPix, circle grids, ChArUco); never solves cameras.
+
+use nalgebra::Point2;
+use opencv::core::{Mat, Point2f, Point3f, Ptr, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::prelude::*;
+use opencv::{calib3d, imgproc};
+use weldvision_api::{Pattern, PatternKind};
+
+use super::charuco;
+use super::error::VisionError;
+use super::grid_order;
+
+/// A pattern found in a view: image points and the grid-frame points (mm) they image.
+#[derive(Debug, Clone)]
+pub struct Detection {
+    pub image_points: Vec<Point2<f64>>,
+    pub object_points: Vec<[f64; 3]>,
+    pub detector: &'static str,
+    /// True when the grid's origin could not be told from its half-turned twin.
+    pub origin_ambiguous: bool,
+}
+
+impl Detection {
+    pub fn cv_image_points(&self) -> Vector<Point2f> {
+        self.image_points
+            .iter()
+            .map(|p| Point2f::new(p.x as f32, p.y as f32))
+            .collect()
+    }
+    pub fn cv_object_points(&self) -> Vector<Point3f> {
+        self.object_points
+            .iter()
+            .map(|p| Point3f::new(p[0] as f32, p[1] as f32, p[2] as f32))
+            .collect()
+    }
+}
+
+/// Grid-frame positions (mm) of the points of a full `cols` × `rows` grid, row-major.
+pub fn grid_object_points(pattern: &Pattern) -> Vec<[f64; 3]> {
+    let s = pattern.square_mm;
+    let asym = pattern.kind == PatternKind::AsymmetricCircles;
+    (0..pattern.rows)
+        .flat_map(|r| {
+            (0..pattern.cols).map(move |c| {
+                let x = if asym { (2 * c + r % 2) as f64 } else { c as f64 };
+                [x * s, r as f64 * s, 0.0]
+            })
+        })
+        .collect()
+}
+
+/// Finds `pattern` in `gray` (8-bit, one channel). `Ok(None)` when it is not in the image.
+pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+    match pattern.kind {
+        PatternKind::Chessboard => chessboard(gray, pattern),
+        PatternKind::Circles | PatternKind::AsymmetricCircles => circles(gray, pattern),
+        PatternKind::Charuco => charuco::detect(gray, pattern),
+    }
+}
+
+fn to_points(v: &Vector<Point2f>) -> Vec<Point2<f64>> {
+    v.iter().map(|p| Point2::new(p.x as f64, p.y as f64)).collect()
+}
+
+fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+    let (cols, rows) = (pattern.cols as usize, pattern.rows as usize);
+    let size = Size::new(pattern.cols as i32, pattern.rows as i32);
+    let mut corners = Vector::<Point2f>::new();
+    let sb_flags = calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_ACCURACY;
+    let detector = if calib3d::find_chessboard_corners_sb(gray, size, &mut corners, sb_flags)? {
+        "chessboard_sb"
+    } else if calib3d::find_chessboard_corners(
+        gray,
+        size,
+        &mut corners,
+        calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE,
+    )? {
+        let win = subpix_window(&to_points(&corners), cols, rows);
+        let criteria = TermCriteria::new(
+            TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+            60,
+            1e-4,
+        )?;
+        imgproc::corner_sub_pix(gray, &mut corners, Size::new(win, win), Size::new(-1, -1), criteria)?;
+        "chessboard_classic"
+    } else if calib3d::find_chessboard_corners_sb(
+        gray,
+        size,
+        &mut corners,
+        sb_flags | calib3d::CALIB_CB_EXHAUSTIVE,
+    )? {
+        "chessboard_sb"
+    } else {
+        return Ok(None);
+    };
+    let mut points = to_points(&corners);
+    if points.len() != cols * rows {
+        return Ok(None);
+    }
+    let decided = grid_order::canonical_chessboard(&mut points, cols, rows, |p| mean_grey(gray, p, &points_spacing(&corners)));
+    Ok(Some(Detection {
+        image_points: points,
+        object_points: grid_object_points(pattern),
+        detector,
+        origin_ambiguous: !decided,
+    }))
+}
+
+/// Typical distance between neighbouring corners, pixels.
+fn points_spacing(corners: &Vector<Point2f>) -> f64 {
+    let pts = to_points(corners);
+    let d: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    let mut d = d;
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 4).copied().unwrap_or(4.0)
+}
+
+/// Half-size of the cornerSubPix window: under half the corner spacing, 3–11 pixels.
+fn subpix_window(points: &[Point2<f64>], cols: usize, rows: usize) -> i32 {
+    let mut min = f64::INFINITY;
+    for r in 0..rows {
+        for c in 0..cols {
+            let p = points[r * cols + c];
+            if c + 1 < cols {
+                min = min.min((points[r * cols + c + 1] - p).norm());
+            }
+            if r + 1 < rows {
+                min = min.min((points[(r + 1) * cols + c] - p).norm());
+            }
+        }
+    }
+    ((min * 0.4) as i32).clamp(3, 11)
+}
+
+/// Mean grey level in a small square around `p`, sized to a fraction of the corner spacing.
+fn mean_grey(gray: &Mat, p: Point2<f64>, spacing: &f64) -> Option<f64> {
+    let half = (spacing * 0.2).max(1.0) as i32;
+    let (x, y) = (p.x.round() as i32, p.y.round() as i32);
+    if x - half < 0 || y - half < 0 || x + half >= gray.cols() || y + half >= gray.rows() {
+        return None;
+    }
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    for yy in y - half..=y + half {
+        for xx in x - half..=x + half {
+            sum += *gray.at_2d::<u8>(yy, xx).ok()? as f64;
+            n += 1.0;
+        }
+    }
+    Some(sum / n)
+}
+
+fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+    let asym = pattern.kind == PatternKind::AsymmetricCircles;
+    let size = Size::new(pattern.cols as i32, pattern.rows as i32);
+    let image_area = (gray.cols() * gray.rows()) as f32;
+    let mut params = opencv::features2d::SimpleBlobDetector_Params::default()?;
+    params.min_area = 9.0;
+    params.max_area = image_area / (pattern.cols * pattern.rows) as f32;
+    params.filter_by_convexity = false;
+    params.min_threshold = 20.0;
+    params.max_threshold = 235.0;
+    params.threshold_step = 10.0;
+    let blob: Ptr<opencv::features2d::Feature2D> =
+        Ptr::<opencv::features2d::SimpleBlobDetector>::from(opencv::features2d::SimpleBlobDetector::create(params)?).into();
+    let mut centres = Vector::<Point2f>::new();
+    let base = if asym {
+        calib3d::CALIB_CB_ASYMMETRIC_GRID
+    } else {
+        calib3d::CALIB_CB_SYMMETRIC_GRID
+    };
+    let found = calib3d::find_circles_grid(gray, size, &mut centres, base, Some(&blob))?
+        || calib3d::find_circles_grid(gray, size, &mut centres, base | calib3d::CALIB_CB_CLUSTERING, Some(&blob))?;
+    if !found || centres.len() != pattern.point_count() {
+        return Ok(None);
+    }
+    let mut points = to_points(&centres);
+    if !asym {
+        grid_order::make_right_handed(&mut points, pattern.cols as usize, pattern.rows as usize);
+    }
+    Ok(Some(Detection {
+        image_points: points,
+        object_points: grid_object_points(pattern),
+        detector: "circles",
+        origin_ambiguous: true,
+    }))
+}
