@@ -249,3 +249,20 @@ mod tests {
         assert!(v.get("K").is_some());
     }
 }
+
+/// The multipart form of `POST /v1/models/calibrate` (for the OpenAPI document).
+#[derive(Debug, ToSchema)]
+#[allow(dead_code)]
+pub struct CalibrateForm {
+    /// The calibration images, one file per `images` field (PNG, JPEG, BMP or TIFF).
+    #[schema(value_type = Vec<String>, format = Binary)]
+    pub images: Vec<Vec<u8>>,
+    /// The pattern, as JSON: see `Pattern`.
+    #[schema(value_type = String, example = json!(r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":1.5}"#))]
+    pub pattern: String,
+    /// Calibration options, as JSON: see `CalibrationOptions`.
+    #[schema(value_type = Option<String>, example = json!(r#"{"fix_aspect_ratio":true}"#))]
+    pub options: Option<String>,
+    /// A name for the model.
+    pub name: Option<String>,
+}

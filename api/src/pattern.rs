@@ -59,7 +59,11 @@ pub const CHARUCO_DICTIONARIES: &[&str] = &[
 impl Pattern {
     /// Checks the numbers make a target that can exist; the message says what to change.
     pub fn validate(&self) -> Result<(), String> {
-        let min = if self.kind == PatternKind::Charuco { 3 } else { 2 };
+        let min = if self.kind == PatternKind::Charuco {
+            3
+        } else {
+            2
+        };
         if self.cols < min || self.rows < min {
             return Err(format!(
                 "pattern cols and rows must both be at least {min} (got {}×{})",

@@ -2,8 +2,8 @@
 //! the HTTP route and the offline CLI. Owns that conversion; stores nothing itself.
 
 use weldvision_api::{
-    CalibrationOptions, Coverage, ImageSize, IntrinsicsStd, Model, ModelSource, Pattern, ViewReport,
-    ViewStatus, Warning,
+    CalibrationOptions, Coverage, ImageSize, IntrinsicsStd, Model, ModelSource, Pattern,
+    ViewReport, ViewStatus, Warning,
 };
 
 use crate::store::images::digest;
@@ -20,7 +20,9 @@ pub struct Upload {
 /// Now, as RFC 3339 UTC with millisecond precision.
 pub fn now_rfc3339() -> String {
     let now = time::OffsetDateTime::now_utc();
-    let now = now.replace_nanosecond(now.millisecond() as u32 * 1_000_000).unwrap_or(now);
+    let now = now
+        .replace_nanosecond(now.millisecond() as u32 * 1_000_000)
+        .unwrap_or(now);
     now.format(&time::format_description::well_known::Rfc3339)
         .unwrap_or_else(|_| "1970-01-01T00:00:00Z".into())
 }
@@ -71,7 +73,11 @@ fn to_model(
         .map(|(v, u)| ViewReport {
             file: v.file.clone(),
             sha256: digest(&u.bytes),
-            status: if v.used { ViewStatus::Used } else { ViewStatus::Rejected },
+            status: if v.used {
+                ViewStatus::Used
+            } else {
+                ViewStatus::Rejected
+            },
             reason: v.reason.clone(),
             error_px: v.error_px,
             points: v.points,

@@ -3,6 +3,7 @@
 
 pub mod calibration;
 pub mod geometry;
+pub mod http;
 pub mod store;
 pub mod synth;
 pub mod vision;

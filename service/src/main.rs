@@ -1,1 +1,331 @@
-fn main() {}
+//! The `weldvision` command line: serve, demo, calibrate offline, render synthetic sets.
+//! Owns argument parsing and process setup only; every operation is a library call.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use weldvision::calibration::{calibrate_model, Upload};
+use weldvision::http::{self, AppState, Limits};
+use weldvision::store::{ImageStore, ModelStore, SqliteStore};
+use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
+use weldvision::vision::decode::DecodeLimits;
+use weldvision_api::{CalibrationOptions, Pattern, PatternKind};
+
+#[derive(Parser)]
+#[command(name = "weldvision", version, about = "Weld vision measuring service")]
+struct Cli {
+    /// Log format.
+    #[arg(
+        long,
+        global = true,
+        value_enum,
+        default_value = "text",
+        env = "WELDVISION_LOG_FORMAT"
+    )]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the HTTP service.
+    Serve(ServeArgs),
+    /// Run the service with a synthetic demo camera stored, if the store has no models yet.
+    Demo(ServeArgs),
+    /// Calibrate offline from a folder of images and print the model as JSON.
+    Calibrate(CalibrateArgs),
+    /// Render synthetic scenes with known truth.
+    #[command(subcommand)]
+    Synth(SynthCommand),
+    /// Print the OpenAPI document.
+    Openapi,
+}
+
+#[derive(Args, Clone)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "WELDVISION_ADDR", default_value = "127.0.0.1:8080")]
+    addr: String,
+    /// Data directory: the SQLite database and the stored calibration images.
+    #[arg(long, env = "WELDVISION_DATA", default_value = "./data")]
+    data: PathBuf,
+    /// Database URL (`sqlite:PATH`); default: SQLite in the data directory.
+    #[arg(long, env = "DATABASE_URL")]
+    database_url: Option<String>,
+    /// Largest request body, MiB.
+    #[arg(long, env = "WELDVISION_MAX_BODY_MB", default_value_t = 256)]
+    max_body_mb: usize,
+    /// Most images in one calibration request.
+    #[arg(long, env = "WELDVISION_MAX_IMAGES", default_value_t = 200)]
+    max_images: usize,
+    /// Largest image side decoded, pixels.
+    #[arg(long, env = "WELDVISION_MAX_IMAGE_SIDE", default_value_t = 16_384)]
+    max_image_side: u32,
+    /// Largest image decoded, pixels in all.
+    #[arg(
+        long,
+        env = "WELDVISION_MAX_IMAGE_PIXELS",
+        default_value_t = 64_000_000
+    )]
+    max_image_pixels: u64,
+}
+
+#[derive(Args)]
+struct CalibrateArgs {
+    /// Folder of calibration images (PNG, JPEG, BMP, TIFF).
+    dir: PathBuf,
+    /// Pattern as JSON (as the API takes it) or KIND:COLSxROWS:SIZE_MM, e.g. chessboard:9x6:1.5.
+    #[arg(long)]
+    pattern: String,
+    /// Options as JSON, e.g. '{"fix_aspect_ratio":true}'.
+    #[arg(long)]
+    options: Option<String>,
+    /// Model name.
+    #[arg(long)]
+    name: Option<String>,
+}
+
+#[derive(Subcommand)]
+enum SynthCommand {
+    /// Views of a chessboard by a wide-angle camera, with truth.json.
+    Calib {
+        /// Output folder.
+        outdir: PathBuf,
+        #[arg(long, default_value_t = 15)]
+        views: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Pattern (as for `calibrate`); chessboard or circle grids.
+        #[arg(long, default_value = "chessboard:9x6:20")]
+        pattern: String,
+    },
+}
+
+fn parse_pattern(text: &str) -> anyhow::Result<Pattern> {
+    let pattern: Pattern = if text.trim_start().starts_with('{') {
+        serde_json::from_str(text).context("--pattern is not valid pattern JSON")?
+    } else {
+        let parts: Vec<&str> = text.split(':').collect();
+        let [kind, dims, size] = parts[..] else {
+            bail!("--pattern must be JSON or KIND:COLSxROWS:SIZE_MM, e.g. chessboard:9x6:1.5");
+        };
+        let kind: PatternKind = serde_json::from_value(serde_json::Value::String(kind.into()))
+            .with_context(|| format!("unknown pattern kind {kind:?}"))?;
+        let (cols, rows) = dims
+            .split_once('x')
+            .context("dimensions must be COLSxROWS, e.g. 9x6")?;
+        Pattern {
+            kind,
+            cols: cols.parse().context("cols must be a whole number")?,
+            rows: rows.parse().context("rows must be a whole number")?,
+            square_mm: size.parse().context("the size must be a number of mm")?,
+            marker_mm: None,
+            dictionary: None,
+        }
+    };
+    pattern.validate().map_err(anyhow::Error::msg)?;
+    Ok(pattern)
+}
+
+fn init_logs(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tower_http=info,sqlx=warn"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match format {
+        LogFormat::Text => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            s.recv().await;
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    tracing::info!("shutting down: finishing requests in flight");
+}
+
+async fn open_store(args: &ServeArgs) -> anyhow::Result<SqliteStore> {
+    Ok(match &args.database_url {
+        Some(url) if url.starts_with("sqlite:") => SqliteStore::open_url(url).await?,
+        Some(url) => bail!("DATABASE_URL {url:?} is not supported yet; use sqlite:PATH or leave it unset for SQLite under --data"),
+        None => SqliteStore::open_dir(&args.data).await?,
+    })
+}
+
+async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
+    let store = open_store(&args).await.context("opening the model store")?;
+    let images = ImageStore::new(&args.data);
+    if demo && store.list().await?.is_empty() {
+        seed_demo(&store, &images).await?;
+    }
+    let limits = Limits {
+        max_body_bytes: args.max_body_mb * 1024 * 1024,
+        max_images: args.max_images,
+        decode: DecodeLimits {
+            max_side: args.max_image_side,
+            max_pixels: args.max_image_pixels,
+        },
+    };
+    let state = AppState {
+        store: Arc::new(store),
+        images,
+        limits,
+    };
+    let listener = tokio::net::TcpListener::bind(&args.addr)
+        .await
+        .with_context(|| format!("cannot listen on {}", args.addr))?;
+    tracing::info!(addr = %listener.local_addr()?, data = %args.data.display(), "weldvision listening; API docs at /docs");
+    axum::serve(listener, http::router(state))
+        .with_graceful_shutdown(shutdown_signal())
+        .await?;
+    Ok(())
+}
+
+/// Calibrates a synthetic set so a new user has a model to look at.
+async fn seed_demo(store: &SqliteStore, images: &ImageStore) -> anyhow::Result<()> {
+    tracing::info!("rendering and calibrating a synthetic demo camera (a few seconds)");
+    let uploads =
+        tokio::task::spawn_blocking(|| render_calib_set(12, 7, "chessboard:9x6:20")).await??;
+    let pattern = parse_pattern("chessboard:9x6:20")?;
+    let model = {
+        let uploads = &uploads;
+        calibrate_model(
+            uploads,
+            &pattern,
+            &CalibrationOptions::default(),
+            &DecodeLimits::default(),
+            Some("demo camera (synthetic)".into()),
+        )?
+    };
+    for u in &uploads {
+        images.put(&u.bytes).await?;
+    }
+    store.create(&model).await?;
+    tracing::info!(id = %model.id, rms_px = ?model.rms_px, "demo model stored");
+    Ok(())
+}
+
+fn render_scene(views: usize, seed: u64, pattern: &str) -> anyhow::Result<CalibScene> {
+    let pattern = parse_pattern(pattern)?;
+    let Some(target) = synth::target::for_pattern(&pattern) else {
+        bail!("the renderer draws chessboards and circle grids");
+    };
+    let (camera, w, h) = synth::calib::wide_angle_camera();
+    let scene = CalibScene::generate(
+        Renderer::new(camera, w, h, 3),
+        pattern,
+        target.as_ref(),
+        views,
+        45.0,
+        &RenderOptions::default(),
+        seed,
+    )?;
+    Ok(scene)
+}
+
+fn render_calib_set(views: usize, seed: u64, pattern: &str) -> anyhow::Result<Vec<Upload>> {
+    Ok(render_scene(views, seed, pattern)?
+        .encode_png()?
+        .into_iter()
+        .map(|(file, bytes)| Upload { file, bytes })
+        .collect())
+}
+
+fn read_images(dir: &Path) -> anyhow::Result<Vec<Upload>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read folder {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
+                    .contains(&e.to_ascii_lowercase().as_str())
+            })
+        })
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|p| {
+            Ok(Upload {
+                file: p
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                bytes: std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?,
+            })
+        })
+        .collect()
+}
+
+fn calibrate_offline(args: CalibrateArgs) -> anyhow::Result<()> {
+    let pattern = parse_pattern(&args.pattern)?;
+    let options: CalibrationOptions = match &args.options {
+        Some(o) => serde_json::from_str(o).context("--options is not valid options JSON")?,
+        None => CalibrationOptions::default(),
+    };
+    let uploads = read_images(&args.dir)?;
+    let model = calibrate_model(
+        &uploads,
+        &pattern,
+        &options,
+        &DecodeLimits::default(),
+        args.name,
+    )?;
+    println!("{}", serde_json::to_string_pretty(&model)?);
+    Ok(())
+}
+
+fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow::Result<()> {
+    let scene = render_scene(views, seed, pattern)?;
+    std::fs::create_dir_all(outdir)?;
+    for (name, bytes) in scene.encode_png()? {
+        std::fs::write(outdir.join(name), bytes)?;
+    }
+    std::fs::write(
+        outdir.join("truth.json"),
+        serde_json::to_string_pretty(&scene.truth())?,
+    )?;
+    eprintln!("wrote {views} views and truth.json to {}", outdir.display());
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_logs(cli.log_format);
+    match cli.command {
+        Command::Serve(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, false)),
+        Command::Demo(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, true)),
+        Command::Calibrate(args) => calibrate_offline(args),
+        Command::Synth(SynthCommand::Calib {
+            outdir,
+            views,
+            seed,
+            pattern,
+        }) => synth_calib(&outdir, views, seed, &pattern),
+        Command::Openapi => {
+            println!("{}", http::openapi().to_pretty_json()?);
+            Ok(())
+        }
+    }
+}

@@ -10,7 +10,14 @@ use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MixedSizes, Pattern, PatternKind, ViewStatus};
 
 fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Pattern {
-    Pattern { kind: PatternKind::Chessboard, cols, rows, square_mm, marker_mm: None, dictionary: None }
+    Pattern {
+        kind: PatternKind::Chessboard,
+        cols,
+        rows,
+        square_mm,
+        marker_mm: None,
+        dictionary: None,
+    }
 }
 
 fn uploads(scene: &CalibScene) -> Vec<Upload> {
@@ -27,19 +34,73 @@ fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
     let (camera, w, h) = synth::calib::wide_angle_camera();
     let pattern = chessboard(9, 6, 20.0);
     let target = synth::target::for_pattern(&pattern).unwrap();
-    let opts = RenderOptions { blur_px: 0.7, noise: 2.0, ..Default::default() };
-    let scene = CalibScene::generate(Renderer::new(camera.clone(), w, h, 3), pattern.clone(), target.as_ref(), 16, 45.0, &opts, 42).unwrap();
-    let model = calibrate_model(&uploads(&scene), &pattern, &CalibrationOptions::default(), &DecodeLimits::default(), None).unwrap();
+    let opts = RenderOptions {
+        blur_px: 0.7,
+        noise: 2.0,
+        ..Default::default()
+    };
+    let scene = CalibScene::generate(
+        Renderer::new(camera.clone(), w, h, 3),
+        pattern.clone(),
+        target.as_ref(),
+        16,
+        45.0,
+        &opts,
+        42,
+    )
+    .unwrap();
+    let model = calibrate_model(
+        &uploads(&scene),
+        &pattern,
+        &CalibrationOptions::default(),
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap();
     let k = model.k;
     let rel = |a: f64, b: f64| (a - b).abs() / b;
-    eprintln!("K = {k:?}, dist = {:?}, rms = {:?}", model.dist, model.rms_px);
-    assert!(rel(k[0][0], camera.fx()) < 1e-3, "fx {} vs {}", k[0][0], camera.fx());
-    assert!(rel(k[1][1], camera.fy()) < 1e-3, "fy {} vs {}", k[1][1], camera.fy());
-    assert!((k[0][2] - camera.cx()).abs() < 1.0, "cx {} vs {}", k[0][2], camera.cx());
-    assert!((k[1][2] - camera.cy()).abs() < 1.0, "cy {} vs {}", k[1][2], camera.cy());
-    assert!((model.dist[0] - camera.dist[0]).abs() < 0.01, "k1 {}", model.dist[0]);
+    eprintln!(
+        "K = {k:?}, dist = {:?}, rms = {:?}",
+        model.dist, model.rms_px
+    );
+    assert!(
+        rel(k[0][0], camera.fx()) < 1e-3,
+        "fx {} vs {}",
+        k[0][0],
+        camera.fx()
+    );
+    assert!(
+        rel(k[1][1], camera.fy()) < 1e-3,
+        "fy {} vs {}",
+        k[1][1],
+        camera.fy()
+    );
+    assert!(
+        (k[0][2] - camera.cx()).abs() < 1.0,
+        "cx {} vs {}",
+        k[0][2],
+        camera.cx()
+    );
+    assert!(
+        (k[1][2] - camera.cy()).abs() < 1.0,
+        "cy {} vs {}",
+        k[1][2],
+        camera.cy()
+    );
+    assert!(
+        (model.dist[0] - camera.dist[0]).abs() < 0.01,
+        "k1 {}",
+        model.dist[0]
+    );
     assert!(model.rms_px.unwrap() < 0.3);
-    assert_eq!(model.per_view.iter().filter(|v| v.status == ViewStatus::Used).count(), 16);
+    assert_eq!(
+        model
+            .per_view
+            .iter()
+            .filter(|v| v.status == ViewStatus::Used)
+            .count(),
+        16
+    );
     assert!(!model.origin_ambiguous);
 }
 
@@ -54,27 +115,64 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
-        .map(|p| Upload { file: p.file_name().unwrap().to_string_lossy().into(), bytes: std::fs::read(&p).unwrap() })
+        .map(|p| Upload {
+            file: p.file_name().unwrap().to_string_lossy().into(),
+            bytes: std::fs::read(&p).unwrap(),
+        })
         .collect();
     uploads.sort_by(|a, b| a.file.cmp(&b.file));
     let pattern = chessboard(9, 6, 1.0);
     // Mixed sizes are refused by default, naming the two odd images.
-    let err = calibrate_model(&uploads, &pattern, &CalibrationOptions::default(), &DecodeLimits::default(), None).unwrap_err();
+    let err = calibrate_model(
+        &uploads,
+        &pattern,
+        &CalibrationOptions::default(),
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap_err();
     let msg = err.to_string();
-    assert!(msg.contains("calibration7.jpg") && msg.contains("calibration15.jpg") && msg.contains("1281×721"), "{msg}");
-    let options = CalibrationOptions { mixed_sizes: MixedSizes::DropMinority, ..Default::default() };
-    let model = calibrate_model(&uploads, &pattern, &options, &DecodeLimits::default(), None).unwrap();
+    assert!(
+        msg.contains("calibration7.jpg")
+            && msg.contains("calibration15.jpg")
+            && msg.contains("1281×721"),
+        "{msg}"
+    );
+    let options = CalibrationOptions {
+        mixed_sizes: MixedSizes::DropMinority,
+        ..Default::default()
+    };
+    let model =
+        calibrate_model(&uploads, &pattern, &options, &DecodeLimits::default(), None).unwrap();
     let view = |f: &str| model.per_view.iter().find(|v| v.file == f).unwrap();
-    for f in ["calibration1.jpg", "calibration5.jpg", "calibration7.jpg", "calibration15.jpg"] {
+    for f in [
+        "calibration1.jpg",
+        "calibration5.jpg",
+        "calibration7.jpg",
+        "calibration15.jpg",
+    ] {
         assert_eq!(view(f).status, ViewStatus::Rejected, "{f}");
         assert!(view(f).reason.is_some(), "{f}");
     }
-    assert!(view("calibration7.jpg").reason.as_deref().unwrap().contains("1281×721"));
-    assert!(view("calibration1.jpg").reason.as_deref().unwrap().contains("not found"));
+    assert!(view("calibration7.jpg")
+        .reason
+        .as_deref()
+        .unwrap()
+        .contains("1281×721"));
+    assert!(view("calibration1.jpg")
+        .reason
+        .as_deref()
+        .unwrap()
+        .contains("not found"));
     assert_eq!(view("calibration4.jpg").status, ViewStatus::Used);
     let (fx, fy) = (model.k[0][0], model.k[1][1]);
-    eprintln!("udacity K = {:?} dist = {:?} rms = {:?}", model.k, model.dist, model.rms_px);
-    for v in &model.per_view { eprintln!("{} {:?} {:?} {:?}", v.file, v.status, v.error_px, v.reason); }
+    eprintln!(
+        "udacity K = {:?} dist = {:?} rms = {:?}",
+        model.k, model.dist, model.rms_px
+    );
+    for v in &model.per_view {
+        eprintln!("{} {:?} {:?} {:?}", v.file, v.status, v.error_px, v.reason);
+    }
     assert!(((fx - 1163.3) / 1163.3).abs() < 0.01, "fx {fx}");
     assert!(((fy - 1158.4) / 1158.4).abs() < 0.01, "fy {fy}");
 }
@@ -93,14 +191,19 @@ fn the_canonical_origin_survives_any_roll_of_an_odd_board() {
             let r = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 0.35)
                 * nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), roll.to_radians());
             let pose = Rigid::new(*r.matrix(), Vector3::new(0.0, 0.0, 600.0) - r * centre);
-            let img = renderer.render(target.as_ref(), &pose, &RenderOptions::default()).unwrap();
+            let img = renderer
+                .render(target.as_ref(), &pose, &RenderOptions::default())
+                .unwrap();
             let det = detect(&img, &pattern).unwrap().expect("board found");
             assert_eq!(det.origin_ambiguous, !decidable);
             if decidable {
                 let found = weldvision::vision::pose::solve_grid_pose(&det, &camera).unwrap();
                 let dt = (found.t - pose.t).norm();
                 let da = found.angle_to_deg(&pose);
-                assert!(dt < 1.0 && da < 0.2, "{cols}×{rows} roll {roll}: moved {dt} mm, turned {da}°");
+                assert!(
+                    dt < 1.0 && da < 0.2,
+                    "{cols}×{rows} roll {roll}: moved {dt} mm, turned {da}°"
+                );
             }
         }
     }

@@ -110,7 +110,10 @@ mod tests {
         for &(u, v) in &[(0.0, 0.0), (1023.0, 767.0), (511.5, 383.5), (100.0, 700.0)] {
             let n = cam.undistort(Point2::new(u, v)).unwrap();
             let back = cam.project(&Vector3::new(n.x, n.y, 1.0)).unwrap();
-            assert!((back - Point2::new(u, v)).norm() < 1e-8, "{u},{v} -> {back}");
+            assert!(
+                (back - Point2::new(u, v)).norm() < 1e-8,
+                "{u},{v} -> {back}"
+            );
         }
     }
 

@@ -1,8 +1,8 @@
 //! The one place errors become HTTP: every layer's error mapped to a status, a stable code and
 //! an RFC 9457 problem+json body. Owns that mapping; raising errors is the other layers' job.
 
-use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
 use axum::extract::multipart::MultipartError;
+use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use weldvision_api::Problem;
@@ -66,10 +66,14 @@ impl From<VisionError> for ApiError {
     fn from(e: VisionError) -> Self {
         use StatusCode as S;
         let (status, code) = match &e {
-            VisionError::UnsupportedImage { .. } => (S::UNSUPPORTED_MEDIA_TYPE, "unsupported_image"),
+            VisionError::UnsupportedImage { .. } => {
+                (S::UNSUPPORTED_MEDIA_TYPE, "unsupported_image")
+            }
             VisionError::CorruptImage { .. } => (S::UNPROCESSABLE_ENTITY, "corrupt_image"),
             VisionError::ImageTooLarge { .. } => (S::PAYLOAD_TOO_LARGE, "image_too_large"),
-            VisionError::ImageSizeMismatch { .. } => (S::UNPROCESSABLE_ENTITY, "image_size_mismatch"),
+            VisionError::ImageSizeMismatch { .. } => {
+                (S::UNPROCESSABLE_ENTITY, "image_size_mismatch")
+            }
             VisionError::PatternNotFound(_) => (S::UNPROCESSABLE_ENTITY, "pattern_not_found"),
             VisionError::TooFewViews(_) => (S::UNPROCESSABLE_ENTITY, "too_few_views"),
             VisionError::InvalidParameter(_) => (S::BAD_REQUEST, "invalid_parameter"),
@@ -133,13 +137,20 @@ impl From<JsonRejection> for ApiError {
         } else {
             StatusCode::BAD_REQUEST
         };
-        Self::new(status, "invalid_parameter", format!("the JSON body is not accepted: {}", e.body_text()))
+        Self::new(
+            status,
+            "invalid_parameter",
+            format!("the JSON body is not accepted: {}", e.body_text()),
+        )
     }
 }
 
 impl From<QueryRejection> for ApiError {
     fn from(e: QueryRejection) -> Self {
-        Self::invalid(format!("the query string is not accepted: {}", e.body_text()))
+        Self::invalid(format!(
+            "the query string is not accepted: {}",
+            e.body_text()
+        ))
     }
 }
 
@@ -164,7 +175,11 @@ pub struct ApiPath<T>(pub T);
 
 /// Unknown routes.
 pub async fn not_found() -> ApiError {
-    ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such route; see GET /openapi.json or /docs for the API")
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        "not_found",
+        "no such route; see GET /openapi.json or /docs for the API",
+    )
 }
 
 /// Known routes called with the wrong method.

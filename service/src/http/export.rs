@@ -11,7 +11,12 @@ fn list(values: impl IntoIterator<Item = f64>) -> String {
         .join(", ")
 }
 
-fn opencv_matrix(name: &str, rows: usize, cols: usize, data: impl IntoIterator<Item = f64>) -> String {
+fn opencv_matrix(
+    name: &str,
+    rows: usize,
+    cols: usize,
+    data: impl IntoIterator<Item = f64>,
+) -> String {
     format!(
         "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n",
         list(data)
@@ -25,10 +30,24 @@ fn quoted(s: &str) -> String {
 /// OpenCV `FileStorage` YAML, readable by `cv::FileStorage` / `cv2.FileStorage`.
 pub fn opencv_yaml(m: &Model) -> String {
     let mut s = String::from("%YAML:1.0\n---\n");
-    s += &format!("model_id: {}\nname: {}\nrevision: {}\ncreated_at: {}\n", quoted(&m.id), quoted(&m.name), m.revision, quoted(&m.created_at));
-    s += &format!("image_width: {}\nimage_height: {}\n", m.image_size.width, m.image_size.height);
+    s += &format!(
+        "model_id: {}\nname: {}\nrevision: {}\ncreated_at: {}\n",
+        quoted(&m.id),
+        quoted(&m.name),
+        m.revision,
+        quoted(&m.created_at)
+    );
+    s += &format!(
+        "image_width: {}\nimage_height: {}\n",
+        m.image_size.width, m.image_size.height
+    );
     s += &opencv_matrix("camera_matrix", 3, 3, m.k.iter().flatten().copied());
-    s += &opencv_matrix("distortion_coefficients", 1, m.dist.len(), m.dist.iter().copied());
+    s += &opencv_matrix(
+        "distortion_coefficients",
+        1,
+        m.dist.len(),
+        m.dist.iter().copied(),
+    );
     if let Some(rms) = m.rms_px {
         s += &format!("avg_reprojection_error: {rms:.17e}\n");
     }
@@ -38,12 +57,18 @@ pub fn opencv_yaml(m: &Model) -> String {
 /// ROS `camera_info` YAML (camera_calibration_parsers format).
 pub fn ros_yaml(m: &Model) -> String {
     let k = m.k;
-    let model = if m.dist.len() > 5 { "rational_polynomial" } else { "plumb_bob" };
+    let model = if m.dist.len() > 5 {
+        "rational_polynomial"
+    } else {
+        "plumb_bob"
+    };
     let mut d = m.dist.clone();
     if d.len() < 5 {
         d.resize(5, 0.0);
     }
-    let p = [k[0][0], k[0][1], k[0][2], 0.0, k[1][0], k[1][1], k[1][2], 0.0, 0.0, 0.0, 1.0, 0.0];
+    let p = [
+        k[0][0], k[0][1], k[0][2], 0.0, k[1][0], k[1][1], k[1][2], 0.0, 0.0, 0.0, 1.0, 0.0,
+    ];
     format!(
         "image_width: {}\nimage_height: {}\ncamera_name: {}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}]\n\
          distortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {}\n  data: [{}]\n\
@@ -73,7 +98,10 @@ mod tests {
             revision: 3,
             created_at: "2026-12-13T05:00:00Z".into(),
             source: ModelSource::Imported,
-            image_size: ImageSize { width: 800, height: 600 },
+            image_size: ImageSize {
+                width: 800,
+                height: 600,
+            },
             k: [[8077.7, 0.0, 399.5], [0.0, 8077.7, 299.5], [0.0, 0.0, 1.0]],
             dist: vec![2.95, 1755.86, 0.0, 0.0, 5.31],
             rms_px: Some(0.964),
@@ -90,14 +118,22 @@ mod tests {
     #[test]
     fn opencv_reads_back_the_exact_numbers() {
         let text = opencv_yaml(&model());
-        let fs = FileStorage::new(&text, FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32, "").unwrap();
+        let fs = FileStorage::new(
+            &text,
+            FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32,
+            "",
+        )
+        .unwrap();
         let k: Mat = fs.get("camera_matrix").unwrap().mat().unwrap();
         assert_eq!(*k.at_2d::<f64>(0, 0).unwrap(), 8077.7);
         assert_eq!(*k.at_2d::<f64>(1, 2).unwrap(), 299.5);
         let d: Mat = fs.get("distortion_coefficients").unwrap().mat().unwrap();
         assert_eq!(*d.at_2d::<f64>(0, 1).unwrap(), 1755.86);
         assert_eq!(fs.get("image_width").unwrap().to_i32().unwrap(), 800);
-        assert_eq!(fs.get("name").unwrap().to_string().unwrap(), "cell \"7\" camera");
+        assert_eq!(
+            fs.get("name").unwrap().to_string().unwrap(),
+            "cell \"7\" camera"
+        );
     }
 
     #[test]
@@ -106,7 +142,12 @@ mod tests {
         assert!(text.contains("distortion_model: plumb_bob"));
         assert!(text.contains("cols: 5"));
         assert!(text.contains("camera_name: \"cell \\\"7\\\" camera\""));
-        let fs = FileStorage::new(&format!("%YAML:1.0\n---\n{text}"), FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32, "").unwrap();
+        let fs = FileStorage::new(
+            &format!("%YAML:1.0\n---\n{text}"),
+            FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32,
+            "",
+        )
+        .unwrap();
         assert_eq!(fs.get("image_height").unwrap().to_i32().unwrap(), 600);
     }
 }

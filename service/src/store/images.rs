@@ -49,7 +49,9 @@ impl ImageStore {
         }
         match tokio::fs::read(self.path(sha)).await {
             Ok(b) => Ok(b),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(StoreError::ImageMissing(sha.to_string())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                Err(StoreError::ImageMissing(sha.to_string()))
+            }
             Err(e) => Err(e.into()),
         }
     }
@@ -66,9 +68,15 @@ mod tests {
         let a = store.put(b"hello").await.unwrap();
         let b = store.put(b"hello").await.unwrap();
         assert_eq!(a, b);
-        assert_eq!(a, "2cf24dba5fb0a30e26e83b2ac5b9e29e1b161e5c1fa7425e73043362938b9824");
+        assert_eq!(
+            a,
+            "2cf24dba5fb0a30e26e83b2ac5b9e29e1b161e5c1fa7425e73043362938b9824"
+        );
         assert_eq!(store.get(&a).await.unwrap(), b"hello");
-        assert!(matches!(store.get(&"0".repeat(64)).await, Err(StoreError::ImageMissing(_))));
+        assert!(matches!(
+            store.get(&"0".repeat(64)).await,
+            Err(StoreError::ImageMissing(_))
+        ));
         assert!(store.get("../../etc/passwd").await.is_err());
     }
 }

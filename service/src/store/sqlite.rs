@@ -52,7 +52,10 @@ impl SqliteStore {
             .journal_mode(SqliteJournalMode::Wal)
             .busy_timeout(Duration::from_secs(10))
             .foreign_keys(true);
-        let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(opts)
+            .await?;
         MIGRATIONS.run(&pool).await?;
         Ok(Self { pool })
     }
@@ -111,13 +114,14 @@ impl ModelStore for SqliteStore {
     fn add_revision<'a>(&'a self, model: &'a Model) -> StoreFuture<'a, ()> {
         Box::pin(async move {
             let mut tx = self.pool.begin().await?;
-            let updated = sqlx::query("UPDATE models SET latest = ?, name = ? WHERE id = ? AND latest = ?")
-                .bind(model.revision as i64)
-                .bind(&model.name)
-                .bind(&model.id)
-                .bind(model.revision as i64 - 1)
-                .execute(&mut *tx)
-                .await?;
+            let updated =
+                sqlx::query("UPDATE models SET latest = ?, name = ? WHERE id = ? AND latest = ?")
+                    .bind(model.revision as i64)
+                    .bind(&model.name)
+                    .bind(&model.id)
+                    .bind(model.revision as i64 - 1)
+                    .execute(&mut *tx)
+                    .await?;
             if updated.rows_affected() != 1 {
                 let exists = sqlx::query("SELECT 1 FROM models WHERE id = ?")
                     .bind(&model.id)
@@ -163,7 +167,10 @@ impl ModelStore for SqliteStore {
                         .fetch_optional(&self.pool)
                         .await?;
                     if exists.is_some() {
-                        return Err(StoreError::RevisionNotFound { id: id.to_string(), revision: r });
+                        return Err(StoreError::RevisionNotFound {
+                            id: id.to_string(),
+                            revision: r,
+                        });
                     }
                 }
                 return Err(StoreError::ModelNotFound(id.to_string()));
@@ -226,7 +233,10 @@ impl ModelStore for SqliteStore {
                 .bind(id)
                 .execute(&mut *tx)
                 .await?;
-            let gone = sqlx::query("DELETE FROM models WHERE id = ?").bind(id).execute(&mut *tx).await?;
+            let gone = sqlx::query("DELETE FROM models WHERE id = ?")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
             if gone.rows_affected() == 0 {
                 return Err(StoreError::ModelNotFound(id.to_string()));
             }
@@ -248,7 +258,10 @@ mod tests {
             revision,
             created_at: format!("2026-01-01T00:00:0{revision}Z"),
             source: ModelSource::Imported,
-            image_size: ImageSize { width: 800, height: 600 },
+            image_size: ImageSize {
+                width: 800,
+                height: 600,
+            },
             k: [[1000.0, 0.0, 399.5], [0.0, 1000.0, 299.5], [0.0, 0.0, 1.0]],
             dist: vec![0.0; 5],
             rms_px: Some(0.1 * revision as f64),
@@ -276,11 +289,17 @@ mod tests {
         assert_eq!(s.get("a", None).await.unwrap().revision, 2);
         assert_eq!(s.get("a", Some(1)).await.unwrap(), model("a", 1));
         let revs = s.revisions("a").await.unwrap();
-        assert_eq!(revs.iter().map(|r| r.revision).collect::<Vec<_>>(), vec![1, 2]);
+        assert_eq!(
+            revs.iter().map(|r| r.revision).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
         let list = s.list().await.unwrap();
         assert_eq!(list.len(), 1);
         assert_eq!(list[0].revision, 2);
-        assert!(matches!(s.get("a", Some(7)).await, Err(StoreError::RevisionNotFound { .. })));
+        assert!(matches!(
+            s.get("a", Some(7)).await,
+            Err(StoreError::RevisionNotFound { .. })
+        ));
     }
 
     #[tokio::test]
@@ -289,8 +308,14 @@ mod tests {
         s.create(&model("a", 1)).await.unwrap();
         let (m1, m2) = (model("a", 2), model("a", 2));
         let (x, y) = tokio::join!(s.add_revision(&m1), s.add_revision(&m2));
-        assert!(x.is_ok() != y.is_ok(), "exactly one writer wins: {x:?} {y:?}");
-        assert!(matches!(s.add_revision(&model("a", 5)).await, Err(StoreError::Conflict { .. })));
+        assert!(
+            x.is_ok() != y.is_ok(),
+            "exactly one writer wins: {x:?} {y:?}"
+        );
+        assert!(matches!(
+            s.add_revision(&model("a", 5)).await,
+            Err(StoreError::Conflict { .. })
+        ));
         assert_eq!(s.get("a", None).await.unwrap(), model("a", 2));
     }
 
@@ -300,17 +325,34 @@ mod tests {
         s.create(&model("a", 1)).await.unwrap();
         s.create(&model("b", 1)).await.unwrap();
         s.delete("a").await.unwrap();
-        assert!(matches!(s.get("a", None).await, Err(StoreError::ModelNotFound(_))));
-        assert!(matches!(s.delete("a").await, Err(StoreError::ModelNotFound(_))));
-        assert!(matches!(s.revisions("a").await, Err(StoreError::ModelNotFound(_))));
+        assert!(matches!(
+            s.get("a", None).await,
+            Err(StoreError::ModelNotFound(_))
+        ));
+        assert!(matches!(
+            s.delete("a").await,
+            Err(StoreError::ModelNotFound(_))
+        ));
+        assert!(matches!(
+            s.revisions("a").await,
+            Err(StoreError::ModelNotFound(_))
+        ));
         assert_eq!(s.get("b", None).await.unwrap(), model("b", 1));
-        assert!(matches!(s.add_revision(&model("zz", 2)).await, Err(StoreError::ModelNotFound(_))));
+        assert!(matches!(
+            s.add_revision(&model("zz", 2)).await,
+            Err(StoreError::ModelNotFound(_))
+        ));
     }
 
     #[tokio::test]
     async fn models_survive_reopening() {
         let dir = tempfile::tempdir().unwrap();
-        SqliteStore::open_dir(dir.path()).await.unwrap().create(&model("a", 1)).await.unwrap();
+        SqliteStore::open_dir(dir.path())
+            .await
+            .unwrap()
+            .create(&model("a", 1))
+            .await
+            .unwrap();
         let s = SqliteStore::open_dir(dir.path()).await.unwrap();
         assert_eq!(s.get("a", None).await.unwrap(), model("a", 1));
     }

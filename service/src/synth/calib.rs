@@ -47,7 +47,11 @@ pub struct TruthView {
 /// The wide-angle camera of the calibration acceptance test: 1024×768, f = 1000 px, k1 = −0.3.
 pub fn wide_angle_camera() -> (CameraModel, usize, usize) {
     let k = Matrix3::new(1000.0, 0.0, 515.3, 0.0, 998.0, 380.2, 0.0, 0.0, 1.0);
-    (CameraModel::new(k, &[-0.3, 0.12, 0.0004, -0.0003, -0.025]), 1024, 768)
+    (
+        CameraModel::new(k, &[-0.3, 0.12, 0.0004, -0.0003, -0.025]),
+        1024,
+        768,
+    )
 }
 
 /// A pose that shows the whole target inside the image, tilted by up to `max_tilt_deg`.
@@ -69,7 +73,8 @@ pub fn random_pose(
         let dir = rng.range(0.0, std::f64::consts::TAU);
         let axis = Unit::new_normalize(Vector3::new(dir.cos(), dir.sin(), 0.0));
         let roll = rng.range(-0.5, 0.5);
-        let r = Rotation3::from_axis_angle(&axis, tilt) * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
+        let r = Rotation3::from_axis_angle(&axis, tilt)
+            * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
         let px = Point2::new(rng.range(0.3 * w, 0.7 * w), rng.range(0.3 * h, 0.7 * h));
         let ray = camera.undistort(px)?;
         let c = Vector3::new(ray.x * z, ray.y * z, z);
@@ -96,7 +101,10 @@ pub fn fits(camera: &CameraModel, size: (usize, usize), target: &dyn Target, pos
         edge.iter().all(|&(x, y)| {
             let p = pose.apply(&Vector3::new(x, y, 0.0));
             camera.project(&p).is_some_and(|q| {
-                q.x > margin && q.y > margin && q.x < size.0 as f64 - margin && q.y < size.1 as f64 - margin
+                q.x > margin
+                    && q.y > margin
+                    && q.x < size.0 as f64 - margin
+                    && q.y < size.1 as f64 - margin
             })
         })
     })
@@ -117,7 +125,8 @@ impl CalibScene {
         let size = (renderer.width, renderer.height);
         let mut views = Vec::with_capacity(n);
         while views.len() < n {
-            let Some(pose) = random_pose(&renderer.camera, size, target, max_tilt_deg, &mut rng) else {
+            let Some(pose) = random_pose(&renderer.camera, size, target, max_tilt_deg, &mut rng)
+            else {
                 return Err(opencv::Error::new(
                     opencv::core::StsBadArg,
                     "the target does not fit in the image at any pose tried",
@@ -134,7 +143,11 @@ impl CalibScene {
                 image,
             });
         }
-        Ok(Self { renderer, pattern, views })
+        Ok(Self {
+            renderer,
+            pattern,
+            views,
+        })
     }
 
     pub fn truth(&self) -> Truth {

@@ -86,24 +86,23 @@ impl Renderer {
         let scale = 255.0 * opts.exposure;
         let w = self.width;
         let mut radiance = vec![0f32; w * self.height];
-        radiance
-            .par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(v, row)| {
-                for (u, out) in row.iter_mut().enumerate() {
-                    let mut sum = 0.0f32;
-                    for sy in 0..n {
-                        let line = (v * n + sy) * w * n;
-                        for sx in 0..n {
-                            let [x, y] = self.rays[line + u * n + sx];
-                            sum += sample(target, &inv.r, &origin, x, y)
-                                .map_or(opts.background, |r| r * scale);
-                        }
+        radiance.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+            for (u, out) in row.iter_mut().enumerate() {
+                let mut sum = 0.0f32;
+                for sy in 0..n {
+                    let line = (v * n + sy) * w * n;
+                    for sx in 0..n {
+                        let [x, y] = self.rays[line + u * n + sx];
+                        sum += sample(target, &inv.r, &origin, x, y)
+                            .map_or(opts.background, |r| r * scale);
                     }
-                    *out = sum / (n * n) as f32;
                 }
-            });
-        let mut img = Mat::from_slice(&radiance)?.reshape(1, self.height as i32)?.try_clone()?;
+                *out = sum / (n * n) as f32;
+            }
+        });
+        let mut img = Mat::from_slice(&radiance)?
+            .reshape(1, self.height as i32)?
+            .try_clone()?;
         if opts.blur_px > 0.0 {
             let mut blurred = Mat::default();
             opencv::imgproc::gaussian_blur(

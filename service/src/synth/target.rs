@@ -40,7 +40,12 @@ impl Target for Chessboard {
 
     fn extent(&self) -> (f64, f64, f64, f64) {
         let s = self.square_mm;
-        (-2.0 * s, -2.0 * s, (self.cols + 1) as f64 * s, (self.rows + 1) as f64 * s)
+        (
+            -2.0 * s,
+            -2.0 * s,
+            (self.cols + 1) as f64 * s,
+            (self.rows + 1) as f64 * s,
+        )
     }
 }
 
@@ -70,7 +75,11 @@ impl Target for CircleGrid {
         }
         let s = self.spacing_mm;
         let r = (y / s).round();
-        let shift = if self.asymmetric && (r as i64).rem_euclid(2) == 1 { 1.0 } else { 0.0 };
+        let shift = if self.asymmetric && (r as i64).rem_euclid(2) == 1 {
+            1.0
+        } else {
+            0.0
+        };
         let step = if self.asymmetric { 2.0 } else { 1.0 };
         let c = ((x / s - shift) / step).round();
         let (cx, cy) = ((c * step + shift) * s, r * s);
@@ -152,7 +161,11 @@ mod tests {
 
     #[test]
     fn the_corner_square_at_the_origin_is_black() {
-        let b = Chessboard { cols: 9, rows: 6, square_mm: 10.0 };
+        let b = Chessboard {
+            cols: 9,
+            rows: 6,
+            square_mm: 10.0,
+        };
         assert_eq!(b.reflectance(-5.0, -5.0), Some(BLACK));
         assert_eq!(b.reflectance(5.0, -5.0), Some(WHITE));
         assert_eq!(b.reflectance(5.0, 5.0), Some(BLACK));
@@ -164,7 +177,12 @@ mod tests {
 
     #[test]
     fn dots_sit_on_opencvs_asymmetric_layout() {
-        let g = CircleGrid { cols: 4, rows: 11, spacing_mm: 10.0, asymmetric: true };
+        let g = CircleGrid {
+            cols: 4,
+            rows: 11,
+            spacing_mm: 10.0,
+            asymmetric: true,
+        };
         assert_eq!(g.reflectance(0.0, 0.0), Some(BLACK));
         assert_eq!(g.reflectance(10.0, 10.0), Some(BLACK));
         assert_eq!(g.reflectance(10.0, 0.0), Some(WHITE));

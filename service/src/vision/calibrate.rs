@@ -141,7 +141,8 @@ pub fn calibrate(
             found.len(),
             inputs.len(),
             if found.is_empty() {
-                "check that cols and rows match the pattern and that the whole pattern is in view".to_string()
+                "check that cols and rows match the pattern and that the whole pattern is in view"
+                    .to_string()
             } else {
                 "send more views with the whole pattern in the frame".to_string()
             }
@@ -202,11 +203,18 @@ fn describe(p: &Pattern) -> String {
 }
 
 fn not_found_reason(p: &Pattern) -> String {
-    format!("pattern not found: no complete {} in the image", describe(p))
+    format!(
+        "pattern not found: no complete {} in the image",
+        describe(p)
+    )
 }
 
 /// The size the calibration runs at; refuses mixed sizes unless asked to drop the odd ones.
-fn choose_size(inputs: &[CalibInput], images: &[Mat], mode: MixedSizes) -> Result<ImageSize, VisionError> {
+fn choose_size(
+    inputs: &[CalibInput],
+    images: &[Mat],
+    mode: MixedSizes,
+) -> Result<ImageSize, VisionError> {
     let sizes: Vec<ImageSize> = images
         .iter()
         .map(|m| ImageSize {
@@ -221,7 +229,11 @@ fn choose_size(inputs: &[CalibInput], images: &[Mat], mode: MixedSizes) -> Resul
             None => counts.push((*s, 1)),
         }
     }
-    let expected = counts.iter().max_by_key(|(_, n)| *n).map(|(s, _)| *s).unwrap_or(sizes[0]);
+    let expected = counts
+        .iter()
+        .max_by_key(|(_, n)| *n)
+        .map(|(s, _)| *s)
+        .unwrap_or(sizes[0]);
     if counts.len() > 1 && mode == MixedSizes::Reject {
         let odd = inputs
             .iter()
@@ -270,8 +282,14 @@ fn solve(
     size: ImageSize,
     options: &CalibrationOptions,
 ) -> Result<Solution, VisionError> {
-    let object: Vector<Vector<Point3f>> = active.iter().map(|&a| found[a].1.cv_object_points()).collect();
-    let image: Vector<Vector<Point2f>> = active.iter().map(|&a| found[a].1.cv_image_points()).collect();
+    let object: Vector<Vector<Point3f>> = active
+        .iter()
+        .map(|&a| found[a].1.cv_object_points())
+        .collect();
+    let image: Vector<Vector<Point2f>> = active
+        .iter()
+        .map(|&a| found[a].1.cv_image_points())
+        .collect();
     // Identity: with CALIB_FIX_ASPECT_RATIO OpenCV keeps fx/fy = 1 from it.
     let mut k = Mat::eye(3, 3, CV_64F)?.to_mat()?;
     let mut dist = Mat::default();
@@ -318,7 +336,10 @@ fn solve(
         .map(|(r, t)| {
             let r = mat_values(&r)?;
             let t = mat_values(&t)?;
-            Ok(Rigid::from_rodrigues(Vector3::new(r[0], r[1], r[2]), Vector3::new(t[0], t[1], t[2])))
+            Ok(Rigid::from_rodrigues(
+                Vector3::new(r[0], r[1], r[2]),
+                Vector3::new(t[0], t[1], t[2]),
+            ))
         })
         .collect::<Result<Vec<_>, VisionError>>()?;
     if !rms.is_finite() || km.iter().any(|v| !v.is_finite()) {
@@ -341,7 +362,11 @@ fn mat_values(m: &Mat) -> Result<Vec<f64>, VisionError> {
     }
     let mut m64 = Mat::default();
     m.convert_to(&mut m64, CV_64F, 1.0, 0.0)?;
-    let m64 = if m64.is_continuous() { m64 } else { m64.try_clone()? };
+    let m64 = if m64.is_continuous() {
+        m64
+    } else {
+        m64.try_clone()?
+    };
     Ok(m64.data_typed::<f64>()?.to_vec())
 }
 
@@ -351,8 +376,16 @@ fn outlier(errors: &[f64], active: usize) -> Option<(usize, f64, f64)> {
     if active <= MIN_VIEWS.max(2) {
         return None;
     }
-    let (idx, &worst) = errors.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
-    let mut others: Vec<f64> = errors.iter().enumerate().filter(|(i, _)| *i != idx).map(|(_, e)| *e).collect();
+    let (idx, &worst) = errors
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    let mut others: Vec<f64> = errors
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != idx)
+        .map(|(_, e)| *e)
+        .collect();
     others.sort_by(f64::total_cmp);
     let median = others[others.len() / 2];
     (worst > 3.0 * median && worst > median + 0.5).then_some((idx, worst, median))
@@ -398,7 +431,11 @@ fn judge(cal: &Calibration, options: &CalibrationOptions) -> Vec<Note> {
                 "{} of {} views were left out: {}",
                 rejected.len(),
                 cal.views.len(),
-                rejected.iter().map(|v| v.file.as_str()).collect::<Vec<_>>().join(", ")
+                rejected
+                    .iter()
+                    .map(|v| v.file.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         });
     }
@@ -455,7 +492,10 @@ mod tests {
 
     #[test]
     fn the_outlier_rule_drops_only_far_views() {
-        assert_eq!(outlier(&[0.2, 0.21, 0.19, 0.2, 2.0], 5).map(|o| o.0), Some(4));
+        assert_eq!(
+            outlier(&[0.2, 0.21, 0.19, 0.2, 2.0], 5).map(|o| o.0),
+            Some(4)
+        );
         assert_eq!(outlier(&[0.2, 0.21, 0.19, 0.2, 0.5], 5), None);
         assert_eq!(outlier(&[0.2, 0.2, 5.0], 3), None);
     }

@@ -36,8 +36,9 @@ fn dictionary_id(name: &str) -> Option<PREDEFINED_DICTIONARY_NAME> {
 
 fn board(pattern: &Pattern) -> Result<(Ptr<CharucoBoard>, Ptr<aruco::Dictionary>), VisionError> {
     let name = pattern.dictionary.as_deref().unwrap_or("");
-    let id = dictionary_id(name)
-        .ok_or_else(|| VisionError::InvalidParameter(format!("unknown charuco dictionary {name:?}")))?;
+    let id = dictionary_id(name).ok_or_else(|| {
+        VisionError::InvalidParameter(format!("unknown charuco dictionary {name:?}"))
+    })?;
     let dict = aruco::get_predefined_dictionary(id)?;
     let marker = pattern.marker_mm.unwrap_or(pattern.square_mm * 0.7);
     let b = CharucoBoard::create(

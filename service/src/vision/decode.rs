@@ -88,11 +88,19 @@ pub fn header_size(format: ImageFormat, b: &[u8]) -> Option<(u32, u32)> {
             let le = b.first()? == &b'I';
             let u16_at = |i: usize| -> Option<u32> {
                 let v = [*b.get(i)?, *b.get(i + 1)?];
-                Some(if le { u16::from_le_bytes(v) } else { u16::from_be_bytes(v) } as u32)
+                Some(if le {
+                    u16::from_le_bytes(v)
+                } else {
+                    u16::from_be_bytes(v)
+                } as u32)
             };
             let u32_at = |i: usize| -> Option<u32> {
                 let v: [u8; 4] = b.get(i..i + 4)?.try_into().ok()?;
-                Some(if le { u32::from_le_bytes(v) } else { u32::from_be_bytes(v) })
+                Some(if le {
+                    u32::from_le_bytes(v)
+                } else {
+                    u32::from_be_bytes(v)
+                })
             };
             let ifd = u32_at(4)? as usize;
             let n = u16_at(ifd)? as usize;
@@ -135,7 +143,11 @@ fn decode(file: &str, bytes: &[u8], limits: &DecodeLimits, flags: i32) -> Result
         let head: Vec<String> = bytes.iter().take(8).map(|b| format!("{b:02x}")).collect();
         unsupported(format!(
             "it is not a PNG, JPEG, BMP or TIFF image (its first bytes are {})",
-            if head.is_empty() { "missing: the file is empty".to_string() } else { head.join(" ") }
+            if head.is_empty() {
+                "missing: the file is empty".to_string()
+            } else {
+                head.join(" ")
+            }
         ))
     })?;
     let corrupt = |reason: &str| VisionError::CorruptImage {
@@ -156,14 +168,24 @@ fn decode(file: &str, bytes: &[u8], limits: &DecodeLimits, flags: i32) -> Result
             max_pixels: limits.max_pixels,
         });
     }
-    if format == ImageFormat::Jpeg && !bytes.windows(2).rev().take(1 << 16).any(|p| p == [0xFF, 0xD9]) {
-        return Err(corrupt("the JPEG has no end-of-image marker: the file was cut short"));
+    if format == ImageFormat::Jpeg
+        && !bytes
+            .windows(2)
+            .rev()
+            .take(1 << 16)
+            .any(|p| p == [0xFF, 0xD9])
+    {
+        return Err(corrupt(
+            "the JPEG has no end-of-image marker: the file was cut short",
+        ));
     }
     let buf = Vector::<u8>::from_slice(bytes);
     let mat = imgcodecs::imdecode(&buf, flags)
         .map_err(|e| corrupt(&format!("the decoder failed: {}", e.message)))?;
     if mat.empty() {
-        return Err(corrupt("the decoder could not read its pixels: the file is damaged or truncated"));
+        return Err(corrupt(
+            "the decoder could not read its pixels: the file is damaged or truncated",
+        ));
     }
     if mat.cols() as u32 != w || mat.rows() as u32 != h {
         return Err(corrupt("its pixels do not match the size its header gives"));

@@ -1,5 +1,5 @@
 //! Finding a calibration pattern in one grey image, with its points in the canonical grid order.
-//! Owns detection (chessboard SB then classic + cornerSubPix, circle grids, ChArUco); never solves cameras.
+//! Owns detection (chessboard classic + cornerSubPix then SB, circle grids, ChArUco); never solves cameras.
 
 use nalgebra::Point2;
 use opencv::core::{Mat, Point2f, Point3f, Ptr, Size, TermCriteria, TermCriteria_Type, Vector};
@@ -43,7 +43,11 @@ pub fn grid_object_points(pattern: &Pattern) -> Vec<[f64; 3]> {
     (0..pattern.rows)
         .flat_map(|r| {
             (0..pattern.cols).map(move |c| {
-                let x = if asym { (2 * c + r % 2) as f64 } else { c as f64 };
+                let x = if asym {
+                    (2 * c + r % 2) as f64
+                } else {
+                    c as f64
+                };
                 [x * s, r as f64 * s, 0.0]
             })
         })
@@ -60,36 +64,48 @@ pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
 }
 
 fn to_points(v: &Vector<Point2f>) -> Vec<Point2<f64>> {
-    v.iter().map(|p| Point2::new(p.x as f64, p.y as f64)).collect()
+    v.iter()
+        .map(|p| Point2::new(p.x as f64, p.y as f64))
+        .collect()
 }
 
 fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
     let (cols, rows) = (pattern.cols as usize, pattern.rows as usize);
     let size = Size::new(pattern.cols as i32, pattern.rows as i32);
     let mut corners = Vector::<Point2f>::new();
-    let sb_flags = calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_ACCURACY;
-    let detector = if calib3d::find_chessboard_corners_sb(gray, size, &mut corners, sb_flags)? {
-        "chessboard_sb"
-    } else if calib3d::find_chessboard_corners(
-        gray,
-        size,
-        &mut corners,
-        calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE,
-    )? {
-        let win = subpix_window(&to_points(&corners), cols, rows);
+    let classic = |corners: &mut Vector<Point2f>| -> Result<bool, VisionError> {
+        // No CALIB_CB_NORMALIZE_IMAGE: with it, a board of another size than asked for sends
+        // the quad search into a combinatorial search of tens of seconds.
+        if !calib3d::find_chessboard_corners(
+            gray,
+            size,
+            corners,
+            calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_FAST_CHECK,
+        )? {
+            return Ok(false);
+        }
+        let win = subpix_window(&to_points(corners), cols, rows);
         let criteria = TermCriteria::new(
             TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
             60,
             1e-4,
         )?;
-        imgproc::corner_sub_pix(gray, &mut corners, Size::new(win, win), Size::new(-1, -1), criteria)?;
+        imgproc::corner_sub_pix(
+            gray,
+            corners,
+            Size::new(win, win),
+            Size::new(-1, -1),
+            criteria,
+        )?;
+        Ok(true)
+    };
+    let sb_flags = calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_ACCURACY;
+    // Classic + cornerSubPix sized to the squares first: on sharp views it is as accurate as
+    // the SB detector (0.04 px RMS on the synthetic set against 0.08) and 40–100× faster;
+    // SB finds what the classic one misses (blur, boards near the frame edge).
+    let detector = if classic(&mut corners)? {
         "chessboard_classic"
-    } else if calib3d::find_chessboard_corners_sb(
-        gray,
-        size,
-        &mut corners,
-        sb_flags | calib3d::CALIB_CB_EXHAUSTIVE,
-    )? {
+    } else if calib3d::find_chessboard_corners_sb(gray, size, &mut corners, sb_flags)? {
         "chessboard_sb"
     } else {
         return Ok(None);
@@ -98,7 +114,9 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
     if points.len() != cols * rows {
         return Ok(None);
     }
-    let decided = grid_order::canonical_chessboard(&mut points, cols, rows, |p| mean_grey(gray, p, &points_spacing(&corners)));
+    let decided = grid_order::canonical_chessboard(&mut points, cols, rows, |p| {
+        mean_grey(gray, p, &points_spacing(&corners))
+    });
     Ok(Some(Detection {
         image_points: points,
         object_points: grid_object_points(pattern),
@@ -163,7 +181,10 @@ fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionErr
     params.max_threshold = 235.0;
     params.threshold_step = 10.0;
     let blob: Ptr<opencv::features2d::Feature2D> =
-        Ptr::<opencv::features2d::SimpleBlobDetector>::from(opencv::features2d::SimpleBlobDetector::create(params)?).into();
+        Ptr::<opencv::features2d::SimpleBlobDetector>::from(
+            opencv::features2d::SimpleBlobDetector::create(params)?,
+        )
+        .into();
     let mut centres = Vector::<Point2f>::new();
     let base = if asym {
         calib3d::CALIB_CB_ASYMMETRIC_GRID
@@ -171,7 +192,13 @@ fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionErr
         calib3d::CALIB_CB_SYMMETRIC_GRID
     };
     let found = calib3d::find_circles_grid(gray, size, &mut centres, base, Some(&blob))?
-        || calib3d::find_circles_grid(gray, size, &mut centres, base | calib3d::CALIB_CB_CLUSTERING, Some(&blob))?;
+        || calib3d::find_circles_grid(
+            gray,
+            size,
+            &mut centres,
+            base | calib3d::CALIB_CB_CLUSTERING,
+            Some(&blob),
+        )?;
     if !found || centres.len() != pattern.point_count() {
         return Ok(None);
     }

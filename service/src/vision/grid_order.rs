@@ -74,7 +74,9 @@ mod tests {
     /// A 3×2 grid as a camera sees it upright: X right, Y down.
     fn upright(cols: usize, rows: usize) -> Grid {
         (0..rows)
-            .flat_map(|r| (0..cols).map(move |c| Point2::new(100.0 + 10.0 * c as f64, 50.0 + 10.0 * r as f64)))
+            .flat_map(|r| {
+                (0..cols).map(move |c| Point2::new(100.0 + 10.0 * c as f64, 50.0 + 10.0 * r as f64))
+            })
             .collect()
     }
 

@@ -12,7 +12,9 @@ use crate::geometry::{CameraModel, Rigid};
 /// OpenCV matrices of a camera model.
 pub fn camera_mats(camera: &CameraModel) -> Result<(Mat, Mat), VisionError> {
     let k = &camera.k;
-    let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| k[(r, c)]).collect()).collect();
+    let rows: Vec<Vec<f64>> = (0..3)
+        .map(|r| (0..3).map(|c| k[(r, c)]).collect())
+        .collect();
     let km = Mat::from_slice_2d(&rows)?;
     let dm = Mat::from_slice(&camera.dist)?.try_clone()?;
     Ok((km, dm))
@@ -32,9 +34,20 @@ pub fn solve_grid_pose(det: &Detection, camera: &CameraModel) -> Result<Rigid, V
     let img = det.cv_image_points();
     let mut rvec = Mat::default();
     let mut tvec = Mat::default();
-    let ok = opencv::calib3d::solve_pnp(&obj, &img, &k, &d, &mut rvec, &mut tvec, false, opencv::calib3d::SOLVEPNP_IPPE)?;
+    let ok = opencv::calib3d::solve_pnp(
+        &obj,
+        &img,
+        &k,
+        &d,
+        &mut rvec,
+        &mut tvec,
+        false,
+        opencv::calib3d::SOLVEPNP_IPPE,
+    )?;
     if !ok {
-        return Err(VisionError::SolveFailed("solvePnP found no pose for the grid".into()));
+        return Err(VisionError::SolveFailed(
+            "solvePnP found no pose for the grid".into(),
+        ));
     }
     opencv::calib3d::solve_pnp_refine_lm(
         &obj,

@@ -1,0 +1,96 @@
+//! The HTTP face of the service: axum router, shared state, and the OpenAPI document it serves.
+//! Owns routing and request plumbing; calibration, storage and maths are called, never done here.
+
+pub mod error;
+pub mod export;
+pub mod models;
+pub mod ops;
+
+use std::sync::Arc;
+
+use axum::extract::DefaultBodyLimit;
+use axum::Router;
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+use utoipa_swagger_ui::SwaggerUi;
+
+use crate::store::{ImageStore, ModelStore};
+use crate::vision::decode::DecodeLimits;
+
+/// The limits a request must stay within.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Largest request body, bytes (413 `payload_too_large` above it).
+    pub max_body_bytes: usize,
+    /// Most images in one calibration request (413 `too_many_images` above it).
+    pub max_images: usize,
+    /// Largest image decoded (413 `image_too_large`), checked from the header before decoding.
+    pub decode: DecodeLimits,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: 256 * 1024 * 1024,
+            max_images: 200,
+            decode: DecodeLimits::default(),
+        }
+    }
+}
+
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Arc<dyn ModelStore>,
+    pub images: ImageStore,
+    pub limits: Limits,
+}
+
+const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
+Units: millimetres for lengths, pixels for image coordinates (OpenCV's: origin at the centre of the \
+top-left pixel, u right, v down). Matrices are row-major arrays of rows. Ids are opaque strings; \
+timestamps RFC 3339 UTC.\n\n\
+Errors are `application/problem+json` (RFC 9457) with a stable `code`. Every model change makes a new \
+immutable revision; `GET` returns the latest unless `?revision=N`.\n\n\
+Limits (configurable at start, see `weldvision serve --help`): request body 256 MiB, 200 images per \
+calibration, images at most 16384 pixels a side and 64 megapixels (checked from the header before \
+decoding). Over a limit: 413 with the limit named.";
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
+    tags(
+        (name = "models", description = "Camera models: calibration, import, export, revisions"),
+        (name = "operations", description = "Health, readiness and the API document"),
+    )
+)]
+struct ApiDoc;
+
+/// The OpenAPI document of every route the router serves.
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    api_router().split_for_parts().1
+}
+
+fn api_router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(models::calibrate))
+        .routes(routes!(models::list, models::import))
+        .routes(routes!(models::get, models::delete))
+        .routes(routes!(models::revisions))
+        .routes(routes!(ops::healthz))
+        .routes(routes!(ops::readyz))
+}
+
+/// The whole service: API routes, `/openapi.json`, `/docs`, problem+json fallbacks.
+pub fn router(state: AppState) -> Router {
+    let _ = error::BODY_LIMIT.set(state.limits.max_body_bytes);
+    let (router, api) = api_router().split_for_parts();
+    router
+        .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
+        .fallback(error::not_found)
+        .method_not_allowed_fallback(error::method_not_allowed)
+        .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}

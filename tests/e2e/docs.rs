@@ -1,0 +1,78 @@
+//! The API description a client reads: /openapi.json (OpenAPI 3.1, every route of the contract
+//! this build serves) and /docs, which must work with no internet access (nothing from a CDN).
+
+use serde_json::Value;
+
+use crate::harness::{client, Server};
+
+#[test]
+fn openapi_describes_the_served_routes_and_docs_work_offline() {
+    let server = Server::start();
+    let http = client();
+    let doc: Value = http
+        .get(server.at("/openapi.json"))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
+    let paths = doc["paths"].as_object().unwrap();
+    for (path, methods) in [
+        ("/v1/models/calibrate", &["post"][..]),
+        ("/v1/models", &["get", "post"]),
+        ("/v1/models/{id}", &["get", "delete"]),
+        ("/v1/models/{id}/revisions", &["get"]),
+        ("/healthz", &["get"]),
+        ("/readyz", &["get"]),
+    ] {
+        for m in methods {
+            assert!(paths[path].get(*m).is_some(), "{m} {path} is documented");
+        }
+    }
+    let calibrate = &paths["/v1/models/calibrate"]["post"];
+    assert!(calibrate["requestBody"]["content"]["multipart/form-data"].is_object());
+    for status in ["201", "400", "413", "415", "422"] {
+        assert!(
+            calibrate["responses"][status].is_object(),
+            "calibrate documents {status}"
+        );
+    }
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    for s in [
+        "Model",
+        "Pattern",
+        "CalibrationOptions",
+        "Problem",
+        "ViewReport",
+        "ImportModel",
+    ] {
+        assert!(schemas.contains_key(s), "schema {s}");
+    }
+    assert!(
+        schemas["Model"]["properties"]["K"].is_object(),
+        "K keeps its capital on the wire"
+    );
+
+    let page = http.get(server.at("/docs/")).send().unwrap();
+    assert_eq!(page.status(), 200);
+    let html = page.text().unwrap();
+    assert!(html.contains("swagger"), "the docs page is Swagger UI");
+    for line in html
+        .lines()
+        .filter(|l| l.contains("src=") || l.contains("href="))
+    {
+        assert!(
+            !line.contains("http://") && !line.contains("https://"),
+            "no external assets: {line}"
+        );
+    }
+    let js = http
+        .get(server.at("/docs/swagger-ui-bundle.js"))
+        .send()
+        .unwrap();
+    assert_eq!(
+        js.status(),
+        200,
+        "the UI's script is served by the service itself"
+    );
+}

@@ -1,0 +1,139 @@
+//! Starts and stops the service binary for a test, and renders the synthetic images tests upload.
+//! Owns process plumbing only; assertions belong to the test modules.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
+use weldvision_api::{Pattern, PatternKind};
+
+pub struct Server {
+    child: Child,
+    pub url: String,
+    data: PathBuf,
+    _temp: Option<tempfile::TempDir>,
+}
+
+impl Server {
+    pub fn start() -> Self {
+        Self::start_with(&[])
+    }
+
+    /// Starts `weldvision serve` with extra arguments and waits until `/readyz` answers.
+    pub fn start_with(args: &[&str]) -> Self {
+        let temp = tempfile::tempdir().expect("temp dir");
+        let mut server = Self::start_in(temp.path(), args);
+        server._temp = Some(temp);
+        server
+    }
+
+    /// Starts on a data dir the caller keeps (to restart on the same store).
+    pub fn start_in(data: &Path, args: &[&str]) -> Self {
+        let port = TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let url = format!("http://127.0.0.1:{port}");
+        let child = Command::new(env!("CARGO_BIN_EXE_weldvision"))
+            .arg("serve")
+            .arg("--addr")
+            .arg(format!("127.0.0.1:{port}"))
+            .arg("--data")
+            .arg(data)
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start weldvision");
+        let server = Self {
+            child,
+            url,
+            data: data.to_path_buf(),
+            _temp: None,
+        };
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while Instant::now() < deadline {
+            if let Ok(r) = reqwest::blocking::get(format!("{}/readyz", server.url)) {
+                if r.status().is_success() {
+                    return server;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!("weldvision did not become ready at {}", server.url);
+    }
+
+    pub fn at(&self, path: &str) -> String {
+        format!("{}{path}", self.url)
+    }
+
+    pub fn data_dir(&self) -> &Path {
+        &self.data
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn client() -> reqwest::blocking::Client {
+    reqwest::blocking::Client::builder()
+        .timeout(Duration::from_secs(300))
+        .build()
+        .unwrap()
+}
+
+pub fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Pattern {
+    Pattern {
+        kind: PatternKind::Chessboard,
+        cols,
+        rows,
+        square_mm,
+        marker_mm: None,
+        dictionary: None,
+    }
+}
+
+/// `n` PNG views of a 9×6 chessboard (20 mm squares) by the wide-angle synthetic camera.
+pub fn synthetic_views(n: usize, seed: u64) -> Vec<(String, Vec<u8>)> {
+    let pattern = chessboard(9, 6, 20.0);
+    let target = synth::target::for_pattern(&pattern).unwrap();
+    let (camera, w, h) = synth::calib::wide_angle_camera();
+    CalibScene::generate(
+        Renderer::new(camera, w, h, 2),
+        pattern,
+        target.as_ref(),
+        n,
+        45.0,
+        &RenderOptions::default(),
+        seed,
+    )
+    .unwrap()
+    .encode_png()
+    .unwrap()
+}
+
+pub fn shared_data() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
+}
+
+/// A calibration form with the given files and pattern JSON.
+pub fn form(files: &[(String, Vec<u8>)], pattern: &str) -> reqwest::blocking::multipart::Form {
+    let mut f = reqwest::blocking::multipart::Form::new().text("pattern", pattern.to_string());
+    for (name, bytes) in files {
+        f = f.part(
+            "images",
+            reqwest::blocking::multipart::Part::bytes(bytes.clone()).file_name(name.clone()),
+        );
+    }
+    f
+}
+
+pub const PATTERN_9X6: &str = r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":20}"#;
