@@ -208,3 +208,72 @@ fn the_canonical_origin_survives_any_roll_of_an_odd_board() {
         }
     }
 }
+
+fn calibrate_synthetic(pattern: &Pattern, target: &dyn synth::Target, views: usize, max_tilt: f64) -> (weldvision_api::Model, CalibScene) {
+    let (camera, w, h) = synth::calib::wide_angle_camera();
+    let scene = CalibScene::generate(Renderer::new(camera, w, h, 3), pattern.clone(), target, views, max_tilt, &RenderOptions::default(), 21).unwrap();
+    let model = calibrate_model(&uploads(&scene), pattern, &CalibrationOptions::default(), &DecodeLimits::default(), None).unwrap();
+    (model, scene)
+}
+
+fn assert_close_intrinsics(model: &weldvision_api::Model, rel_tol: f64, pp_tol: f64, what: &str) {
+    let (camera, _, _) = synth::calib::wide_angle_camera();
+    let k = model.k;
+    let used = model.per_view.iter().filter(|v| v.status == ViewStatus::Used).count();
+    eprintln!("{what}: K = {k:?} rms = {:?}, {used} views used", model.rms_px);
+    assert!(used >= 10, "{what}: only {used} views used");
+    assert!(((k[0][0] - camera.fx()) / camera.fx()).abs() < rel_tol, "{what}: fx {}", k[0][0]);
+    assert!(((k[1][1] - camera.fy()) / camera.fy()).abs() < rel_tol, "{what}: fy {}", k[1][1]);
+    assert!((k[0][2] - camera.cx()).abs() < pp_tol, "{what}: cx {}", k[0][2]);
+    assert!((k[1][2] - camera.cy()).abs() < pp_tol, "{what}: cy {}", k[1][2]);
+}
+
+#[test]
+fn circle_grids_calibrate_to_the_truth() {
+    for (kind, cols, rows, spacing) in [(PatternKind::Circles, 7u32, 6u32, 25.0), (PatternKind::AsymmetricCircles, 4, 11, 12.0)] {
+        let pattern = Pattern { kind, cols, rows, square_mm: spacing, marker_mm: None, dictionary: None };
+        let target = synth::target::for_pattern(&pattern).unwrap();
+        let (model, _) = calibrate_synthetic(&pattern, target.as_ref(), 12, 40.0);
+        // A dot's image centroid is not the image of its centre under perspective and
+        // distortion, so circle grids carry a small bias corners do not: 0.3 % and 4 px here.
+        assert_close_intrinsics(&model, 3e-3, 4.0, &format!("{kind:?}"));
+        assert!(model.origin_ambiguous, "identical dots cannot fix the origin");
+    }
+}
+
+#[test]
+fn charuco_calibrates_and_its_ids_give_the_canonical_frame() {
+    use weldvision::vision::{charuco, detect::detect, pose::solve_grid_pose};
+    let pattern = Pattern {
+        kind: PatternKind::Charuco,
+        cols: 7,
+        rows: 5,
+        square_mm: 30.0,
+        marker_mm: Some(22.0),
+        dictionary: Some("DICT_5X5_100".into()),
+    };
+    let px_per_mm = 8.0;
+    let img = charuco::draw(&pattern, px_per_mm).unwrap();
+    use opencv::prelude::*;
+    let s = pattern.square_mm;
+    let texture = synth::target::Texture {
+        pixels: img.data_bytes().unwrap().to_vec(),
+        width: img.cols() as usize,
+        height: img.rows() as usize,
+        origin_mm: (-s, -s),
+        size_mm: (7.0 * s, 5.0 * s),
+        margin_mm: s / 2.0,
+    };
+    let (model, scene) = calibrate_synthetic(&pattern, &texture, 12, 40.0);
+    assert_close_intrinsics(&model, 3e-3, 1.5, "charuco");
+    assert!(!model.origin_ambiguous);
+    // The pose from the ids is the pose the board was rendered at: same origin, same axes.
+    let (camera, _, _) = synth::calib::wide_angle_camera();
+    for view in &scene.views[..3] {
+        let det = detect(&view.image, &pattern).unwrap().unwrap();
+        let pose = solve_grid_pose(&det, &camera).unwrap();
+        let dt = (pose.t - view.grid_to_camera.t).norm();
+        let da = pose.angle_to_deg(&view.grid_to_camera);
+        assert!(dt < 1.0 && da < 0.2, "charuco frame off by {dt} mm, {da}°");
+    }
+}

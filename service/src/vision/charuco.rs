@@ -57,11 +57,12 @@ fn board(pattern: &Pattern) -> Result<(Ptr<CharucoBoard>, Ptr<aruco::Dictionary>
     Ok((b, dict))
 }
 
-/// Canonical grid-frame point (mm) of an OpenCV ChArUco corner: OpenCV puts the board's y
-/// axis up the printed board; the grid frame of API.md has Y down it and Z into it.
+/// Canonical grid-frame point (mm) of an OpenCV ChArUco corner. OpenCV 4.6 measures the
+/// board from its outer top-left corner, x along the top edge, y down the side, so only the
+/// origin moves: to inner corner 0, one square in each way (checked against rendered truth).
 fn canonical(pattern: &Pattern, x: f64, y: f64) -> [f64; 3] {
     let s = pattern.square_mm;
-    [x - s, (pattern.rows as f64 - 1.0) * s - y, 0.0]
+    [x - s, y - s, 0.0]
 }
 
 /// Finds the board's corners by their markers; needs at least 6 corners for a usable view.
