@@ -3,5 +3,6 @@
 
 mod bad_input;
 mod docs;
+mod packaging;
 mod harness;
 mod models;

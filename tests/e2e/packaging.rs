@@ -1,0 +1,57 @@
+//! The container files cannot be built here (no Docker engine), so their package lists are
+//! checked against what the build really uses: scripts/install-deps and the binary's own links.
+
+use std::collections::BTreeSet;
+use std::process::Command;
+
+fn root(path: &str) -> String {
+    std::fs::read_to_string(format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+/// The words after `apt-get install` up to the end of that shell command, per Dockerfile stage.
+fn stage_packages(dockerfile: &str) -> Vec<BTreeSet<String>> {
+    dockerfile
+        .split("\nFROM ")
+        .skip(1)
+        .map(|stage| {
+            let joined = stage.replace("\\\n", " ");
+            joined
+                .lines()
+                .filter_map(|l| l.split("apt-get install").nth(1))
+                .flat_map(|rest| rest.split("&&").next().unwrap_or("").split_whitespace().map(str::to_string).collect::<Vec<_>>())
+                .filter(|w| !w.starts_with('-'))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn the_dockerfile_installs_what_the_install_script_installs() {
+    let script = root("scripts/install-deps");
+    let line = script.lines().find(|l| l.starts_with("PACKAGES=(")).expect("PACKAGES=( in install-deps");
+    let wanted: BTreeSet<String> = line["PACKAGES=(".len()..].trim_end_matches(')').split_whitespace().map(str::to_string).collect();
+    let stages = stage_packages(&root("docker/Dockerfile"));
+    assert_eq!(stages.len(), 2, "a build stage and a runtime stage");
+    assert_eq!(stages[0], wanted, "docker build stage vs scripts/install-deps");
+}
+
+#[test]
+fn the_runtime_image_has_every_opencv_library_the_binary_links() {
+    let stages = stage_packages(&root("docker/Dockerfile"));
+    let ldd = Command::new("ldd").arg(env!("CARGO_BIN_EXE_weldvision")).output().unwrap();
+    let libs: Vec<String> = String::from_utf8_lossy(&ldd.stdout)
+        .lines()
+        .filter_map(|l| l.split("=>").nth(1))
+        .filter_map(|p| p.split_whitespace().next())
+        .filter(|p| p.contains("libopencv_"))
+        .map(str::to_string)
+        .collect();
+    assert!(libs.len() >= 4, "the binary links OpenCV: {libs:?}");
+    for lib in libs {
+        let real = std::fs::canonicalize(&lib).unwrap();
+        let owner = Command::new("dpkg").arg("-S").arg(&real).output().unwrap();
+        let owner = String::from_utf8_lossy(&owner.stdout);
+        let package = owner.split(':').next().unwrap().trim().to_string();
+        assert!(stages[1].contains(&package), "{lib} comes from {package}, missing in the runtime stage");
+    }
+}
