@@ -202,22 +202,23 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+const DEMO_PATTERN: &str = "chessboard:9x6:20";
+
 /// Calibrates a synthetic set so a new user has a model to look at.
 async fn seed_demo(store: &SqliteStore, images: &ImageStore) -> anyhow::Result<()> {
     tracing::info!("rendering and calibrating a synthetic demo camera (a few seconds)");
-    let uploads =
-        tokio::task::spawn_blocking(|| render_calib_set(12, 7, "chessboard:9x6:20")).await??;
-    let pattern = parse_pattern("chessboard:9x6:20")?;
-    let model = {
-        let uploads = &uploads;
-        calibrate_model(
-            uploads,
-            &pattern,
+    let (uploads, model) = tokio::task::spawn_blocking(|| -> anyhow::Result<_> {
+        let uploads = render_calib_set(12, 7, DEMO_PATTERN)?;
+        let model = calibrate_model(
+            &uploads,
+            &parse_pattern(DEMO_PATTERN)?,
             &CalibrationOptions::default(),
             &DecodeLimits::default(),
             Some("demo camera (synthetic)".into()),
-        )?
-    };
+        )?;
+        Ok((uploads, model))
+    })
+    .await??;
     for u in &uploads {
         images.put(&u.bytes).await?;
     }

@@ -209,35 +209,92 @@ fn the_canonical_origin_survives_any_roll_of_an_odd_board() {
     }
 }
 
-fn calibrate_synthetic(pattern: &Pattern, target: &dyn synth::Target, views: usize, max_tilt: f64) -> (weldvision_api::Model, CalibScene) {
+fn calibrate_synthetic(
+    pattern: &Pattern,
+    target: &dyn synth::Target,
+    views: usize,
+    max_tilt: f64,
+) -> (weldvision_api::Model, CalibScene) {
     let (camera, w, h) = synth::calib::wide_angle_camera();
-    let scene = CalibScene::generate(Renderer::new(camera, w, h, 3), pattern.clone(), target, views, max_tilt, &RenderOptions::default(), 21).unwrap();
-    let model = calibrate_model(&uploads(&scene), pattern, &CalibrationOptions::default(), &DecodeLimits::default(), None).unwrap();
+    let scene = CalibScene::generate(
+        Renderer::new(camera, w, h, 3),
+        pattern.clone(),
+        target,
+        views,
+        max_tilt,
+        &RenderOptions::default(),
+        21,
+    )
+    .unwrap();
+    let model = calibrate_model(
+        &uploads(&scene),
+        pattern,
+        &CalibrationOptions::default(),
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap();
     (model, scene)
 }
 
 fn assert_close_intrinsics(model: &weldvision_api::Model, rel_tol: f64, pp_tol: f64, what: &str) {
     let (camera, _, _) = synth::calib::wide_angle_camera();
     let k = model.k;
-    let used = model.per_view.iter().filter(|v| v.status == ViewStatus::Used).count();
-    eprintln!("{what}: K = {k:?} rms = {:?}, {used} views used", model.rms_px);
+    let used = model
+        .per_view
+        .iter()
+        .filter(|v| v.status == ViewStatus::Used)
+        .count();
+    eprintln!(
+        "{what}: K = {k:?} rms = {:?}, {used} views used",
+        model.rms_px
+    );
     assert!(used >= 10, "{what}: only {used} views used");
-    assert!(((k[0][0] - camera.fx()) / camera.fx()).abs() < rel_tol, "{what}: fx {}", k[0][0]);
-    assert!(((k[1][1] - camera.fy()) / camera.fy()).abs() < rel_tol, "{what}: fy {}", k[1][1]);
-    assert!((k[0][2] - camera.cx()).abs() < pp_tol, "{what}: cx {}", k[0][2]);
-    assert!((k[1][2] - camera.cy()).abs() < pp_tol, "{what}: cy {}", k[1][2]);
+    assert!(
+        ((k[0][0] - camera.fx()) / camera.fx()).abs() < rel_tol,
+        "{what}: fx {}",
+        k[0][0]
+    );
+    assert!(
+        ((k[1][1] - camera.fy()) / camera.fy()).abs() < rel_tol,
+        "{what}: fy {}",
+        k[1][1]
+    );
+    assert!(
+        (k[0][2] - camera.cx()).abs() < pp_tol,
+        "{what}: cx {}",
+        k[0][2]
+    );
+    assert!(
+        (k[1][2] - camera.cy()).abs() < pp_tol,
+        "{what}: cy {}",
+        k[1][2]
+    );
 }
 
 #[test]
 fn circle_grids_calibrate_to_the_truth() {
-    for (kind, cols, rows, spacing) in [(PatternKind::Circles, 7u32, 6u32, 25.0), (PatternKind::AsymmetricCircles, 4, 11, 12.0)] {
-        let pattern = Pattern { kind, cols, rows, square_mm: spacing, marker_mm: None, dictionary: None };
+    for (kind, cols, rows, spacing) in [
+        (PatternKind::Circles, 7u32, 6u32, 25.0),
+        (PatternKind::AsymmetricCircles, 4, 11, 12.0),
+    ] {
+        let pattern = Pattern {
+            kind,
+            cols,
+            rows,
+            square_mm: spacing,
+            marker_mm: None,
+            dictionary: None,
+        };
         let target = synth::target::for_pattern(&pattern).unwrap();
         let (model, _) = calibrate_synthetic(&pattern, target.as_ref(), 12, 40.0);
         // A dot's image centroid is not the image of its centre under perspective and
         // distortion, so circle grids carry a small bias corners do not: 0.3 % and 4 px here.
         assert_close_intrinsics(&model, 3e-3, 4.0, &format!("{kind:?}"));
-        assert!(model.origin_ambiguous, "identical dots cannot fix the origin");
+        assert!(
+            model.origin_ambiguous,
+            "identical dots cannot fix the origin"
+        );
     }
 }
 
@@ -276,4 +333,74 @@ fn charuco_calibrates_and_its_ids_give_the_canonical_frame() {
         let da = pose.angle_to_deg(&view.grid_to_camera);
         assert!(dt < 1.0 && da < 0.2, "charuco frame off by {dt} mm, {da}°");
     }
+}
+
+#[test]
+fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
+    let (camera, w, h) = synth::calib::wide_angle_camera();
+    let pattern = chessboard(9, 6, 20.0);
+    let target = synth::target::for_pattern(&pattern).unwrap();
+    let scene = CalibScene::generate(
+        Renderer::new(camera.clone(), w, h, 2),
+        pattern.clone(),
+        target.as_ref(),
+        10,
+        40.0,
+        &RenderOptions::default(),
+        8,
+    )
+    .unwrap();
+    let mut other_lens = camera.clone();
+    other_lens.dist = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let odd = CalibScene::generate(
+        Renderer::new(other_lens, w, h, 2),
+        pattern.clone(),
+        target.as_ref(),
+        1,
+        40.0,
+        &RenderOptions::default(),
+        99,
+    )
+    .unwrap();
+    let mut files = uploads(&scene);
+    files.push(Upload {
+        file: "other_lens.png".into(),
+        bytes: uploads(&odd).remove(0).bytes,
+    });
+    let model = calibrate_model(
+        &files,
+        &pattern,
+        &CalibrationOptions::default(),
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap();
+    let odd_view = model
+        .per_view
+        .iter()
+        .find(|v| v.file == "other_lens.png")
+        .unwrap();
+    assert_eq!(odd_view.status, ViewStatus::Rejected);
+    assert!(
+        odd_view.reason.as_deref().unwrap().contains("outlier"),
+        "{:?}",
+        odd_view.reason
+    );
+    assert!(model
+        .warnings
+        .iter()
+        .any(|w| w.code == "views_rejected" && w.message.contains("other_lens.png")));
+    assert!(
+        ((model.k[0][0] - camera.fx()) / camera.fx()).abs() < 1e-3,
+        "re-solved without it: fx {}",
+        model.k[0][0]
+    );
+    // Without rejection the odd view stays in and drags the solution.
+    let keep = CalibrationOptions {
+        reject_outliers: false,
+        ..Default::default()
+    };
+    let kept = calibrate_model(&files, &pattern, &keep, &DecodeLimits::default(), None).unwrap();
+    assert!(kept.per_view.iter().all(|v| v.status == ViewStatus::Used));
+    assert!(kept.rms_px.unwrap() > 2.0 * model.rms_px.unwrap());
 }

@@ -3,6 +3,6 @@
 
 mod bad_input;
 mod docs;
-mod packaging;
 mod harness;
 mod models;
+mod packaging;

@@ -18,7 +18,14 @@ fn stage_packages(dockerfile: &str) -> Vec<BTreeSet<String>> {
             joined
                 .lines()
                 .filter_map(|l| l.split("apt-get install").nth(1))
-                .flat_map(|rest| rest.split("&&").next().unwrap_or("").split_whitespace().map(str::to_string).collect::<Vec<_>>())
+                .flat_map(|rest| {
+                    rest.split("&&")
+                        .next()
+                        .unwrap_or("")
+                        .split_whitespace()
+                        .map(str::to_string)
+                        .collect::<Vec<_>>()
+                })
                 .filter(|w| !w.starts_with('-'))
                 .collect()
         })
@@ -28,17 +35,30 @@ fn stage_packages(dockerfile: &str) -> Vec<BTreeSet<String>> {
 #[test]
 fn the_dockerfile_installs_what_the_install_script_installs() {
     let script = root("scripts/install-deps");
-    let line = script.lines().find(|l| l.starts_with("PACKAGES=(")).expect("PACKAGES=( in install-deps");
-    let wanted: BTreeSet<String> = line["PACKAGES=(".len()..].trim_end_matches(')').split_whitespace().map(str::to_string).collect();
+    let line = script
+        .lines()
+        .find(|l| l.starts_with("PACKAGES=("))
+        .expect("PACKAGES=( in install-deps");
+    let wanted: BTreeSet<String> = line["PACKAGES=(".len()..]
+        .trim_end_matches(')')
+        .split_whitespace()
+        .map(str::to_string)
+        .collect();
     let stages = stage_packages(&root("docker/Dockerfile"));
     assert_eq!(stages.len(), 2, "a build stage and a runtime stage");
-    assert_eq!(stages[0], wanted, "docker build stage vs scripts/install-deps");
+    assert_eq!(
+        stages[0], wanted,
+        "docker build stage vs scripts/install-deps"
+    );
 }
 
 #[test]
 fn the_runtime_image_has_every_opencv_library_the_binary_links() {
     let stages = stage_packages(&root("docker/Dockerfile"));
-    let ldd = Command::new("ldd").arg(env!("CARGO_BIN_EXE_weldvision")).output().unwrap();
+    let ldd = Command::new("ldd")
+        .arg(env!("CARGO_BIN_EXE_weldvision"))
+        .output()
+        .unwrap();
     let libs: Vec<String> = String::from_utf8_lossy(&ldd.stdout)
         .lines()
         .filter_map(|l| l.split("=>").nth(1))
@@ -52,6 +72,9 @@ fn the_runtime_image_has_every_opencv_library_the_binary_links() {
         let owner = Command::new("dpkg").arg("-S").arg(&real).output().unwrap();
         let owner = String::from_utf8_lossy(&owner.stdout);
         let package = owner.split(':').next().unwrap().trim().to_string();
-        assert!(stages[1].contains(&package), "{lib} comes from {package}, missing in the runtime stage");
+        assert!(
+            stages[1].contains(&package),
+            "{lib} comes from {package}, missing in the runtime stage"
+        );
     }
 }

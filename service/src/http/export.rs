@@ -143,7 +143,7 @@ mod tests {
         assert!(text.contains("cols: 5"));
         assert!(text.contains("camera_name: \"cell \\\"7\\\" camera\""));
         let fs = FileStorage::new(
-            &format!("%YAML:1.0\n---\n{text}"),
+            format!("%YAML:1.0\n---\n{text}").as_str(),
             FileStorage_Mode::READ as i32 | FileStorage_Mode::MEMORY as i32,
             "",
         )

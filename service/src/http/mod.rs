@@ -5,6 +5,7 @@ pub mod error;
 pub mod export;
 pub mod models;
 pub mod ops;
+pub mod web;
 
 use std::sync::Arc;
 
@@ -80,6 +81,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(models::revisions))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
+        .routes(routes!(web::index))
 }
 
 /// The whole service: API routes, `/openapi.json`, `/docs`, problem+json fallbacks.

@@ -158,7 +158,8 @@ pub fn calibrate(
     let mut active: Vec<usize> = (0..found.len()).collect();
     let mut solution = solve(&found, &active, size, options)?;
     if options.reject_outliers {
-        while let Some(worst) = outlier(&solution.per_view, active.len()) {
+        let floor = MIN_VIEWS.max((2 * found.len()).div_ceil(3));
+        while let Some(worst) = outlier(&solution.per_view, floor) {
             let (idx, err, median) = worst;
             let view = found[active[idx]].0;
             views[view].reason = Some(format!(
@@ -371,9 +372,9 @@ fn mat_values(m: &Mat) -> Result<Vec<f64>, VisionError> {
 }
 
 /// The view to drop next: error over 3× the median of the others and 0.5 px above it,
-/// never leaving fewer than max(MIN_VIEWS, 2/3 of the views found).
-fn outlier(errors: &[f64], active: usize) -> Option<(usize, f64, f64)> {
-    if active <= MIN_VIEWS.max(2) {
+/// never going below `floor` views (the caller keeps at least 2/3 of the views found).
+fn outlier(errors: &[f64], floor: usize) -> Option<(usize, f64, f64)> {
+    if errors.len() <= floor.max(2) {
         return None;
     }
     let (idx, &worst) = errors

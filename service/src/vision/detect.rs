@@ -181,10 +181,7 @@ fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionErr
     params.max_threshold = 235.0;
     params.threshold_step = 10.0;
     let blob: Ptr<opencv::features2d::Feature2D> =
-        Ptr::<opencv::features2d::SimpleBlobDetector>::from(
-            opencv::features2d::SimpleBlobDetector::create(params)?,
-        )
-        .into();
+        opencv::features2d::SimpleBlobDetector::create(params)?.into();
     let mut centres = Vector::<Point2f>::new();
     let base = if asym {
         calib3d::CALIB_CB_ASYMMETRIC_GRID
