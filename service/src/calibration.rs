@@ -119,5 +119,6 @@ fn to_model(
         origin_ambiguous: cal.origin_ambiguous,
         pattern: Some(pattern.clone()),
         options: Some(options.clone()),
+        pose: None,
     }
 }

@@ -112,6 +112,7 @@ mod tests {
             origin_ambiguous: false,
             pattern: None,
             options: None,
+            pose: None,
         }
     }
 

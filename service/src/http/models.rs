@@ -174,6 +174,7 @@ pub async fn import(
         origin_ambiguous: false,
         pattern: None,
         options: None,
+        pose: None,
     };
     state.store.create(&model).await?;
     Ok(created(model))

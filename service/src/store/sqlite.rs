@@ -272,6 +272,7 @@ mod tests {
             origin_ambiguous: false,
             pattern: None,
             options: None,
+            pose: None,
         }
     }
 

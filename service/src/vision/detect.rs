@@ -99,7 +99,9 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
         )?;
         Ok(true)
     };
-    let sb_flags = calib3d::CALIB_CB_NORMALIZE_IMAGE | calib3d::CALIB_CB_ACCURACY;
+    // Without CALIB_CB_ACCURACY: its upsampling costs 3–4× (~465 ms a 1280×720 view) for
+    // corners that are already sub-pixel.
+    let sb_flags = calib3d::CALIB_CB_NORMALIZE_IMAGE;
     // Classic + cornerSubPix sized to the squares first: on sharp views it is as accurate as
     // the SB detector (0.04 px RMS on the synthetic set against 0.08) and 40–100× faster;
     // SB finds what the classic one misses (blur, boards near the frame edge).
