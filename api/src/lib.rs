@@ -3,8 +3,10 @@
 
 pub mod model;
 pub mod pattern;
+pub mod pose;
 pub mod problem;
 
 pub use model::*;
 pub use pattern::*;
+pub use pose::*;
 pub use problem::Problem;

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::pattern::{CalibrationOptions, Pattern};
+use crate::pose::{ExternalPose, Pose};
 
 /// Image size in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -132,6 +133,9 @@ pub struct Model {
     pub pattern: Option<Pattern>,
     /// The options the calibration ran with.
     pub options: Option<CalibrationOptions>,
+    /// The camera's pose on the tool, once set (`/extrinsics`).
+    #[serde(default)]
+    pub pose: Option<Pose>,
 }
 
 /// A line of `GET /v1/models`.
@@ -168,6 +172,9 @@ pub struct ImportModel {
     pub dist: Vec<f64>,
     #[serde(default)]
     pub rms_px: Option<f64>,
+    /// The camera's pose on the tool, if known (as for `PUT /v1/models/{id}/extrinsics`).
+    #[serde(default)]
+    pub pose: Option<ExternalPose>,
 }
 
 impl ImportModel {

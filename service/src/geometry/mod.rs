@@ -1,8 +1,13 @@
-//! Pure geometry in nalgebra types: the camera model's maths and rigid transforms.
-//! Owns no images, no OpenCV and no I/O; everything here is a function of numbers.
+//! Pure geometry in nalgebra types: the camera model's maths, rigid transforms, the frames of
+//! API.md, Euler angles, rays and planes. Owns no images, no OpenCV and no I/O.
 
 pub mod camera;
+pub mod euler;
+pub mod frames;
+pub mod plane;
 pub mod rigid;
 
 pub use camera::CameraModel;
+pub use frames::{AxisMap, ToolPose};
+pub use plane::{intersect, Plane, RayError};
 pub use rigid::Rigid;

@@ -1,0 +1,119 @@
+//! The camera's pose on the tool and pixel projection, as the API shows them (API.md
+//! "Coordinate frames", PAW paper eqs. 10–22). Owns the JSON shapes and their input checks only.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::model::Warning;
+
+/// Machine (CNC or robot) readings of the nozzle tip, mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MachineReadings {
+    /// The reading with the tip at the grid origin.
+    pub cnc_origin: [f64; 3],
+    /// The reading when the extrinsic image was taken.
+    pub cnc_capture: [f64; 3],
+    /// How grid X and Y lie along the machine axes: two signed axis names, `x,y` (default,
+    /// the grid square to the machine as in the PAW paper) or e.g. `x,-y` (machine Z up).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid_to_machine: Option<String>,
+}
+
+impl MachineReadings {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("cnc_origin", self.cnc_origin), ("cnc_capture", self.cnc_capture)] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(format!("machine.{name} must be three finite numbers in mm (got {v:?})"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where the pose came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    /// Solved from an image of the grid at the working position.
+    Image,
+    /// Given as R_cw, t_cw (`PUT /v1/models/{id}/extrinsics`).
+    External,
+}
+
+/// The camera's pose on the tool.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[allow(non_snake_case)]
+pub struct Pose {
+    /// Grid → camera rotation (x_C = R_cw · x_W + t_cw), row-major.
+    pub R_cw: [[f64; 3]; 3],
+    /// Grid origin in the camera frame, mm.
+    pub t_cw: [f64; 3],
+    /// Nozzle tip in the grid frame at capture, mm: G · (cnc_capture − cnc_origin).
+    pub t_wn: [f64; 3],
+    /// Camera → nozzle rotation, R_nc = R_cnᵀ (eq. 14), row-major.
+    pub R_nc: [[f64; 3]; 3],
+    /// Camera centre in the nozzle frame, mm (eq. 15).
+    pub t_nc: [f64; 3],
+    /// Both Euler solutions (ψ, θ, φ) of R_nc = Rz(φ)·Ry(θ)·Rx(ψ), degrees (eq. 32).
+    pub euler_deg: [[f64; 3]; 2],
+    /// RMS reprojection error of the extrinsic view, px (absent for external poses).
+    pub rms_px: Option<f64>,
+    pub machine: MachineReadings,
+    pub source: PoseSource,
+    /// The extrinsic image, by its stored SHA-256 (image poses).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_sha256: Option<String>,
+    pub warnings: Vec<Warning>,
+}
+
+/// Body of `PUT /v1/models/{id}/extrinsics`: a grid pose found elsewhere.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct ExternalPose {
+    /// Grid → camera rotation, row-major; must be orthonormal with determinant +1.
+    pub R_cw: [[f64; 3]; 3],
+    /// Grid origin in the camera frame, mm.
+    pub t_cw: [f64; 3],
+    pub machine: MachineReadings,
+}
+
+/// A plane in the nozzle frame: n · x = d (n need not be unit; it is normalised).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlaneSpec {
+    pub n: [f64; 3],
+    pub d: f64,
+}
+
+/// Body of `POST /v1/models/{id}/project`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ProjectRequest {
+    /// Pixels `[u, v]` of the raw (distorted) image.
+    pub pixels: Vec<[f64; 2]>,
+    /// The plane to project onto, in the nozzle frame; default the work surface.
+    #[serde(default)]
+    pub plane: Option<PlaneSpec>,
+}
+
+/// One projected pixel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ProjectedPoint {
+    pub pixel: [f64; 2],
+    /// The 3-D point in the nozzle frame, mm.
+    pub nozzle_mm: [f64; 3],
+    /// The same point in the grid frame, mm.
+    pub grid_mm: [f64; 3],
+}
+
+/// Answer of `POST /v1/models/{id}/project`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ProjectResponse {
+    /// The plane used, normalised, in the nozzle frame.
+    pub plane: PlaneSpec,
+    pub points: Vec<ProjectedPoint>,
+    /// The model revision whose pose was used.
+    pub model_revision: u32,
+}
