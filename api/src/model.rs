@@ -101,6 +101,8 @@ pub enum ModelSource {
     Calibrated,
     /// Imported as numbers (`POST /v1/models`).
     Imported,
+    /// The camera's pose on the tool was set (`/extrinsics`); the intrinsics are unchanged.
+    Pose,
 }
 
 /// The calibration a model revision holds (absent fields: not known for this revision).
@@ -168,7 +170,7 @@ pub struct ImportModel {
     #[serde(rename = "K")]
     #[schema(rename = "K")]
     pub k: [[f64; 3]; 3],
-    /// 4, 5, 8, 12 or 14 coefficients in OpenCV order.
+    /// 4, 5 or 8 coefficients in OpenCV order (k1, k2, p1, p2[, k3[, k4, k5, k6]]).
     pub dist: Vec<f64>,
     #[serde(default)]
     pub rms_px: Option<f64>,
@@ -199,9 +201,9 @@ impl ImportModel {
         if k[1][0] != 0.0 || k[2][0] != 0.0 || k[2][1] != 0.0 || k[2][2] != 1.0 {
             return Err("K must be upper triangular with K[2] = [0, 0, 1]".into());
         }
-        if ![4, 5, 8, 12, 14].contains(&self.dist.len()) {
+        if ![4, 5, 8].contains(&self.dist.len()) {
             return Err(format!(
-                "dist must hold 4, 5, 8, 12 or 14 coefficients in OpenCV order (got {})",
+                "dist must hold 4, 5 or 8 coefficients in OpenCV order: k1, k2, p1, p2[, k3[, k4, k5, k6]] (got {}; the thin-prism and tilted models are not supported)",
                 self.dist.len()
             ));
         }

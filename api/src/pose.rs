@@ -22,9 +22,14 @@ pub struct MachineReadings {
 
 impl MachineReadings {
     pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in [("cnc_origin", self.cnc_origin), ("cnc_capture", self.cnc_capture)] {
+        for (name, v) in [
+            ("cnc_origin", self.cnc_origin),
+            ("cnc_capture", self.cnc_capture),
+        ] {
             if v.iter().any(|x| !x.is_finite()) {
-                return Err(format!("machine.{name} must be three finite numbers in mm (got {v:?})"));
+                return Err(format!(
+                    "machine.{name} must be three finite numbers in mm (got {v:?})"
+                ));
             }
         }
         Ok(())
@@ -116,4 +121,19 @@ pub struct ProjectResponse {
     pub points: Vec<ProjectedPoint>,
     /// The model revision whose pose was used.
     pub model_revision: u32,
+}
+
+/// The multipart form of `POST /v1/models/{id}/extrinsics` (for the OpenAPI document).
+#[derive(Debug, ToSchema)]
+#[allow(dead_code)]
+pub struct ExtrinsicsForm {
+    /// The grid seen at the working position (PNG, JPEG, BMP or TIFF).
+    #[schema(value_type = String, format = Binary)]
+    pub image: Vec<u8>,
+    /// The machine readings, as JSON: see `MachineReadings`.
+    #[schema(value_type = String)]
+    pub machine: String,
+    /// The grid, as JSON (`Pattern`); default: the pattern the model was calibrated with.
+    #[schema(value_type = Option<String>)]
+    pub pattern: Option<String>,
 }

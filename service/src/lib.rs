@@ -6,4 +6,5 @@ pub mod geometry;
 pub mod http;
 pub mod store;
 pub mod synth;
+pub mod tool_pose;
 pub mod vision;

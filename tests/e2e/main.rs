@@ -6,3 +6,4 @@ mod docs;
 mod harness;
 mod models;
 mod packaging;
+mod pose;

@@ -58,7 +58,9 @@ mod tests {
 
     #[test]
     fn the_paw_papers_angles_come_from_the_transpose_of_r_cw() {
-        let r_cw = Matrix3::new(0.9989, 0.0135, -0.0446, 0.0018, 0.9450, 0.3270, 0.0466, -0.3268, 0.9440);
+        let r_cw = Matrix3::new(
+            0.9989, 0.0135, -0.0446, 0.0018, 0.9450, 0.3270, 0.0466, -0.3268, 0.9440,
+        );
         let [a, b] = zyx_both(&r_cw.transpose());
         let close = |x: Euler, y: Euler| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 0.01);
         assert!(close(a, [19.11, 2.56, 0.77]), "{a:?}");
@@ -67,7 +69,11 @@ mod tests {
 
     #[test]
     fn both_solutions_rebuild_the_rotation() {
-        for e in [[10.0, 20.0, 30.0], [-170.0, 5.0, 100.0], [45.0, -80.0, -120.0]] {
+        for e in [
+            [10.0, 20.0, 30.0],
+            [-170.0, 5.0, 100.0],
+            [45.0, -80.0, -120.0],
+        ] {
             let r = from_zyx(e);
             for s in zyx_both(&r) {
                 assert!((from_zyx(s) - r).norm() < 1e-9, "{e:?} -> {s:?}");

@@ -81,11 +81,21 @@ impl ToolPose {
     /// `cnc_origin`: the reading with the tip at the grid origin; `cnc_capture`: the reading
     /// when the view was taken. t_WN = G · (capture − origin); the nozzle axes are the machine
     /// axes, so R_WN = G.
-    pub fn new(cw: Rigid, cnc_origin: Vector3<f64>, cnc_capture: Vector3<f64>, map: &AxisMap) -> Self {
+    pub fn new(
+        cw: Rigid,
+        cnc_origin: Vector3<f64>,
+        cnc_capture: Vector3<f64>,
+        map: &AxisMap,
+    ) -> Self {
         let g = map.machine_to_grid();
         let wn = Rigid::new(g, g * (cnc_capture - cnc_origin));
         let cn = cw.compose(&wn);
-        Self { cw, wn, cn, nc: cn.inverse() }
+        Self {
+            cw,
+            wn,
+            cn,
+            nc: cn.inverse(),
+        }
     }
 
     /// The work surface (grid plane Z_W = 0) in the nozzle frame, as (n, d) with n·x = d and
@@ -104,7 +114,9 @@ mod tests {
 
     /// The PAW paper's worked example, eqs. 25–29.
     fn paw() -> ToolPose {
-        let r = Matrix3::new(0.9989, 0.0135, -0.0446, 0.0018, 0.9450, 0.3270, 0.0466, -0.3268, 0.9440);
+        let r = Matrix3::new(
+            0.9989, 0.0135, -0.0446, 0.0018, 0.9450, 0.3270, 0.0466, -0.3268, 0.9440,
+        );
         let cw = Rigid::new(r, Vector3::new(-6.46, -2.73, 219.71));
         ToolPose::new(
             cw,
@@ -119,7 +131,10 @@ mod tests {
         let p = paw();
         assert!((p.wn.t - Vector3::new(18.20, 8.97, -2.89)).norm() < 1e-9);
         let t = p.nc.t;
-        assert!((t - Vector3::new(-21.98, 65.50, -203.91)).norm() < 0.02, "t_NC = {t}");
+        assert!(
+            (t - Vector3::new(-21.98, 65.50, -203.91)).norm() < 0.02,
+            "t_NC = {t}"
+        );
         // R_NC is the transpose of R_CW (eq. 30 as printed is not).
         assert!((p.nc.r - p.cw.r.transpose()).norm() < 1e-12);
     }
@@ -127,12 +142,22 @@ mod tests {
     #[test]
     fn axis_maps_parse_and_refuse_nonsense() {
         let m = AxisMap::parse("x,-y").unwrap();
-        assert_eq!(m.grid_to_machine() * Vector3::z(), -Vector3::z(), "grid Z maps to machine −Z");
-        assert_eq!(m.machine_to_grid() * Vector3::new(1.0, 2.0, 3.0), Vector3::new(1.0, -2.0, -3.0));
+        assert_eq!(
+            m.grid_to_machine() * Vector3::z(),
+            -Vector3::z(),
+            "grid Z maps to machine −Z"
+        );
+        assert_eq!(
+            m.machine_to_grid() * Vector3::new(1.0, 2.0, 3.0),
+            Vector3::new(1.0, -2.0, -3.0)
+        );
         assert!(AxisMap::parse("x,x").is_err());
         assert!(AxisMap::parse("x").is_err());
         assert!(AxisMap::parse("x,w").is_err());
-        assert_eq!(AxisMap::parse(" +y , x ").unwrap().grid_to_machine() * Vector3::x(), Vector3::y());
+        assert_eq!(
+            AxisMap::parse(" +y , x ").unwrap().grid_to_machine() * Vector3::x(),
+            Vector3::y()
+        );
     }
 
     #[test]
@@ -142,6 +167,9 @@ mod tests {
         let origin_in_nozzle = p.wn.inverse().t;
         assert!((n.dot(&origin_in_nozzle) - d).abs() < 1e-12);
         assert!((n - Vector3::z()).norm() < 1e-12);
-        assert!((d - 2.89).abs() < 1e-9, "the surface is 2.89 mm below… along +Z of the tip: {d}");
+        assert!(
+            (d - 2.89).abs() < 1e-9,
+            "the surface is 2.89 mm below… along +Z of the tip: {d}"
+        );
     }
 }

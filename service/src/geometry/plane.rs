@@ -14,7 +14,10 @@ impl Plane {
     /// Normalises n (and d with it); `None` for a zero or non-finite normal.
     pub fn new(n: Vector3<f64>, d: f64) -> Option<Self> {
         let len = n.norm();
-        (len.is_finite() && len > 1e-12 && d.is_finite()).then(|| Self { n: n / len, d: d / len })
+        (len.is_finite() && len > 1e-12 && d.is_finite()).then(|| Self {
+            n: n / len,
+            d: d / len,
+        })
     }
 
     /// Signed distance of a point from the plane (positive along n).
@@ -33,7 +36,11 @@ pub enum RayError {
 }
 
 /// r = r0 + λ m meets n · r = d at λ = (d − r0 · n) / (m · n) (eq. 22); only λ > 0 counts.
-pub fn intersect(origin: &Vector3<f64>, dir: &Vector3<f64>, plane: &Plane) -> Result<Vector3<f64>, RayError> {
+pub fn intersect(
+    origin: &Vector3<f64>,
+    dir: &Vector3<f64>,
+    plane: &Plane,
+) -> Result<Vector3<f64>, RayError> {
     let denom = dir.dot(&plane.n);
     if denom.abs() < 1e-12 * dir.norm() {
         return Err(RayError::Parallel);
@@ -56,8 +63,14 @@ mod tests {
         assert!((p - Vector3::new(10.0, 0.0, 10.0)).norm() < 1e-12);
         assert!((floor.distance(&p)).abs() < 1e-12);
         let behind = Plane::new(Vector3::z(), -5.0).unwrap();
-        assert_eq!(intersect(&Vector3::zeros(), &Vector3::z(), &behind), Err(RayError::Behind));
-        assert_eq!(intersect(&Vector3::zeros(), &Vector3::x(), &floor), Err(RayError::Parallel));
+        assert_eq!(
+            intersect(&Vector3::zeros(), &Vector3::z(), &behind),
+            Err(RayError::Behind)
+        );
+        assert_eq!(
+            intersect(&Vector3::zeros(), &Vector3::x(), &floor),
+            Err(RayError::Parallel)
+        );
         assert!(Plane::new(Vector3::zeros(), 1.0).is_none());
     }
 }

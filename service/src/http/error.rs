@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use weldvision_api::Problem;
 
 use crate::store::StoreError;
+use crate::tool_pose::PoseError;
 use crate::vision::VisionError;
 
 #[derive(Debug)]
@@ -97,6 +98,21 @@ impl From<StoreError> for ApiError {
             }
         };
         Self::new(status, code, e.to_string())
+    }
+}
+
+impl From<PoseError> for ApiError {
+    fn from(e: PoseError) -> Self {
+        match e {
+            PoseError::Vision(v) => v.into(),
+            PoseError::Invalid(_) => Self::invalid(e.to_string()),
+            PoseError::NoPose(_) => Self::new(StatusCode::NOT_FOUND, "no_pose", e.to_string()),
+            PoseError::RayMissed { .. } => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "ray_misses_plane",
+                e.to_string(),
+            ),
+        }
     }
 }
 

@@ -51,6 +51,17 @@ pub fn opencv_yaml(m: &Model) -> String {
     if let Some(rms) = m.rms_px {
         s += &format!("avg_reprojection_error: {rms:.17e}\n");
     }
+    if let Some(p) = &m.pose {
+        s += "# The camera on the tool: x_C = R_cw x_W + t_cw; camera centre t_nc in the nozzle frame (mm).\n";
+        s += &opencv_matrix("R_cw", 3, 3, p.R_cw.iter().flatten().copied());
+        s += &opencv_matrix("t_cw", 3, 1, p.t_cw);
+        s += &opencv_matrix("t_wn", 3, 1, p.t_wn);
+        s += &opencv_matrix("R_nc", 3, 3, p.R_nc.iter().flatten().copied());
+        s += &opencv_matrix("t_nc", 3, 1, p.t_nc);
+        if let Some(g) = &p.machine.grid_to_machine {
+            s += &format!("grid_to_machine: {}\n", quoted(g));
+        }
+    }
     s
 }
 

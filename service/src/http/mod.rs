@@ -5,6 +5,7 @@ pub mod error;
 pub mod export;
 pub mod models;
 pub mod ops;
+pub mod pose;
 pub mod web;
 
 use std::sync::Arc;
@@ -63,6 +64,7 @@ decoding). Over a limit: 413 with the limit named.";
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
+        (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
         (name = "operations", description = "Health, readiness and the API document"),
     )
 )]
@@ -79,6 +81,12 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(models::list, models::import))
         .routes(routes!(models::get, models::delete))
         .routes(routes!(models::revisions))
+        .routes(routes!(
+            pose::extrinsics_from_image,
+            pose::extrinsics_external
+        ))
+        .routes(routes!(pose::get_pose))
+        .routes(routes!(pose::project))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
         .routes(routes!(web::index))

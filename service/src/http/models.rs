@@ -152,6 +152,10 @@ pub async fn import(
     ApiJson(body): ApiJson<ImportModel>,
 ) -> Result<Response, ApiError> {
     body.validate().map_err(ApiError::invalid)?;
+    let pose = body
+        .pose
+        .map(crate::tool_pose::pose_from_external)
+        .transpose()?;
     let size = body.image_size;
     let model = Model {
         id: new_id(),
@@ -174,7 +178,7 @@ pub async fn import(
         origin_ambiguous: false,
         pattern: None,
         options: None,
-        pose: None,
+        pose,
     };
     state.store.create(&model).await?;
     Ok(created(model))

@@ -22,6 +22,7 @@ fn source_str(s: ModelSource) -> &'static str {
     match s {
         ModelSource::Calibrated => "calibrated",
         ModelSource::Imported => "imported",
+        ModelSource::Pose => "pose",
     }
 }
 
@@ -29,6 +30,7 @@ fn parse_source(s: &str) -> Result<ModelSource, StoreError> {
     match s {
         "calibrated" => Ok(ModelSource::Calibrated),
         "imported" => Ok(ModelSource::Imported),
+        "pose" => Ok(ModelSource::Pose),
         other => Err(StoreError::Corrupt(format!("unknown source {other:?}"))),
     }
 }

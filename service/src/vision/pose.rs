@@ -60,3 +60,106 @@ pub fn solve_grid_pose(det: &Detection, camera: &CameraModel) -> Result<Rigid, V
     )?;
     Ok(Rigid::from_rodrigues(vec3(&rvec)?, vec3(&tvec)?))
 }
+
+/// A grid pose with how well it fits, and how well the other planar solution fit.
+#[derive(Debug, Clone, Copy)]
+pub struct GridPose {
+    pub pose: Rigid,
+    pub rms_px: f64,
+    /// RMS of IPPE's second solution after refinement, when it gave one.
+    pub alternative_rms_px: Option<f64>,
+}
+
+/// RMS reprojection error of `pose` over a detection, pixels.
+pub fn reprojection_rms(det: &Detection, camera: &CameraModel, pose: &Rigid) -> f64 {
+    let mut sum = 0.0;
+    for (o, p) in det.object_points.iter().zip(&det.image_points) {
+        let q = camera
+            .project(&pose.apply(&Vector3::new(o[0], o[1], o[2])))
+            .map_or(f64::INFINITY, |q| (q - p).norm_squared());
+        sum += q;
+    }
+    (sum / det.image_points.len().max(1) as f64).sqrt()
+}
+
+/// Both planar poses of IPPE, each refined by Levenberg–Marquardt; the better one wins.
+pub fn solve_grid_pose_both(
+    det: &Detection,
+    camera: &CameraModel,
+) -> Result<GridPose, VisionError> {
+    let (k, d) = camera_mats(camera)?;
+    let obj = det.cv_object_points();
+    let img = det.cv_image_points();
+    let mut rvecs = opencv::core::Vector::<Mat>::new();
+    let mut tvecs = opencv::core::Vector::<Mat>::new();
+    let mut errors = Mat::default();
+    let n = opencv::calib3d::solve_pnp_generic(
+        &obj,
+        &img,
+        &k,
+        &d,
+        &mut rvecs,
+        &mut tvecs,
+        false,
+        opencv::calib3d::SolvePnPMethod::SOLVEPNP_IPPE,
+        &opencv::core::no_array(),
+        &opencv::core::no_array(),
+        &mut errors,
+    )?;
+    let mut solutions = Vec::new();
+    for i in 0..n.max(0) as usize {
+        let mut rvec = rvecs.get(i)?;
+        let mut tvec = tvecs.get(i)?;
+        opencv::calib3d::solve_pnp_refine_lm(
+            &obj,
+            &img,
+            &k,
+            &d,
+            &mut rvec,
+            &mut tvec,
+            opencv::core::TermCriteria::new(3, 50, f64::EPSILON)?,
+        )?;
+        let pose = Rigid::from_rodrigues(vec3(&rvec)?, vec3(&tvec)?);
+        if pose.t.z > 0.0 {
+            solutions.push((reprojection_rms(det, camera, &pose), pose));
+        }
+    }
+    solutions.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let Some(&(rms_px, pose)) = solutions.first() else {
+        return Err(VisionError::SolveFailed(
+            "solvePnP found no pose with the grid in front of the camera".into(),
+        ));
+    };
+    Ok(GridPose {
+        pose,
+        rms_px,
+        alternative_rms_px: solutions.get(1).map(|s| s.0),
+    })
+}
+
+/// Decodes one grid image of the expected size and finds the grid in it.
+pub fn find_grid(
+    file: &str,
+    bytes: &[u8],
+    pattern: &weldvision_api::Pattern,
+    size: weldvision_api::ImageSize,
+    limits: &super::decode::DecodeLimits,
+) -> Result<Detection, VisionError> {
+    let gray = super::decode::decode_gray(file, bytes, limits)?;
+    let got = weldvision_api::ImageSize {
+        width: gray.cols() as u32,
+        height: gray.rows() as u32,
+    };
+    if got != size {
+        return Err(VisionError::ImageSizeMismatch {
+            expected: size,
+            odd: vec![(file.to_string(), got)],
+        });
+    }
+    super::detect::detect(&gray, pattern)?.ok_or_else(|| {
+        VisionError::PatternNotFound(format!(
+            "the grid ({}×{} {:?}) was not found in {file:?}; the whole grid must be in view at the working position",
+            pattern.cols, pattern.rows, pattern.kind
+        ))
+    })
+}
