@@ -116,9 +116,7 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
     if points.len() != cols * rows {
         return Ok(None);
     }
-    let decided = grid_order::canonical_chessboard(&mut points, cols, rows, |p| {
-        mean_grey(gray, p, &points_spacing(&corners))
-    });
+    let decided = canonicalize_chessboard(gray, &mut points, cols, rows);
     Ok(Some(Detection {
         image_points: points,
         object_points: grid_object_points(pattern),
@@ -128,12 +126,22 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
 }
 
 /// Typical distance between neighbouring corners, pixels.
-fn points_spacing(corners: &Vector<Point2f>) -> f64 {
-    let pts = to_points(corners);
-    let d: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
-    let mut d = d;
+fn points_spacing(points: &[Point2<f64>]) -> f64 {
+    let mut d: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
     d.sort_by(f64::total_cmp);
     d.get(d.len() / 4).copied().unwrap_or(4.0)
+}
+
+/// Puts chessboard corners found in `gray` in the canonical order of API.md, reading the
+/// squares' colours from the image; returns whether the colouring fixed the origin.
+pub fn canonicalize_chessboard(
+    gray: &Mat,
+    points: &mut grid_order::Grid,
+    cols: usize,
+    rows: usize,
+) -> bool {
+    let spacing = points_spacing(points);
+    grid_order::canonical_chessboard(points, cols, rows, |p| mean_grey(gray, p, spacing))
 }
 
 /// Half-size of the cornerSubPix window: under half the corner spacing, 3–11 pixels.
@@ -154,7 +162,7 @@ fn subpix_window(points: &[Point2<f64>], cols: usize, rows: usize) -> i32 {
 }
 
 /// Mean grey level in a small square around `p`, sized to a fraction of the corner spacing.
-fn mean_grey(gray: &Mat, p: Point2<f64>, spacing: &f64) -> Option<f64> {
+fn mean_grey(gray: &Mat, p: Point2<f64>, spacing: f64) -> Option<f64> {
     let half = (spacing * 0.2).max(1.0) as i32;
     let (x, y) = (p.x.round() as i32, p.y.round() as i32);
     if x - half < 0 || y - half < 0 || x + half >= gray.cols() || y + half >= gray.rows() {
