@@ -57,6 +57,18 @@ pub const CHARUCO_DICTIONARIES: &[&str] = &[
 ];
 
 impl Pattern {
+    /// A chessboard of `cols` × `rows` inner corners with squares of `square_mm`.
+    pub fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Self {
+        Self {
+            kind: PatternKind::Chessboard,
+            cols,
+            rows,
+            square_mm,
+            marker_mm: None,
+            dictionary: None,
+        }
+    }
+
     /// Checks the numbers make a target that can exist; the message says what to change.
     pub fn validate(&self) -> Result<(), String> {
         let min = if self.kind == PatternKind::Charuco {

@@ -10,21 +10,10 @@ use weldvision::calibration::{calibrate_model, Upload};
 use weldvision::geometry::CameraModel;
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
-use weldvision_api::{CalibrationOptions, MixedSizes, Model, Pattern, PatternKind, ViewStatus};
+use weldvision_api::{CalibrationOptions, MixedSizes, Model, Pattern, ViewStatus};
 
 const SYNTH_VIEWS: usize = 15;
 const SYNTH_SEED: u64 = 7;
-
-fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Pattern {
-    Pattern {
-        kind: PatternKind::Chessboard,
-        cols,
-        rows,
-        square_mm,
-        marker_mm: None,
-        dictionary: None,
-    }
-}
 
 /// An 800×600 camera with f ≈ 800 px and noticeable barrel distortion.
 fn bench_camera() -> CameraModel {
@@ -99,12 +88,12 @@ fn report(case: &str, model: &Model, truth: Option<(f64, f64)>) {
 fn bench_calibration(c: &mut Criterion) {
     let limits = DecodeLimits::default();
 
-    let synth_pattern = chessboard(9, 6, 20.0);
+    let synth_pattern = Pattern::chessboard(9, 6, 20.0);
     let synth = synthetic_uploads(&synth_pattern);
     let synth_options = CalibrationOptions::default();
 
     let udacity = jpg_uploads(&data_dir().join("chessboard-udacity"));
-    let udacity_pattern = chessboard(9, 6, 1.0);
+    let udacity_pattern = Pattern::chessboard(9, 6, 1.0);
     let udacity_options = CalibrationOptions {
         mixed_sizes: MixedSizes::DropMinority,
         ..Default::default()

@@ -9,17 +9,6 @@ use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MixedSizes, Pattern, PatternKind, ViewStatus};
 
-fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Pattern {
-    Pattern {
-        kind: PatternKind::Chessboard,
-        cols,
-        rows,
-        square_mm,
-        marker_mm: None,
-        dictionary: None,
-    }
-}
-
 fn uploads(scene: &CalibScene) -> Vec<Upload> {
     scene
         .encode_png()
@@ -32,7 +21,7 @@ fn uploads(scene: &CalibScene) -> Vec<Upload> {
 #[test]
 fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
     let (camera, w, h) = synth::calib::wide_angle_camera();
-    let pattern = chessboard(9, 6, 20.0);
+    let pattern = Pattern::chessboard(9, 6, 20.0);
     let target = synth::target::for_pattern(&pattern).unwrap();
     let opts = RenderOptions {
         blur_px: 0.7,
@@ -121,7 +110,7 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         })
         .collect();
     uploads.sort_by(|a, b| a.file.cmp(&b.file));
-    let pattern = chessboard(9, 6, 1.0);
+    let pattern = Pattern::chessboard(9, 6, 1.0);
     // Mixed sizes are refused by default, naming the two odd images.
     let err = calibrate_model(
         &uploads,
@@ -184,7 +173,7 @@ fn the_canonical_origin_survives_any_roll_of_an_odd_board() {
     let (camera, w, h) = synth::calib::wide_angle_camera();
     let renderer = Renderer::new(camera.clone(), w, h, 2);
     for (cols, rows, decidable) in [(9u32, 6u32, true), (8, 6, false)] {
-        let pattern = chessboard(cols, rows, 20.0);
+        let pattern = Pattern::chessboard(cols, rows, 20.0);
         let target = synth::target::for_pattern(&pattern).unwrap();
         let centre = Vector3::new((cols - 1) as f64 * 10.0, (rows - 1) as f64 * 10.0, 0.0);
         for roll in [0.0f64, 90.0, 180.0, 270.0] {
@@ -197,7 +186,9 @@ fn the_canonical_origin_survives_any_roll_of_an_odd_board() {
             let det = detect(&img, &pattern).unwrap().expect("board found");
             assert_eq!(det.origin_ambiguous, !decidable);
             if decidable {
-                let found = weldvision::vision::pose::solve_grid_pose(&det, &camera).unwrap();
+                let found = weldvision::vision::pose::solve_grid_pose_both(&det, &camera)
+                    .unwrap()
+                    .pose;
                 let dt = (found.t - pose.t).norm();
                 let da = found.angle_to_deg(&pose);
                 assert!(
@@ -300,7 +291,7 @@ fn circle_grids_calibrate_to_the_truth() {
 
 #[test]
 fn charuco_calibrates_and_its_ids_give_the_canonical_frame() {
-    use weldvision::vision::{charuco, detect::detect, pose::solve_grid_pose};
+    use weldvision::vision::{charuco, detect::detect, pose::solve_grid_pose_both};
     let pattern = Pattern {
         kind: PatternKind::Charuco,
         cols: 7,
@@ -328,7 +319,7 @@ fn charuco_calibrates_and_its_ids_give_the_canonical_frame() {
     let (camera, _, _) = synth::calib::wide_angle_camera();
     for view in &scene.views[..3] {
         let det = detect(&view.image, &pattern).unwrap().unwrap();
-        let pose = solve_grid_pose(&det, &camera).unwrap();
+        let pose = solve_grid_pose_both(&det, &camera).unwrap().pose;
         let dt = (pose.t - view.grid_to_camera.t).norm();
         let da = pose.angle_to_deg(&view.grid_to_camera);
         assert!(dt < 1.0 && da < 0.2, "charuco frame off by {dt} mm, {da}°");
@@ -338,7 +329,7 @@ fn charuco_calibrates_and_its_ids_give_the_canonical_frame() {
 #[test]
 fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
     let (camera, w, h) = synth::calib::wide_angle_camera();
-    let pattern = chessboard(9, 6, 20.0);
+    let pattern = Pattern::chessboard(9, 6, 20.0);
     let target = synth::target::for_pattern(&pattern).unwrap();
     let scene = CalibScene::generate(
         Renderer::new(camera.clone(), w, h, 2),

@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
-use weldvision_api::{Pattern, PatternKind};
+use weldvision_api::Pattern;
 
 pub struct Server {
     child: Child,
@@ -90,20 +90,9 @@ pub fn client() -> reqwest::blocking::Client {
         .unwrap()
 }
 
-pub fn chessboard(cols: u32, rows: u32, square_mm: f64) -> Pattern {
-    Pattern {
-        kind: PatternKind::Chessboard,
-        cols,
-        rows,
-        square_mm,
-        marker_mm: None,
-        dictionary: None,
-    }
-}
-
 /// `n` PNG views of a 9×6 chessboard (20 mm squares) by the wide-angle synthetic camera.
 pub fn synthetic_views(n: usize, seed: u64) -> Vec<(String, Vec<u8>)> {
-    let pattern = chessboard(9, 6, 20.0);
+    let pattern = Pattern::chessboard(9, 6, 20.0);
     let target = synth::target::for_pattern(&pattern).unwrap();
     let (camera, w, h) = synth::calib::wide_angle_camera();
     CalibScene::generate(

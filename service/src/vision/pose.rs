@@ -27,40 +27,6 @@ fn vec3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
     Ok(Vector3::new(d[0], d[1], d[2]))
 }
 
-/// Grid-to-camera transform of a planar detection: IPPE, then Levenberg–Marquardt refinement.
-pub fn solve_grid_pose(det: &Detection, camera: &CameraModel) -> Result<Rigid, VisionError> {
-    let (k, d) = camera_mats(camera)?;
-    let obj = det.cv_object_points();
-    let img = det.cv_image_points();
-    let mut rvec = Mat::default();
-    let mut tvec = Mat::default();
-    let ok = opencv::calib3d::solve_pnp(
-        &obj,
-        &img,
-        &k,
-        &d,
-        &mut rvec,
-        &mut tvec,
-        false,
-        opencv::calib3d::SOLVEPNP_IPPE,
-    )?;
-    if !ok {
-        return Err(VisionError::SolveFailed(
-            "solvePnP found no pose for the grid".into(),
-        ));
-    }
-    opencv::calib3d::solve_pnp_refine_lm(
-        &obj,
-        &img,
-        &k,
-        &d,
-        &mut rvec,
-        &mut tvec,
-        opencv::core::TermCriteria::new(3, 50, f64::EPSILON)?,
-    )?;
-    Ok(Rigid::from_rodrigues(vec3(&rvec)?, vec3(&tvec)?))
-}
-
 /// A grid pose with how well it fits, and how well the other planar solution fit.
 #[derive(Debug, Clone, Copy)]
 pub struct GridPose {
