@@ -5,83 +5,17 @@
 use nalgebra::{Matrix3, Vector3};
 use opencv::prelude::*;
 use weldvision::calibration::{calibrate_model, Upload};
-use weldvision::geometry::{AxisMap, CameraModel, Rigid};
+use weldvision::geometry::Rigid;
+use weldvision::synth::torch::TorchRig;
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::tool_pose::{pose_from_image, project};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision::vision::detect::{canonicalize_chessboard, detect};
 use weldvision::vision::pose::solve_grid_pose_both;
-use weldvision_api::{CalibrationOptions, MachineReadings, Pattern, PatternKind, ProjectRequest};
+use weldvision_api::{CalibrationOptions, ProjectRequest};
 
 const W: usize = 800;
 const H: usize = 600;
-
-fn narrow_camera() -> CameraModel {
-    CameraModel::new(
-        Matrix3::new(8000.0, 0.0, 399.5, 0.0, 8000.0, 299.5, 0.0, 0.0, 1.0),
-        &[3.0, 0.0, 0.0, 0.0, 0.0],
-    )
-}
-
-fn grid() -> Pattern {
-    Pattern {
-        kind: PatternKind::Chessboard,
-        cols: 9,
-        rows: 6,
-        square_mm: 1.2,
-        marker_mm: None,
-        dictionary: None,
-    }
-}
-
-/// The torch: where the camera sits on it, and the two readings of the calibration routine.
-struct Rig {
-    map: AxisMap,
-    cnc_origin: Vector3<f64>,
-    cnc_capture: Vector3<f64>,
-    /// Camera → nozzle (nozzle axes = machine axes): the truth to recover.
-    nc: Rigid,
-}
-
-impl Rig {
-    /// A camera 200 mm from the grid centre, tilted 18° from the vertical, looking down.
-    fn new() -> Self {
-        let map = AxisMap::parse("x,-y").unwrap();
-        let cnc_origin = Vector3::new(120.0, 80.0, 5.0);
-        let cnc_capture = Vector3::new(128.0, 74.0, 20.0);
-        let p = grid();
-        let centre_w = Vector3::new(4.0 * p.square_mm, 2.5 * p.square_mm, 0.0);
-        let centre_m = cnc_origin + map.grid_to_machine() * centre_w;
-        let tilt = 18f64.to_radians();
-        let horizontal = Vector3::new(-0.3, 0.954, 0.0).normalize();
-        let camera_m = centre_m + 200.0 * (horizontal * tilt.sin() + Vector3::z() * tilt.cos());
-        let z = (centre_m - camera_m).normalize();
-        let x = (Vector3::x() - z * z.x).normalize();
-        let y = z.cross(&x);
-        let nc = Rigid::new(Matrix3::from_columns(&[x, y, z]), camera_m - cnc_capture);
-        Self {
-            map,
-            cnc_origin,
-            cnc_capture,
-            nc,
-        }
-    }
-
-    /// Grid → camera at the capture position.
-    fn cw(&self) -> Rigid {
-        let g = self.map.machine_to_grid();
-        let wn = Rigid::new(g, g * (self.cnc_capture - self.cnc_origin));
-        self.nc.inverse().compose(&wn.inverse())
-    }
-
-    fn machine(&self) -> MachineReadings {
-        MachineReadings {
-            cnc_origin: self.cnc_origin.into(),
-            cnc_capture: self.cnc_capture.into(),
-            grid_to_machine: Some("x,-y".into()),
-        }
-    }
-}
 
 fn png(img: &opencv::core::Mat) -> Vec<u8> {
     let mut buf = opencv::core::Vector::<u8>::new();
@@ -91,8 +25,9 @@ fn png(img: &opencv::core::Mat) -> Vec<u8> {
 
 #[test]
 fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns() {
-    let camera = narrow_camera();
-    let pattern = grid();
+    let rig = TorchRig::paw_like(18.0);
+    let camera = rig.camera.clone();
+    let pattern = rig.grid.clone();
     let target = synth::target::for_pattern(&pattern).unwrap();
     let opts = RenderOptions::default();
 
@@ -129,7 +64,6 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
     );
 
     // 2. One view of the grid at the working position, and the two readings.
-    let rig = Rig::new();
     let cw = rig.cw();
     assert!(
         synth::calib::fits(&camera, (W, H), target.as_ref(), &cw),
@@ -204,10 +138,10 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
 
 #[test]
 fn a_half_turned_detector_order_is_put_right_and_would_move_the_camera_far() {
-    let camera = narrow_camera();
-    let pattern = grid();
+    let rig = TorchRig::paw_like(18.0);
+    let camera = rig.camera.clone();
+    let pattern = rig.grid.clone();
     let target = synth::target::for_pattern(&pattern).unwrap();
-    let rig = Rig::new();
     let cw = rig.cw();
     let view = Renderer::new(camera.clone(), W, H, 2)
         .render(target.as_ref(), &cw, &RenderOptions::default())
@@ -220,11 +154,7 @@ fn a_half_turned_detector_order_is_put_right_and_would_move_the_camera_far() {
     let mut flipped = det.clone();
     flipped.image_points.reverse();
     let wrong = solve_grid_pose_both(&flipped, &camera).unwrap().pose;
-    let tool = |cw: &Rigid| {
-        let g = rig.map.machine_to_grid();
-        let wn = Rigid::new(g, g * (rig.cnc_capture - rig.cnc_origin));
-        cw.compose(&wn).inverse().t
-    };
+    let tool = |cw: &Rigid| cw.compose(&rig.wn()).inverse().t;
     let moved = (tool(&wrong) - tool(&good)).norm();
     eprintln!("a half-turned grid frame moves the camera by {moved:.1} mm in the nozzle frame");
     assert!(moved > 5.0, "the flip matters: {moved} mm");

@@ -399,3 +399,65 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
         "only the good PUT made a revision"
     );
 }
+
+#[test]
+fn extrinsics_from_a_grid_image_over_http_find_the_camera_on_the_torch() {
+    use weldvision::synth::{self, torch::TorchRig, RenderOptions, Renderer};
+    let server = Server::start();
+    let http = client();
+    let rig = TorchRig::paw_like(18.0);
+    let k = rig.camera.k;
+    let camera = json!({
+        "name": "torch camera",
+        "image_size": {"width": rig.width, "height": rig.height},
+        "K": [[k[(0, 0)], 0, k[(0, 2)]], [0, k[(1, 1)], k[(1, 2)]], [0, 0, 1]],
+        "dist": &rig.camera.dist[..5],
+    });
+    let model: Value = http
+        .post(server.at("/v1/models"))
+        .json(&camera)
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let id = model["id"].as_str().unwrap();
+    let target = synth::target::for_pattern(&rig.grid).unwrap();
+    let view = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2)
+        .render(target.as_ref(), &rig.cw(), &RenderOptions::default())
+        .unwrap();
+    let mut png = Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".png", &view, &mut png, &Vector::new()).unwrap();
+    let form = reqwest::blocking::multipart::Form::new()
+        .part(
+            "image",
+            reqwest::blocking::multipart::Part::bytes(png.to_vec()).file_name("working.png"),
+        )
+        .text("machine", serde_json::to_string(&rig.machine()).unwrap())
+        .text("pattern", serde_json::to_string(&rig.grid).unwrap());
+    let res = http
+        .post(server.at(&format!("/v1/models/{id}/extrinsics")))
+        .multipart(form)
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    let pose: Value = res.json().unwrap();
+    let t = rig.nc.t;
+    assert!(
+        close(&pose["t_nc"], [t.x, t.y, t.z], 0.3),
+        "{} vs {t}",
+        pose["t_nc"]
+    );
+    assert_eq!(pose["source"], "image");
+    assert_eq!(pose["machine"]["grid_to_machine"], "x,-y");
+    assert!(pose["rms_px"].as_f64().unwrap() < 0.3);
+    let sha = pose["image_sha256"].as_str().unwrap();
+    assert!(
+        server
+            .data_dir()
+            .join("images")
+            .join(&sha[..2])
+            .join(format!("{sha}.bin"))
+            .exists(),
+        "the extrinsic image is kept"
+    );
+}

@@ -5,6 +5,7 @@ pub mod calib;
 pub mod render;
 pub mod rng;
 pub mod target;
+pub mod torch;
 
 pub use calib::{CalibScene, SynthView};
 pub use render::{RenderOptions, Renderer};
