@@ -248,3 +248,101 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
         model_revision: model.revision,
     })
 }
+
+/// The bead's width on the work surface from the sub-pixel points of its two edges (raw pixels).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WidthOnPlane {
+    /// Distance between the two edge lines across the bead, mm.
+    pub mm: f64,
+    /// Where the measuring section crosses each edge: nozzle frame, mm.
+    pub edges_nozzle_mm: [[f64; 3]; 2],
+    /// The same two points in the raw image, pixels.
+    pub edges_px: [[f64; 2]; 2],
+}
+
+/// Each edge's points meet the work surface; a line is fitted to each on the plane (grid X–Y),
+/// and the width is their distance along the normal of the mean direction, measured on the
+/// section through the midpoint of the two edges' centroids (the PAW paper's landmarks, but
+/// between lines rather than two points).
+pub fn width_on_plane(
+    model: &Model,
+    edge_a: &[[f64; 2]],
+    edge_b: &[[f64; 2]],
+) -> Result<WidthOnPlane, PoseError> {
+    let pose = model
+        .pose
+        .as_ref()
+        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
+    let tool = tool_pose_of(pose)?;
+    if edge_a.len() < 2 || edge_b.len() < 2 {
+        return Err(PoseError::Invalid(
+            "each bead edge needs at least two points".into(),
+        ));
+    }
+    let on_plane = |edge: &[[f64; 2]]| -> Result<Vec<nalgebra::Vector2<f64>>, PoseError> {
+        let res = project(
+            model,
+            &ProjectRequest {
+                pixels: edge.to_vec(),
+                plane: None,
+            },
+        )?;
+        Ok(res
+            .points
+            .iter()
+            .map(|p| nalgebra::Vector2::new(p.grid_mm[0], p.grid_mm[1]))
+            .collect())
+    };
+    let (a, b) = (on_plane(edge_a)?, on_plane(edge_b)?);
+    let (ca, da) = fit_line(&a);
+    let (cb, mut db) = fit_line(&b);
+    if da.dot(&db) < 0.0 {
+        db = -db;
+    }
+    let dir = (da + db).normalize();
+    let normal = nalgebra::Vector2::new(-dir.y, dir.x);
+    let mid = (ca + cb) / 2.0;
+    // The section through `mid` along `normal` crosses each edge line.
+    let cross = |c: nalgebra::Vector2<f64>, d: nalgebra::Vector2<f64>| {
+        let m = nalgebra::Matrix2::from_columns(&[normal, -d]);
+        m.try_inverse().map(|inv| {
+            let st = inv * (c - mid);
+            mid + normal * st.x
+        })
+    };
+    let (Some(pa), Some(pb)) = (cross(ca, da), cross(cb, db)) else {
+        return Err(PoseError::Invalid(
+            "the two bead edges cross the measuring section at no point".into(),
+        ));
+    };
+    let camera = camera_of(model);
+    let nozzle = |p: nalgebra::Vector2<f64>| tool.wn.inverse().apply(&Vector3::new(p.x, p.y, 0.0));
+    let pixel = |p: nalgebra::Vector2<f64>| -> [f64; 2] {
+        camera
+            .project(&tool.cw.apply(&Vector3::new(p.x, p.y, 0.0)))
+            .map_or([f64::NAN, f64::NAN], |q| [q.x, q.y])
+    };
+    Ok(WidthOnPlane {
+        mm: (pb - pa).dot(&normal).abs(),
+        edges_nozzle_mm: [arr(&nozzle(pa)), arr(&nozzle(pb))],
+        edges_px: [pixel(pa), pixel(pb)],
+    })
+}
+
+/// Centroid and unit direction of the least-squares line through 2-D points.
+fn fit_line(points: &[nalgebra::Vector2<f64>]) -> (nalgebra::Vector2<f64>, nalgebra::Vector2<f64>) {
+    let n = points.len() as f64;
+    let c = points.iter().sum::<nalgebra::Vector2<f64>>() / n;
+    let mut cov = nalgebra::Matrix2::zeros();
+    for p in points {
+        let d = p - c;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let i = if eig.eigenvalues[0] > eig.eigenvalues[1] {
+        0
+    } else {
+        1
+    };
+    (c, eig.eigenvectors.column(i).into_owned())
+}

@@ -164,3 +164,63 @@ fn a_half_turned_detector_order_is_put_right_and_would_move_the_camera_far() {
     assert!(canonicalize_chessboard(&view, &mut points, 9, 6));
     assert_eq!(points, det.image_points);
 }
+
+#[test]
+fn the_width_between_two_edge_lines_on_the_plane_is_exact_for_exact_pixels() {
+    use weldvision::tool_pose::{pose_from_external, width_on_plane};
+    use weldvision_api::{ExternalPose, ImageSize, Model, ModelSource};
+    let rig = TorchRig::paw_like(18.0);
+    let cw = rig.cw();
+    let k = rig.camera.k;
+    let pose = pose_from_external(ExternalPose {
+        R_cw: [0, 1, 2].map(|r| [cw.r[(r, 0)], cw.r[(r, 1)], cw.r[(r, 2)]]),
+        t_cw: cw.t.into(),
+        machine: rig.machine(),
+    })
+    .unwrap();
+    let model = Model {
+        id: "m".into(),
+        name: "torch".into(),
+        revision: 2,
+        created_at: "2026-01-01T00:00:00Z".into(),
+        source: ModelSource::Pose,
+        image_size: ImageSize {
+            width: 800,
+            height: 600,
+        },
+        k: [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]]),
+        dist: rig.camera.dist[..5].to_vec(),
+        rms_px: None,
+        per_view: vec![],
+        std: None,
+        coverage: None,
+        warnings: vec![],
+        origin_ambiguous: false,
+        pattern: None,
+        options: None,
+        pose: Some(pose),
+    };
+    // A bead 6 mm wide along a direction 20° off grid X, edges sampled unevenly.
+    let dir = nalgebra::Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin());
+    let normal = nalgebra::Vector2::new(-dir.y, dir.x);
+    let centre = nalgebra::Vector2::new(4.8, 3.0);
+    let edge = |side: f64, from: f64, to: f64| -> Vec<[f64; 2]> {
+        (0..12)
+            .map(|i| {
+                let s = from + (to - from) * i as f64 / 11.0;
+                let p = centre + normal * (side * 3.0) + dir * s;
+                let q = rig
+                    .camera
+                    .project(&cw.apply(&Vector3::new(p.x, p.y, 0.0)))
+                    .unwrap();
+                [q.x, q.y]
+            })
+            .collect()
+    };
+    let w = width_on_plane(&model, &edge(-1.0, -2.0, 1.5), &edge(1.0, -1.0, 2.5)).unwrap();
+    assert!((w.mm - 6.0).abs() < 1e-6, "width {}", w.mm);
+    let gap: Vec<f64> = (0..3)
+        .map(|i| w.edges_nozzle_mm[1][i] - w.edges_nozzle_mm[0][i])
+        .collect();
+    assert!((gap.iter().map(|g| g * g).sum::<f64>().sqrt() - 6.0).abs() < 1e-6);
+}
