@@ -1,6 +1,7 @@
 //! Synthetic scenes with known truth: targets rendered through an exact OpenCV camera model.
 //! Owns rendering and the truth that goes with it; used by tests, the demo and benchmarks, never by measuring.
 
+pub mod bead;
 pub mod calib;
 pub mod render;
 pub mod rng;

@@ -8,5 +8,6 @@ pub mod detect;
 pub mod error;
 pub mod grid_order;
 pub mod pose;
+pub mod width;
 
 pub use error::VisionError;
