@@ -14,7 +14,8 @@ FROM debian:bookworm-slim
 # runtime-packages: the OpenCV 4.6 libraries the binary links, and curl for the healthcheck
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 libopencv-calib3d406 \
-      libopencv-features2d406 libopencv-flann406 libopencv-contrib406 curl ca-certificates \
+      libopencv-features2d406 libopencv-flann406 libopencv-contrib406 libopencv-videoio406 \
+      curl ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home-dir /var/lib/weldvision --create-home weldvision
 COPY --from=build /usr/local/bin/weldvision /usr/local/bin/weldvision

@@ -5,8 +5,10 @@ pub mod model;
 pub mod pattern;
 pub mod pose;
 pub mod problem;
+pub mod stream;
 
 pub use model::*;
 pub use pattern::*;
 pub use pose::*;
 pub use problem::Problem;
+pub use stream::*;

@@ -2,9 +2,14 @@
 //! Arrows go one way: http → vision + geometry + store; vision → geometry; nothing imports http.
 
 pub mod calibration;
+pub mod client;
 pub mod geometry;
 pub mod http;
+pub mod measure;
+pub mod offline;
 pub mod store;
+pub mod stream;
 pub mod synth;
+pub mod telemetry;
 pub mod tool_pose;
 pub mod vision;

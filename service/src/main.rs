@@ -1,4 +1,4 @@
-//! The `weldvision` command line: serve, demo, calibrate offline, render synthetic sets.
+//! The `weldvision` command line: serve, demo, calibrate and measure offline, stream, synth.
 //! Owns argument parsing and process setup only; every operation is a library call.
 
 use std::path::{Path, PathBuf};
@@ -46,8 +46,214 @@ enum Command {
     /// Render synthetic scenes with known truth.
     #[command(subcommand)]
     Synth(SynthCommand),
+    /// Measure frames offline (a folder of images or a video file), printing CSV.
+    Measure(MeasureArgs),
+    /// Stream a folder of frames to a running service and print each answer as a JSON line.
+    Stream(StreamArgs),
+    /// Load generator: N concurrent streams of the same frames; frames/s and latency percentiles.
+    BenchStream(BenchArgs),
     /// Print the OpenAPI document.
     Openapi,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// The service, e.g. ws://127.0.0.1:8080/v1/stream.
+    #[arg(long, default_value = "ws://127.0.0.1:8080/v1/stream")]
+    url: String,
+    /// Model id.
+    #[arg(long)]
+    model: String,
+    /// Folder of frames, read and encoded once up front, sent round-robin.
+    frames: PathBuf,
+    /// Frames per stream.
+    #[arg(long, default_value_t = 1000)]
+    count: usize,
+    /// Concurrent streams.
+    #[arg(long, default_value_t = 1)]
+    streams: usize,
+    /// Two pixels, one on each bead edge: u1,v1,u2,v2.
+    #[arg(long, value_delimiter = ',')]
+    seeds: Option<Vec<f64>>,
+    /// lossless or live.
+    #[arg(long, default_value = "lossless")]
+    mode: String,
+    /// Pace each stream at this many frames/s (default: as fast as the service takes them).
+    #[arg(long)]
+    rate: Option<f64>,
+}
+
+#[derive(Args)]
+struct MeasureArgs {
+    /// A model id in the store under --data, or a model JSON file (as GET /v1/models/{id} gives).
+    #[arg(long)]
+    model: String,
+    /// Frames: a folder of images or a video file.
+    input: PathBuf,
+    /// Two pixels, one on each bead edge: u1,v1,u2,v2 (default: find the bead).
+    #[arg(long, value_delimiter = ',')]
+    seeds: Option<Vec<f64>>,
+    /// Data directory holding the model store.
+    #[arg(long, env = "WELDVISION_DATA", default_value = "./data")]
+    data: PathBuf,
+}
+
+#[derive(Args)]
+struct StreamArgs {
+    /// The service, e.g. ws://127.0.0.1:8080/v1/stream.
+    #[arg(long, default_value = "ws://127.0.0.1:8080/v1/stream")]
+    url: String,
+    /// Model id.
+    #[arg(long)]
+    model: String,
+    /// Folder of frames (sent in name order).
+    input: PathBuf,
+    /// Two pixels, one on each bead edge: u1,v1,u2,v2.
+    #[arg(long, value_delimiter = ',')]
+    seeds: Option<Vec<f64>>,
+    /// lossless or live.
+    #[arg(long, default_value = "lossless")]
+    mode: String,
+}
+
+fn measure_request(
+    seeds: Option<Vec<f64>>,
+    model_id: Option<String>,
+    mode: &str,
+) -> anyhow::Result<weldvision_api::MeasureRequest> {
+    let mode = match mode {
+        "lossless" => weldvision_api::StreamMode::Lossless,
+        "live" => weldvision_api::StreamMode::Live,
+        other => bail!("--mode must be lossless or live, not {other:?}"),
+    };
+    if let Some(s) = &seeds {
+        if s.len() != 4 {
+            bail!("--seeds takes four numbers u1,v1,u2,v2 (got {})", s.len());
+        }
+    }
+    Ok(weldvision_api::MeasureRequest {
+        model_id,
+        measure: vec![weldvision_api::Quantity::Width],
+        width: Some(weldvision_api::WidthRequest {
+            seeds: seeds.map(|s| [[s[0], s[1]], [s[2], s[3]]]),
+        }),
+        mode,
+        rerun: false,
+    })
+}
+
+async fn load_model(spec: &str, data: &Path) -> anyhow::Result<weldvision_api::Model> {
+    let path = Path::new(spec);
+    if path.is_file() {
+        let text = std::fs::read_to_string(path)?;
+        return serde_json::from_str(&text)
+            .with_context(|| format!("{spec} is not a model JSON file"));
+    }
+    let store = SqliteStore::open_dir(data).await?;
+    Ok(store.get(spec, None).await?)
+}
+
+async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
+    let files: Vec<Vec<u8>> = read_images(&args.frames)?
+        .into_iter()
+        .map(|u| u.bytes)
+        .collect();
+    if files.is_empty() {
+        bail!("no frames in {}", args.frames.display());
+    }
+    let frames: Vec<Vec<u8>> = (0..args.count)
+        .map(|i| files[i % files.len()].clone())
+        .collect();
+    let request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    let cpu0 = cpu_seconds();
+    let t0 = std::time::Instant::now();
+    let runs = futures_util::future::join_all(
+        (0..args.streams)
+            .map(|_| weldvision::client::run(&args.url, request.clone(), &frames, args.rate)),
+    )
+    .await;
+    let wall = t0.elapsed().as_secs_f64();
+    let (mut rtt, mut measured, mut skipped, mut errors) = (Vec::new(), 0u64, 0u64, 0u64);
+    for run in runs {
+        let run = run?;
+        rtt.extend(run.round_trip_ms);
+        if let Some(weldvision_api::ServerMessage::Summary {
+            measured: m,
+            skipped: s,
+            errors: e,
+            ..
+        }) = run.summary
+        {
+            measured += m;
+            skipped += s;
+            errors += e;
+        }
+    }
+    let p = |q| weldvision::client::percentile(&rtt, q);
+    println!(
+        "{} stream(s) × {} frames, {}{}: {:.1} frames/s measured ({measured} measured, {skipped} skipped, {errors} errors) in {wall:.2} s; \
+         round trip p50 {:.2} ms, p95 {:.2} ms, p99 {:.2} ms, max {:.2} ms; client CPU {:.2} ms/frame",
+        args.streams,
+        args.count,
+        args.mode,
+        args.rate.map_or(String::new(), |r| format!(" paced at {r} frames/s")),
+        measured as f64 / wall,
+        p(50.0),
+        p(95.0),
+        p(99.0),
+        p(100.0),
+        (cpu_seconds() - cpu0) * 1e3 / (args.streams * args.count) as f64,
+    );
+    Ok(())
+}
+
+/// CPU time of this process so far, seconds (Linux /proc; 0 elsewhere).
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks: f64 = fields.get(11..13).map_or(0.0, |f| {
+        f.iter().filter_map(|v| v.parse::<f64>().ok()).sum()
+    });
+    ticks / 100.0
+}
+
+fn measure_offline(args: MeasureArgs) -> anyhow::Result<()> {
+    let model = tokio::runtime::Runtime::new()?.block_on(load_model(&args.model, &args.data))?;
+    let request = measure_request(args.seeds, None, "lossless")?;
+    let frames = weldvision::offline::Frames::open(&args.input)?;
+    let n =
+        weldvision::offline::measure_to_csv(model, request, frames, &mut std::io::stdout().lock())?;
+    eprintln!("measured {n} frames");
+    Ok(())
+}
+
+async fn stream_client(args: StreamArgs) -> anyhow::Result<()> {
+    let frames: Vec<Vec<u8>> = read_images(&args.input)?
+        .into_iter()
+        .map(|u| u.bytes)
+        .collect();
+    let request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    let run = weldvision::client::run(&args.url, request, &frames, None).await?;
+    println!("{}", serde_json::to_string(&run.started)?);
+    for a in run.answers.iter().chain(run.summary.iter()) {
+        println!("{}", serde_json::to_string(a)?);
+    }
+    eprintln!(
+        "{} frames in {:.2} s: {:.1} frames/s, round trip p50 {:.2} ms, p99 {:.2} ms",
+        frames.len(),
+        run.elapsed.as_secs_f64(),
+        frames.len() as f64 / run.elapsed.as_secs_f64(),
+        weldvision::client::percentile(&run.round_trip_ms, 50.0),
+        weldvision::client::percentile(&run.round_trip_ms, 99.0)
+    );
+    Ok(())
 }
 
 #[derive(Args, Clone)]
@@ -77,6 +283,9 @@ struct ServeArgs {
         default_value_t = 64_000_000
     )]
     max_image_pixels: u64,
+    /// Largest stream frame message, MiB.
+    #[arg(long, env = "WELDVISION_MAX_FRAME_MB", default_value_t = 64)]
+    max_frame_mb: usize,
 }
 
 #[derive(Args)]
@@ -107,6 +316,19 @@ enum SynthCommand {
         /// Pattern (as for `calibrate`); chessboard or circle grids.
         #[arg(long, default_value = "chessboard:9x6:20")]
         pattern: String,
+    },
+    /// A weld-bead sequence seen by the virtual torch camera (JPEG frames), with truth.json,
+    /// camera.json (the camera and its pose, ready for POST /v1/models) and the seeds.
+    Bead {
+        /// Output folder.
+        outdir: PathBuf,
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The bead's direction in the image, degrees.
+        #[arg(long, default_value_t = 0.0)]
+        angle: f64,
     },
 }
 
@@ -186,6 +408,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
             max_side: args.max_image_side,
             max_pixels: args.max_image_pixels,
         },
+        max_frame_bytes: args.max_frame_mb * 1024 * 1024,
     };
     let state = AppState {
         store: Arc::new(store),
@@ -311,6 +534,55 @@ fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow:
     Ok(())
 }
 
+fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Result<()> {
+    use weldvision::synth::bead::{BeadOptions, BeadScene};
+    let scene = BeadScene::generate(frames, seed, angle, &BeadOptions::default())?;
+    std::fs::create_dir_all(outdir)?;
+    let mut truth = Vec::new();
+    for (i, f) in scene.frames.iter().enumerate() {
+        let mut buf = opencv::core::Vector::<u8>::new();
+        let params =
+            opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 92]);
+        opencv::imgcodecs::imencode(".jpg", &f.image, &mut buf, &params)?;
+        let name = format!("frame{i:04}.jpg");
+        std::fs::write(outdir.join(&name), buf.as_slice())?;
+        truth.push(serde_json::json!({"file": name, "width_mm": f.width_mm, "edges_grid_mm": f.edges_grid_mm}));
+    }
+    let rig = &scene.rig;
+    let (cw, k) = (rig.cw(), rig.camera.k);
+    let rows = |m: &nalgebra::Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
+    let camera = serde_json::json!({
+        "name": "virtual torch camera",
+        "image_size": {"width": rig.width, "height": rig.height},
+        "K": rows(&k),
+        "dist": &rig.camera.dist[..5],
+        "pose": {"R_cw": rows(&cw.r), "t_cw": [cw.t.x, cw.t.y, cw.t.z], "machine": rig.machine()},
+    });
+    std::fs::write(
+        outdir.join("camera.json"),
+        serde_json::to_string_pretty(&camera)?,
+    )?;
+    std::fs::write(
+        outdir.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?,
+    )?;
+    let seeds = scene
+        .edge_midpoints_px(0)
+        .context("the bead edges are out of view")?;
+    std::fs::write(
+        outdir.join("seeds.txt"),
+        format!(
+            "{},{},{},{}\n",
+            seeds[0][0], seeds[0][1], seeds[1][0], seeds[1][1]
+        ),
+    )?;
+    eprintln!(
+        "wrote {frames} frames, truth.json, camera.json and seeds.txt to {}",
+        outdir.display()
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     init_logs(cli.log_format);
@@ -318,12 +590,21 @@ fn main() -> anyhow::Result<()> {
         Command::Serve(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, false)),
         Command::Demo(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, true)),
         Command::Calibrate(args) => calibrate_offline(args),
+        Command::Synth(SynthCommand::Bead {
+            outdir,
+            frames,
+            seed,
+            angle,
+        }) => synth_bead(&outdir, frames, seed, angle),
         Command::Synth(SynthCommand::Calib {
             outdir,
             views,
             seed,
             pattern,
         }) => synth_calib(&outdir, views, seed, &pattern),
+        Command::Measure(args) => measure_offline(args),
+        Command::Stream(args) => tokio::runtime::Runtime::new()?.block_on(stream_client(args)),
+        Command::BenchStream(args) => tokio::runtime::Runtime::new()?.block_on(bench_stream(args)),
         Command::Openapi => {
             println!("{}", http::openapi().to_pretty_json()?);
             Ok(())

@@ -7,3 +7,4 @@ mod harness;
 mod models;
 mod packaging;
 mod pose;
+mod stream;

@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod export;
+pub mod measure;
 pub mod models;
 pub mod ops;
 pub mod pose;
@@ -30,6 +31,8 @@ pub struct Limits {
     pub max_images: usize,
     /// Largest image decoded (413 `image_too_large`), checked from the header before decoding.
     pub decode: DecodeLimits,
+    /// Largest stream message (one frame), bytes.
+    pub max_frame_bytes: usize,
 }
 
 impl Default for Limits {
@@ -38,6 +41,7 @@ impl Default for Limits {
             max_body_bytes: 256 * 1024 * 1024,
             max_images: 200,
             decode: DecodeLimits::default(),
+            max_frame_bytes: 64 * 1024 * 1024,
         }
     }
 }
@@ -64,6 +68,7 @@ decoding). Over a limit: 413 with the limit named.";
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
+        (name = "measure", description = "Measuring frames: the WebSocket stream and one-frame /measure"),
         (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
         (name = "operations", description = "Health, readiness and the API document"),
     )
@@ -89,6 +94,9 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(pose::project))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
+        .routes(routes!(ops::metrics))
+        .routes(routes!(measure::stream_route))
+        .routes(routes!(measure::measure_one))
         .routes(routes!(web::index))
 }
 
@@ -97,6 +105,7 @@ pub fn router(state: AppState) -> Router {
     let _ = error::BODY_LIMIT.set(state.limits.max_body_bytes);
     let (router, api) = api_router().split_for_parts();
     router
+        .route_layer(axum::middleware::from_fn(ops::track))
         .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
         .fallback(error::not_found)
         .method_not_allowed_fallback(error::method_not_allowed)

@@ -36,3 +36,39 @@ pub async fn readyz(State(state): State<AppState>) -> Result<Json<Status>, ApiEr
     })?;
     Ok(Json(Status { status: "ready" }))
 }
+
+/// Prometheus metrics: requests by route and status, latency histograms, stream frames,
+/// errors, skipped frames, sessions, per-stage costs.
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain")))]
+pub async fn metrics() -> impl axum::response::IntoResponse {
+    (
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4",
+        )],
+        crate::telemetry::render(),
+    )
+}
+
+/// Counts and times every request by its route template (not its raw path).
+pub async fn track(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    let route = req
+        .extensions()
+        .get::<axum::extract::MatchedPath>()
+        .map_or("unmatched", |p| p.as_str())
+        .to_string();
+    let method = req.method().as_str().to_string();
+    let t = std::time::Instant::now();
+    let res = next.run(req).await;
+    let m = &crate::telemetry::METRICS;
+    m.http_requests
+        .with_label_values(&[method.as_str(), route.as_str(), res.status().as_str()])
+        .inc();
+    m.http_seconds
+        .with_label_values(&[method.as_str(), route.as_str()])
+        .observe(t.elapsed().as_secs_f64());
+    res
+}

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Stream throughput on loopback, as a client sees it: the release binary serving, a posed
+# virtual-torch camera, 800×600 JPEG bead frames encoded once, `weldvision bench-stream` with
+# 1 and 4 streams in both modes; then the server's own per-stage costs from /metrics.
+# Usage: benches/stream_bench.sh [COUNT]   (frames per stream, default 2000). Needs a quiet machine.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+COUNT="${1:-2000}"
+if [[ -z "${CARGO_TARGET_DIR:-}" && -d /var/cache/weldvision/target ]]; then
+  export CARGO_TARGET_DIR=/var/cache/weldvision/target
+fi
+cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
+BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
+WORK="$(mktemp -d)"
+PORT=$((20000 + RANDOM % 20000))
+cleanup() { [[ -n "${PID:-}" ]] && kill "$PID" 2>/dev/null; rm -rf "$WORK"; }
+trap cleanup EXIT
+
+"$BIN" synth bead "$WORK/frames" --frames 100 --seed 3
+RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --data "$WORK/data" &
+PID=$!
+for _ in $(seq 100); do curl -fs "http://127.0.0.1:$PORT/readyz" >/dev/null && break; sleep 0.1; done
+ID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/frames/camera.json" \
+  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+SEEDS=$(cat "$WORK/frames/seeds.txt")
+echo "== $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg); frames: $(du -sh "$WORK/frames" | cut -f1) of JPEG, $(ls "$WORK/frames"/*.jpg | wc -l) distinct"
+bench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$ID" --seeds "$SEEDS" --count "$COUNT" "$@" "$WORK/frames"; }
+echo "== throughput: clients send as fast as the service takes frames (round trip includes queueing)"
+for mode in lossless live; do
+  for streams in 1 4; do bench --streams "$streams" --mode "$mode"; done
+done
+echo "== latency: one stream paced at 200 frames/s, then 300"
+bench --streams 1 --mode lossless --rate 200
+bench --streams 1 --mode lossless --rate 300
+echo "== server per-stage cost, mean over every frame above (from /metrics)"
+curl -fsS "http://127.0.0.1:$PORT/metrics" | python3 -c '
+import re, sys
+sums, counts = {}, {}
+for line in sys.stdin:
+    m = re.match(r"weldvision_stage_seconds_(sum|count)\{stage=\"(\w+)\"\} ([0-9.e+-]+)", line)
+    if m:
+        (sums if m[1] == "sum" else counts)[m[2]] = float(m[3])
+for stage in ("decode", "measure", "total"):
+    if counts.get(stage):
+        print(f"{stage:8} {1e3 * sums[stage] / counts[stage]:7.3f} ms/frame over {int(counts[stage])} frames")
+'

@@ -1,0 +1,178 @@
+//! Bead-width speed benchmark (criterion): one tracked 800×600 frame, the automatic find, the smoothing choices
+//! and the mm conversion, against decoding the same frame from JPEG. Owns only this bench; touches no service code.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use opencv::core::{Mat, Rect, Size, Vector};
+use opencv::imgproc;
+use opencv::prelude::*;
+use weldvision::synth::bead::{BeadOptions, BeadScene};
+use weldvision::tool_pose::{pose_from_external, width_on_plane};
+use weldvision::vision::width::coarse::{smooth, Smoothing};
+use weldvision::vision::width::{WidthConfig, WidthTracker};
+use weldvision_api::{ExternalPose, ImageSize, Model, ModelSource};
+
+const FRAMES: usize = 24;
+
+fn scene() -> BeadScene {
+    BeadScene::generate(FRAMES, 11, 0.0, &BeadOptions::default()).expect("bead scene")
+}
+
+fn seeds(scene: &BeadScene) -> [[f64; 2]; 2] {
+    scene.edge_midpoints_px(0).expect("edges in view")
+}
+
+/// The frames in ping-pong order, so the tracker always sees a smooth sequence.
+fn order(k: usize) -> usize {
+    let m = k % (2 * FRAMES - 2);
+    if m < FRAMES {
+        m
+    } else {
+        2 * FRAMES - 2 - m
+    }
+}
+
+fn posed_model(scene: &BeadScene) -> Model {
+    let rig = &scene.rig;
+    let cw = rig.cw();
+    let k = rig.camera.k;
+    let pose = pose_from_external(ExternalPose {
+        R_cw: [0, 1, 2].map(|r| [cw.r[(r, 0)], cw.r[(r, 1)], cw.r[(r, 2)]]),
+        t_cw: cw.t.into(),
+        machine: rig.machine(),
+    })
+    .expect("pose");
+    Model {
+        id: "m".into(),
+        name: "torch".into(),
+        revision: 2,
+        created_at: "2026-01-01T00:00:00Z".into(),
+        source: ModelSource::Pose,
+        image_size: ImageSize {
+            width: 800,
+            height: 600,
+        },
+        k: [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]]),
+        dist: rig.camera.dist[..5].to_vec(),
+        rms_px: None,
+        per_view: vec![],
+        std: None,
+        coverage: None,
+        warnings: vec![],
+        origin_ambiguous: false,
+        pattern: None,
+        options: None,
+        pose: Some(pose),
+    }
+}
+
+fn bench_width(c: &mut Criterion) {
+    let scene = scene();
+    let jpegs: Vec<Vector<u8>> = scene
+        .frames
+        .iter()
+        .map(|f| {
+            let mut buf = Vector::<u8>::new();
+            opencv::imgcodecs::imencode(".jpg", &f.image, &mut buf, &Vector::new()).expect("jpeg");
+            buf
+        })
+        .collect();
+    let mut group = c.benchmark_group("width");
+    group
+        .sample_size(50)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
+
+    group.bench_function("decode_jpeg_800x600_gray", |b| {
+        let mut k = 0;
+        b.iter(|| {
+            k += 1;
+            black_box(
+                opencv::imgcodecs::imdecode(
+                    &jpegs[k % FRAMES],
+                    opencv::imgcodecs::IMREAD_GRAYSCALE,
+                )
+                .expect("decode"),
+            )
+        })
+    });
+
+    group.bench_function("track_frame_800x600", |b| {
+        let mut t = WidthTracker::new(
+            WidthConfig {
+                seeds: Some(seeds(&scene)),
+            },
+            800,
+            600,
+        )
+        .expect("tracker");
+        let mut k = 0;
+        b.iter(|| {
+            k += 1;
+            let f = t.measure(&scene.frames[order(k)].image).expect("measure");
+            assert!(f.edges.is_some(), "{:?}", f.warnings);
+            black_box(f)
+        })
+    });
+
+    group.bench_function("find_and_measure_first_frame_800x600", |b| {
+        b.iter(|| {
+            let mut t = WidthTracker::new(WidthConfig::default(), 800, 600).expect("tracker");
+            black_box(t.measure(&scene.frames[0].image).expect("measure"))
+        })
+    });
+
+    let model = posed_model(&scene);
+    let mut t = WidthTracker::new(
+        WidthConfig {
+            seeds: Some(seeds(&scene)),
+        },
+        800,
+        600,
+    )
+    .expect("tracker");
+    let edges = t
+        .measure(&scene.frames[0].image)
+        .expect("measure")
+        .edges
+        .expect("edges");
+    group.bench_function("width_on_plane", |b| {
+        b.iter(|| black_box(width_on_plane(&model, &edges[0], &edges[1]).expect("width")))
+    });
+
+    // Step 3 on one coarse window (128 px at full resolution, 64 px as the tracker runs it).
+    let [s0, _] = seeds(&scene);
+    let roi = Mat::roi(
+        &scene.frames[0].image,
+        Rect::new(s0[0] as i32 - 64, s0[1] as i32 - 64, 128, 128),
+    )
+    .expect("roi")
+    .try_clone()
+    .expect("clone");
+    let mut half = Mat::default();
+    imgproc::resize(
+        &roi,
+        &mut half,
+        Size::new(64, 64),
+        0.0,
+        0.0,
+        imgproc::INTER_AREA,
+    )
+    .expect("resize");
+    for (name, img) in [("128", &roi), ("64", &half)] {
+        for (how, label) in [
+            (Smoothing::Bilateral, "median_bilateral"),
+            (Smoothing::MeanShift, "mean_shift"),
+        ] {
+            group.bench_function(format!("smooth_{label}_{name}px"), |b| {
+                b.iter(|| black_box(smooth(img, how).expect("smooth")))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_width);
+criterion_main!(benches);

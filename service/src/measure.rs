@@ -1,0 +1,171 @@
+//! One frame measured against a pinned model revision: the width tracker's edges turned into
+//! millimetres on the work surface, the pose, warnings. Owns a stream's per-frame state; no I/O.
+
+use std::time::Instant;
+
+use opencv::core::Mat;
+use weldvision_api::{
+    FrameHeader, MeasureRequest, Measurement, Model, PoseMeasurement, Quantity, Warning,
+    WidthMeasurement,
+};
+
+use crate::tool_pose::{self, PoseError};
+use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
+use crate::vision::VisionError;
+
+/// Why a measuring session cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A model revision and the trackers that follow one stream of frames through it.
+pub struct Measurer {
+    pub model: Model,
+    request: MeasureRequest,
+    width: Option<WidthTracker>,
+}
+
+impl Measurer {
+    /// Checks the request against the model and sets up the trackers.
+    pub fn new(model: Model, request: MeasureRequest) -> Result<Self, StartError> {
+        if request.measure.is_empty() {
+            return Err(StartError::Invalid(
+                "measure is empty; ask for at least one of \"width\", \"pose\"".into(),
+            ));
+        }
+        for q in &request.measure {
+            if matches!(q, Quantity::Depth | Quantity::Position) {
+                return Err(StartError::Invalid(format!(
+                    "{q:?} is not measured by this version of the service yet; ask for \"width\" and \"pose\""
+                )
+                .to_lowercase()));
+            }
+        }
+        if request.measure.contains(&Quantity::Pose) && model.pose.is_none() {
+            return Err(StartError::Invalid(format!(
+                "pose was asked for but model {} has no pose yet; set it with POST /v1/models/{}/extrinsics",
+                model.id, model.id
+            )));
+        }
+        let width = if request.measure.contains(&Quantity::Width) {
+            let seeds = request.width.as_ref().and_then(|w| w.seeds);
+            let size = model.image_size;
+            Some(
+                WidthTracker::new(WidthConfig { seeds }, size.width, size.height)
+                    .map_err(|e| StartError::Invalid(e.to_string()))?,
+            )
+        } else {
+            None
+        };
+        Ok(Self {
+            model,
+            request,
+            width,
+        })
+    }
+
+    pub fn request(&self) -> &MeasureRequest {
+        &self.request
+    }
+
+    /// Measures one decoded grey frame (already checked to be the model's size).
+    pub fn measure(
+        &mut self,
+        seq: u64,
+        gray: &Mat,
+        header: Option<&FrameHeader>,
+        arrived: Instant,
+    ) -> Result<(Measurement, Option<WidthFrame>), VisionError> {
+        let mut warnings = Vec::new();
+        let mut width_out = None;
+        let mut debug = None;
+        if let Some(tracker) = self.width.as_mut() {
+            let frame = tracker.measure(gray)?;
+            for (code, message) in &frame.warnings {
+                warnings.push(Warning::new(code, message.clone()));
+            }
+            width_out = Some(width_of(&self.model, &frame, &mut warnings));
+            debug = Some(frame);
+        }
+        let pose = self.request.measure.contains(&Quantity::Pose).then(|| {
+            self.model.pose.as_ref().map(|p| {
+                let camera_in_machine_mm = header.and_then(|h| h.cnc).map(|cnc| {
+                    // The nozzle axes are the machine axes: the camera sits at cnc + t_NC.
+                    [cnc[0] + p.t_nc[0], cnc[1] + p.t_nc[1], cnc[2] + p.t_nc[2]]
+                });
+                PoseMeasurement {
+                    t_nc: p.t_nc,
+                    R_nc: p.R_nc,
+                    camera_in_machine_mm,
+                }
+            })
+        });
+        Ok((
+            Measurement {
+                seq,
+                width: width_out,
+                pose,
+                latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
+                warnings,
+            },
+            debug,
+        ))
+    }
+}
+
+/// The width message of a frame: pixels always, millimetres when the model has a pose.
+fn width_of(
+    model: &Model,
+    frame: &WidthFrame,
+    warnings: &mut Vec<Warning>,
+) -> Option<WidthMeasurement> {
+    let [a, b] = frame.edges.as_ref()?;
+    let mean = |e: &[[f64; 2]]| {
+        let n = e.len().max(1) as f64;
+        e.iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n])
+    };
+    let (ma, mb) = (mean(a), mean(b));
+    let px = ((mb[0] - ma[0]).powi(2) + (mb[1] - ma[1]).powi(2)).sqrt();
+    if model.pose.is_none() {
+        warnings.push(Warning::new(
+            "no_pose",
+            "the model has no pose, so the width is in pixels only; set the pose with POST /v1/models/{id}/extrinsics",
+        ));
+        return Some(WidthMeasurement {
+            mm: None,
+            px,
+            edges_px: [ma, mb],
+            edges_nozzle_mm: None,
+            confidence: frame.confidence,
+        });
+    }
+    match tool_pose::width_on_plane(model, a, b) {
+        Ok(w) => {
+            let px = ((w.edges_px[1][0] - w.edges_px[0][0]).powi(2)
+                + (w.edges_px[1][1] - w.edges_px[0][1]).powi(2))
+            .sqrt();
+            Some(WidthMeasurement {
+                mm: Some(w.mm),
+                px,
+                edges_px: w.edges_px,
+                edges_nozzle_mm: Some(w.edges_nozzle_mm),
+                confidence: frame.confidence,
+            })
+        }
+        Err(
+            e @ (PoseError::RayMissed { .. }
+            | PoseError::Invalid(_)
+            | PoseError::NoPose(_)
+            | PoseError::Vision(_)),
+        ) => {
+            warnings.push(Warning::new(
+                "width_not_on_plane",
+                format!("the bead edges could not be put on the work surface: {e}"),
+            ));
+            None
+        }
+    }
+}

@@ -1,0 +1,125 @@
+//! Offline measuring for scripts: frames from a folder or a video file (OpenCV videoio) through a
+//! model, one CSV row a frame. Owns reading the frames; the measuring is measure.rs's.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use opencv::core::Mat;
+use opencv::prelude::*;
+use opencv::videoio::{VideoCapture, CAP_ANY};
+use weldvision_api::{MeasureRequest, Model};
+
+use crate::measure::Measurer;
+use crate::vision::decode::{decode_gray, DecodeLimits};
+
+/// Where the frames come from.
+pub enum Frames {
+    Files(Vec<PathBuf>),
+    Video(VideoCapture),
+}
+
+impl Frames {
+    /// A folder of images (sorted by name) or a video file.
+    pub fn open(path: &Path) -> anyhow::Result<Self> {
+        if path.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(path)?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                        ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
+                            .contains(&e.to_ascii_lowercase().as_str())
+                    })
+                })
+                .collect();
+            files.sort();
+            return Ok(Self::Files(files));
+        }
+        let cap = VideoCapture::from_file(path, CAP_ANY)?;
+        if !cap.is_opened()? {
+            anyhow::bail!(
+                "{} is neither a folder of images nor a video OpenCV can open",
+                path.display()
+            );
+        }
+        Ok(Self::Video(cap))
+    }
+
+    /// The next frame as grey, with a label for the CSV; `None` at the end.
+    fn next(
+        &mut self,
+        index: usize,
+        limits: &DecodeLimits,
+    ) -> Option<(String, anyhow::Result<Mat>)> {
+        match self {
+            Self::Files(files) => {
+                let path = files.get(index)?;
+                let name = path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let frame = std::fs::read(path)
+                    .map_err(anyhow::Error::from)
+                    .and_then(|b| decode_gray(&name, &b, limits).map_err(anyhow::Error::from));
+                Some((name, frame))
+            }
+            Self::Video(cap) => {
+                let mut bgr = Mat::default();
+                match cap.read(&mut bgr) {
+                    Ok(true) if !bgr.empty() => {}
+                    _ => return None,
+                }
+                let mut gray = Mat::default();
+                let r = opencv::imgproc::cvt_color_def(
+                    &bgr,
+                    &mut gray,
+                    opencv::imgproc::COLOR_BGR2GRAY,
+                )
+                .map(|_| gray)
+                .map_err(anyhow::Error::from);
+                Some((index.to_string(), r))
+            }
+        }
+    }
+}
+
+/// Measures every frame, writing `frame,width_mm,confidence` rows (empty fields where a frame
+/// gave no width, with the warning in a fourth column).
+pub fn measure_to_csv(
+    model: Model,
+    request: MeasureRequest,
+    mut frames: Frames,
+    out: &mut impl std::io::Write,
+) -> anyhow::Result<usize> {
+    let mut measurer = Measurer::new(model, request)?;
+    let limits = DecodeLimits::default();
+    writeln!(out, "frame,width_mm,confidence,note")?;
+    let mut n = 0;
+    while let Some((label, frame)) = frames.next(n, &limits) {
+        n += 1;
+        let row = frame.and_then(|gray| {
+            let (m, _) = measurer.measure(n as u64 - 1, &gray, None, Instant::now())?;
+            Ok(m)
+        });
+        match row {
+            Ok(m) => {
+                let w = m.width.flatten();
+                let note = m
+                    .warnings
+                    .first()
+                    .map(|w| w.code.clone())
+                    .unwrap_or_default();
+                writeln!(
+                    out,
+                    "{label},{},{},{note}",
+                    w.as_ref()
+                        .and_then(|w| w.mm)
+                        .map_or(String::new(), |v| format!("{v:.4}")),
+                    w.as_ref()
+                        .map_or(String::new(), |w| format!("{:.3}", w.confidence)),
+                )?;
+            }
+            Err(e) => writeln!(out, "{label},,,{}", e.to_string().replace(',', ";"))?,
+        }
+    }
+    Ok(n)
+}

@@ -1,0 +1,211 @@
+//! The measuring stream (`GET /v1/stream`, API.md "Stream"): one task per connection, start /
+//! started, frames in, measurements out, stop / summary. Owns the session protocol and pacing.
+
+pub mod frame;
+mod pipeline;
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
+use futures_util::{SinkExt, StreamExt};
+use tokio::sync::mpsc;
+use weldvision_api::{ClientMessage, MeasureRequest, ServerMessage};
+
+use crate::measure::Measurer;
+use crate::store::ModelStore;
+use crate::telemetry::METRICS;
+use crate::vision::decode::DecodeLimits;
+use frame::Incoming;
+
+/// Policy close code for a bad `start` (RFC 6455).
+const POLICY: u16 = 1008;
+
+/// What a session needs from the service.
+#[derive(Clone)]
+pub struct StreamContext {
+    pub store: Arc<dyn ModelStore>,
+    pub decode: DecodeLimits,
+}
+
+/// Counts a session reports in its summary.
+#[derive(Default)]
+pub struct Counts {
+    pub frames: AtomicU64,
+    pub measured: AtomicU64,
+    pub skipped: AtomicU64,
+    pub errors: AtomicU64,
+}
+
+impl Counts {
+    fn summary(&self) -> ServerMessage {
+        ServerMessage::Summary {
+            frames: self.frames.load(Ordering::Relaxed),
+            measured: self.measured.load(Ordering::Relaxed),
+            skipped: self.skipped.load(Ordering::Relaxed),
+            errors: self.errors.load(Ordering::Relaxed),
+        }
+    }
+}
+
+fn text(msg: &ServerMessage) -> Message {
+    Message::Text(Utf8Bytes::from(
+        serde_json::to_string(msg).unwrap_or_default(),
+    ))
+}
+
+async fn refuse(mut socket: WebSocket, reason: String) {
+    tracing::info!(%reason, "stream start refused");
+    // A close reason must fit in a control frame (123 bytes).
+    let mut reason = reason;
+    while reason.len() > 123 {
+        reason.pop();
+    }
+    let _ = socket
+        .send(Message::Close(Some(CloseFrame {
+            code: POLICY,
+            reason: Utf8Bytes::from(reason),
+        })))
+        .await;
+}
+
+/// Reads the `start` message and pins the model revision; `Err` is the close reason.
+async fn start(socket: &mut WebSocket, ctx: &StreamContext) -> Result<Measurer, String> {
+    let first = loop {
+        match socket.recv().await {
+            Some(Ok(Message::Text(t))) => break t,
+            Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+            Some(Ok(_)) => return Err("the first message must be a text start message".into()),
+            _ => return Err("the connection closed before a start message".into()),
+        }
+    };
+    let request: MeasureRequest = match serde_json::from_str::<ClientMessage>(&first) {
+        Ok(ClientMessage::Start(r)) => r,
+        Ok(ClientMessage::Stop) => return Err("stop before start".into()),
+        Err(e) => return Err(format!("start is not valid: {e}")),
+    };
+    if request.rerun {
+        return Err(
+            "rerun logging is not available in this version yet; start with \"rerun\": false"
+                .into(),
+        );
+    }
+    let id = request.model_id.clone().ok_or("start needs model_id")?;
+    let model = ctx.store.get(&id, None).await.map_err(|e| e.to_string())?;
+    Measurer::new(model, request).map_err(|e| e.to_string())
+}
+
+/// Runs one stream session to its end.
+pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
+    let measurer = match start(&mut socket, &ctx).await {
+        Ok(m) => m,
+        Err(reason) => return refuse(socket, reason).await,
+    };
+    let session_id = crate::calibration::new_id();
+    let mode = measurer.request().mode;
+    let started = ServerMessage::Started {
+        session_id: session_id.clone(),
+        model_revision: measurer.model.revision,
+    };
+    if socket.send(text(&started)).await.is_err() {
+        return;
+    }
+    METRICS.sessions.inc();
+    METRICS.sessions_active.inc();
+    tracing::info!(%session_id, model = %measurer.model.id, revision = measurer.model.revision, ?mode, "stream started");
+
+    let counts = Arc::new(Counts::default());
+    let (out_tx, mut out_rx) = mpsc::channel::<ServerMessage>(32);
+    let (mut sink, mut source) = socket.split();
+    let writer = tokio::spawn(async move {
+        while let Some(msg) = out_rx.recv().await {
+            if sink.send(text(&msg)).await.is_err() {
+                return None;
+            }
+        }
+        Some(sink)
+    });
+    let input = pipeline::start(measurer, mode, ctx.decode, counts.clone(), out_tx.clone());
+
+    let mut seq: u64 = 0;
+    let mut stopped = false;
+    while let Some(msg) = source.next().await {
+        match msg {
+            Ok(Message::Binary(bytes)) => {
+                counts.frames.fetch_add(1, Ordering::Relaxed);
+                METRICS.frames.inc();
+                let arrived = Instant::now();
+                let parsed = frame::split(&bytes);
+                let this = match &parsed {
+                    Ok((Some(h), _)) => h.seq.unwrap_or(seq),
+                    _ => seq,
+                };
+                seq = this + 1;
+                if !input
+                    .push(Incoming {
+                        seq: this,
+                        bytes,
+                        parsed,
+                        arrived,
+                    })
+                    .await
+                {
+                    break;
+                }
+            }
+            Ok(Message::Text(t)) => match serde_json::from_str::<ClientMessage>(&t) {
+                Ok(ClientMessage::Stop) => {
+                    stopped = true;
+                    break;
+                }
+                Ok(ClientMessage::Start(_)) => {
+                    let _ = out_tx
+                        .send(error(
+                            None,
+                            "invalid_message",
+                            "this stream has started already; send frames or stop".into(),
+                        ))
+                        .await;
+                }
+                Err(e) => {
+                    let _ = out_tx
+                        .send(error(
+                            None,
+                            "invalid_message",
+                            format!("text messages must be {{\"type\":\"stop\"}}: {e}"),
+                        ))
+                        .await;
+                }
+            },
+            Ok(Message::Close(_)) | Err(_) => break,
+            Ok(Message::Ping(_) | Message::Pong(_)) => {}
+        }
+    }
+    // Let every frame already received be measured, then report.
+    input.close().await;
+    if stopped {
+        let _ = out_tx.send(counts.summary()).await;
+    }
+    drop(out_tx);
+    if let Ok(Some(sink)) = writer.await {
+        if let Ok(mut socket) = sink.reunite(source) {
+            let _ = socket
+                .send(Message::Close(Some(CloseFrame {
+                    code: 1000,
+                    reason: Utf8Bytes::from_static("stopped"),
+                })))
+                .await;
+        }
+    }
+    METRICS.sessions_active.dec();
+    tracing::info!(%session_id, frames = counts.frames.load(Ordering::Relaxed), measured = counts.measured.load(Ordering::Relaxed), stopped, "stream ended");
+}
+
+pub(crate) fn error(seq: Option<u64>, code: &str, message: String) -> ServerMessage {
+    ServerMessage::Error {
+        seq,
+        code: code.to_string(),
+        message,
+    }
+}

@@ -1,0 +1,109 @@
+//! Prometheus metrics of the whole service: one registry, the metric handles, and the text
+//! exposition for `/metrics`. Owns metric names and buckets; callers only count and time.
+
+use std::sync::LazyLock;
+
+use prometheus::{
+    Encoder, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, Opts, Registry,
+    TextEncoder,
+};
+
+pub struct Metrics {
+    pub registry: Registry,
+    pub http_requests: IntCounterVec,
+    pub http_seconds: HistogramVec,
+    pub frames: IntCounter,
+    pub frame_errors: IntCounterVec,
+    pub skipped_frames: IntCounter,
+    pub sessions_active: IntGauge,
+    pub sessions: IntCounter,
+    pub stage_seconds: HistogramVec,
+}
+
+fn build() -> Result<Metrics, prometheus::Error> {
+    let registry = Registry::new();
+    let fast = vec![
+        0.0001, 0.00025, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.5,
+    ];
+    let m = Metrics {
+        http_requests: IntCounterVec::new(
+            Opts::new(
+                "weldvision_http_requests_total",
+                "HTTP requests by route and status",
+            ),
+            &["method", "route", "status"],
+        )?,
+        http_seconds: HistogramVec::new(
+            HistogramOpts::new(
+                "weldvision_http_request_seconds",
+                "HTTP request latency by route",
+            )
+            .buckets(vec![0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 30.0]),
+            &["method", "route"],
+        )?,
+        frames: IntCounter::new(
+            "weldvision_stream_frames_total",
+            "Frames received on streams",
+        )?,
+        frame_errors: IntCounterVec::new(
+            Opts::new(
+                "weldvision_stream_frame_errors_total",
+                "Frames refused, by error code",
+            ),
+            &["code"],
+        )?,
+        skipped_frames: IntCounter::new(
+            "weldvision_stream_skipped_frames_total",
+            "Frames dropped in live mode because a newer one arrived",
+        )?,
+        sessions_active: IntGauge::new("weldvision_stream_sessions", "Stream sessions open now")?,
+        sessions: IntCounter::new(
+            "weldvision_stream_sessions_total",
+            "Stream sessions started",
+        )?,
+        stage_seconds: HistogramVec::new(
+            HistogramOpts::new(
+                "weldvision_stage_seconds",
+                "Per-frame cost of each measuring stage",
+            )
+            .buckets(fast),
+            &["stage"],
+        )?,
+        registry,
+    };
+    m.registry.register(Box::new(m.http_requests.clone()))?;
+    m.registry.register(Box::new(m.http_seconds.clone()))?;
+    m.registry.register(Box::new(m.frames.clone()))?;
+    m.registry.register(Box::new(m.frame_errors.clone()))?;
+    m.registry.register(Box::new(m.skipped_frames.clone()))?;
+    m.registry.register(Box::new(m.sessions_active.clone()))?;
+    m.registry.register(Box::new(m.sessions.clone()))?;
+    m.registry.register(Box::new(m.stage_seconds.clone()))?;
+    Ok(m)
+}
+
+/// The process's metrics (the names are fixed, so building them cannot fail at run time).
+pub static METRICS: LazyLock<Metrics> =
+    LazyLock::new(|| build().expect("metric names and labels are valid"));
+
+/// The Prometheus text exposition of every metric.
+pub fn render() -> String {
+    let mut buf = Vec::new();
+    let _ = TextEncoder::new().encode(&METRICS.registry.gather(), &mut buf);
+    String::from_utf8(buf).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_exposition_names_the_stream_metrics() {
+        super::METRICS.frames.inc();
+        super::METRICS
+            .stage_seconds
+            .with_label_values(&["decode"])
+            .observe(0.001);
+        let text = super::render();
+        assert!(text.contains("weldvision_stream_frames_total"));
+        assert!(text.contains("weldvision_stage_seconds_bucket{stage=\"decode\""));
+    }
+}
