@@ -5,6 +5,7 @@ mod bad_input;
 mod docs;
 mod harness;
 mod models;
+mod offline;
 mod packaging;
 mod pose;
 mod stream;

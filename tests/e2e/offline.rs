@@ -1,0 +1,91 @@
+//! `weldvision measure` as a script runs it: a model exported from the service, bead frames as
+//! a video file (MJPG through OpenCV videoio) and as a folder, CSV checked against truth.
+
+use std::process::Command;
+
+use opencv::prelude::*;
+use serde_json::Value;
+use weldvision::synth::bead::{BeadOptions, BeadScene};
+
+use crate::harness::{client, Server};
+
+#[test]
+fn measure_prints_csv_widths_for_a_video_and_a_folder() {
+    let scene = BeadScene::generate(12, 21, 10.0, &BeadOptions::default()).unwrap();
+    let rig = &scene.rig;
+    let (cw, k) = (rig.cw(), rig.camera.k);
+    let rows = |m: &nalgebra::Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
+    let body = serde_json::json!({
+        "image_size": {"width": rig.width, "height": rig.height},
+        "K": rows(&k),
+        "dist": &rig.camera.dist[..5],
+        "pose": {"R_cw": rows(&cw.r), "t_cw": [cw.t.x, cw.t.y, cw.t.z], "machine": rig.machine()},
+    });
+    let server = Server::start();
+    let http = client();
+    let model: Value = http
+        .post(server.at("/v1/models"))
+        .json(&body)
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let model_file = dir.path().join("model.json");
+    std::fs::write(&model_file, model.to_string()).unwrap();
+
+    let video = dir.path().join("bead.avi");
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let size = opencv::core::Size::new(rig.width as i32, rig.height as i32);
+    let mut writer =
+        opencv::videoio::VideoWriter::new(video.to_str().unwrap(), fourcc, 25.0, size, false)
+            .unwrap();
+    assert!(writer.is_opened().unwrap(), "OpenCV writes MJPG AVI");
+    let frames_dir = dir.path().join("frames");
+    std::fs::create_dir(&frames_dir).unwrap();
+    for (i, f) in scene.frames.iter().enumerate() {
+        writer.write(&f.image).unwrap();
+        opencv::imgcodecs::imwrite(
+            frames_dir.join(format!("f{i:03}.png")).to_str().unwrap(),
+            &f.image,
+            &opencv::core::Vector::new(),
+        )
+        .unwrap();
+    }
+    writer.release().unwrap();
+
+    let s = scene.edge_midpoints_px(0).unwrap();
+    let seeds = format!("{},{},{},{}", s[0][0], s[0][1], s[1][0], s[1][1]);
+    for (input, tol) in [(&video, 0.05), (&frames_dir, 0.01)] {
+        let out = Command::new(env!("CARGO_BIN_EXE_weldvision"))
+            .args(["measure", "--model"])
+            .arg(&model_file)
+            .args(["--seeds", &seeds])
+            .arg(input)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let csv = String::from_utf8(out.stdout).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], "frame,width_mm,confidence,note");
+        assert_eq!(lines.len(), 1 + scene.frames.len(), "{csv}");
+        for (line, f) in lines[1..].iter().zip(&scene.frames) {
+            let mm: f64 = line
+                .split(',')
+                .nth(1)
+                .unwrap()
+                .parse()
+                .unwrap_or_else(|_| panic!("a width in {line}"));
+            assert!(
+                (mm - f.width_mm).abs() < tol,
+                "{} : {mm} vs {}",
+                input.display(),
+                f.width_mm
+            );
+        }
+    }
+}
