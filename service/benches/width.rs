@@ -9,10 +9,9 @@ use opencv::core::{Mat, Rect, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
-use weldvision::tool_pose::{pose_from_external, width_on_plane};
+use weldvision::tool_pose::width_on_plane;
 use weldvision::vision::width::coarse::{smooth, Smoothing};
 use weldvision::vision::width::{WidthConfig, WidthTracker};
-use weldvision_api::{ExternalPose, ImageSize, Model, ModelSource};
 
 const FRAMES: usize = 24;
 
@@ -31,40 +30,6 @@ fn order(k: usize) -> usize {
         m
     } else {
         2 * FRAMES - 2 - m
-    }
-}
-
-fn posed_model(scene: &BeadScene) -> Model {
-    let rig = &scene.rig;
-    let cw = rig.cw();
-    let k = rig.camera.k;
-    let pose = pose_from_external(ExternalPose {
-        R_cw: [0, 1, 2].map(|r| [cw.r[(r, 0)], cw.r[(r, 1)], cw.r[(r, 2)]]),
-        t_cw: cw.t.into(),
-        machine: rig.machine(),
-    })
-    .expect("pose");
-    Model {
-        id: "m".into(),
-        name: "torch".into(),
-        revision: 2,
-        created_at: "2026-01-01T00:00:00Z".into(),
-        source: ModelSource::Pose,
-        image_size: ImageSize {
-            width: 800,
-            height: 600,
-        },
-        k: [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]]),
-        dist: rig.camera.dist[..5].to_vec(),
-        rms_px: None,
-        per_view: vec![],
-        std: None,
-        coverage: None,
-        warnings: vec![],
-        origin_ambiguous: false,
-        pattern: None,
-        options: None,
-        pose: Some(pose),
     }
 }
 
@@ -124,7 +89,10 @@ fn bench_width(c: &mut Criterion) {
         })
     });
 
-    let model = posed_model(&scene);
+    let model = scene
+        .rig
+        .posed_model()
+        .expect("the rig's pose is a rotation");
     let mut t = WidthTracker::new(
         WidthConfig {
             seeds: Some(seeds(&scene)),

@@ -167,39 +167,10 @@ fn a_half_turned_detector_order_is_put_right_and_would_move_the_camera_far() {
 
 #[test]
 fn the_width_between_two_edge_lines_on_the_plane_is_exact_for_exact_pixels() {
-    use weldvision::tool_pose::{pose_from_external, width_on_plane};
-    use weldvision_api::{ExternalPose, ImageSize, Model, ModelSource};
+    use weldvision::tool_pose::width_on_plane;
     let rig = TorchRig::paw_like(18.0);
     let cw = rig.cw();
-    let k = rig.camera.k;
-    let pose = pose_from_external(ExternalPose {
-        R_cw: [0, 1, 2].map(|r| [cw.r[(r, 0)], cw.r[(r, 1)], cw.r[(r, 2)]]),
-        t_cw: cw.t.into(),
-        machine: rig.machine(),
-    })
-    .unwrap();
-    let model = Model {
-        id: "m".into(),
-        name: "torch".into(),
-        revision: 2,
-        created_at: "2026-01-01T00:00:00Z".into(),
-        source: ModelSource::Pose,
-        image_size: ImageSize {
-            width: 800,
-            height: 600,
-        },
-        k: [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]]),
-        dist: rig.camera.dist[..5].to_vec(),
-        rms_px: None,
-        per_view: vec![],
-        std: None,
-        coverage: None,
-        warnings: vec![],
-        origin_ambiguous: false,
-        pattern: None,
-        options: None,
-        pose: Some(pose),
-    };
+    let model = rig.posed_model().unwrap();
     // A bead 6 mm wide along a direction 20° off grid X, edges sampled unevenly.
     let dir = nalgebra::Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin());
     let normal = nalgebra::Vector2::new(-dir.y, dir.x);

@@ -8,61 +8,9 @@ use opencv::core::{Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
-use weldvision::synth::torch::TorchRig;
 use weldvision::synth::RenderOptions;
-use weldvision::tool_pose::{pose_from_external, width_on_plane};
+use weldvision::tool_pose::width_on_plane;
 use weldvision::vision::width::{WidthConfig, WidthTracker};
-use weldvision_api::{ExternalPose, ImageSize, Model, ModelSource};
-
-/// The rig's true camera with its true pose on the torch, as a stored model would hold it.
-fn posed_model(rig: &TorchRig) -> Model {
-    let cw = rig.cw();
-    let k = rig.camera.k;
-    let pose = pose_from_external(ExternalPose {
-        R_cw: [0, 1, 2].map(|r| [cw.r[(r, 0)], cw.r[(r, 1)], cw.r[(r, 2)]]),
-        t_cw: cw.t.into(),
-        machine: rig.machine(),
-    })
-    .expect("a valid external pose");
-    Model {
-        id: "m".into(),
-        name: "torch".into(),
-        revision: 2,
-        created_at: "2026-01-01T00:00:00Z".into(),
-        source: ModelSource::Pose,
-        image_size: ImageSize {
-            width: rig.width as u32,
-            height: rig.height as u32,
-        },
-        k: [0, 1, 2].map(|r| [k[(r, 0)], k[(r, 1)], k[(r, 2)]]),
-        dist: rig.camera.dist[..5].to_vec(),
-        rms_px: None,
-        per_view: vec![],
-        std: None,
-        coverage: None,
-        warnings: vec![],
-        origin_ambiguous: false,
-        pattern: None,
-        options: None,
-        pose: Some(pose),
-    }
-}
-
-/// The pixels where the true edges' midpoints are seen in frame `k` (the two clicks).
-fn true_seeds(scene: &BeadScene, k: usize) -> [[f64; 2]; 2] {
-    let rig = &scene.rig;
-    let cw = rig.cw();
-    let f = &scene.frames[k];
-    [0, 1].map(|e| {
-        let [a, b] = f.edges_grid_mm[e];
-        let mid = Vector3::new((a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0, 0.0);
-        let q = rig
-            .camera
-            .project(&cw.apply(&mid))
-            .expect("the edge is in front of the camera");
-        [q.x, q.y]
-    })
-}
 
 struct Run {
     /// (frame, |measured − true| mm) of every measured frame.
@@ -107,7 +55,10 @@ impl Run {
 
 /// Runs a tracker over the scene; `tamper` may change a frame before it is measured.
 fn run(scene: &BeadScene, config: WidthConfig, tamper: impl Fn(usize, &mut Mat)) -> Run {
-    let model = posed_model(&scene.rig);
+    let model = scene
+        .rig
+        .posed_model()
+        .expect("the rig's pose is a rotation");
     let mut tracker =
         WidthTracker::new(config, scene.rig.width as u32, scene.rig.height as u32).unwrap();
     let mut out = Run {
@@ -163,7 +114,7 @@ fn seeded_width_over_120_frames_is_within_twenty_microns() {
     let r = run(
         &scene,
         WidthConfig {
-            seeds: Some(true_seeds(&scene, 0)),
+            seeds: Some(scene.edge_midpoints_px(0).expect("the edges are in view")),
         },
         |_, _| {},
     );
@@ -179,7 +130,7 @@ fn seeded_width_at_sixty_degrees() {
     let r = run(
         &scene,
         WidthConfig {
-            seeds: Some(true_seeds(&scene, 0)),
+            seeds: Some(scene.edge_midpoints_px(0).expect("the edges are in view")),
         },
         |_, _| {},
     );
@@ -208,7 +159,7 @@ fn a_harsher_scene_still_measures_within_twenty_microns() {
     let r = run(
         &scene,
         WidthConfig {
-            seeds: Some(true_seeds(&scene, 0)),
+            seeds: Some(scene.edge_midpoints_px(0).expect("the edges are in view")),
         },
         |_, _| {},
     );
@@ -256,7 +207,7 @@ fn an_edge_blanked_in_one_frame_is_reported_lost_and_found_again() {
     let r = run(
         &scene,
         WidthConfig {
-            seeds: Some(true_seeds(&scene, 0)),
+            seeds: Some(scene.edge_midpoints_px(0).expect("the edges are in view")),
         },
         |k, img| {
             if k == blank_at {
@@ -281,7 +232,7 @@ fn an_edge_blanked_in_one_frame_is_reported_lost_and_found_again() {
     // And the warning says which edge.
     let mut tracker = WidthTracker::new(
         WidthConfig {
-            seeds: Some(true_seeds(&scene, 0)),
+            seeds: Some(scene.edge_midpoints_px(0).expect("the edges are in view")),
         },
         800,
         600,
