@@ -206,3 +206,17 @@ pub async fn method_not_allowed() -> ApiError {
         "this route does not take that method; see GET /openapi.json for what it takes",
     )
 }
+
+/// Runs CPU work off the async runtime's threads; a panicking worker becomes a 500 problem.
+pub async fn off_runtime<T: Send + 'static>(
+    what: &str,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(work).await.map_err(|e| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            format!("the {what} task failed: {e}"),
+        )
+    })
+}

@@ -9,7 +9,7 @@ use axum::Json;
 use std::time::Instant;
 use weldvision_api::{MeasureRequest, Measurement, Problem};
 
-use super::error::{ApiError, ApiPath};
+use super::error::{off_runtime, ApiError, ApiPath};
 use super::AppState;
 use crate::measure::Measurer;
 use crate::stream::{self, frame, StreamContext};
@@ -76,7 +76,7 @@ pub async fn measure_one(
     let mut measurer =
         Measurer::new(model, request).map_err(|e| ApiError::invalid(e.to_string()))?;
     let limits = state.limits.decode;
-    let result = tokio::task::spawn_blocking(move || {
+    let result = off_runtime("measuring", move || {
         let (header, offset) = frame::split(&image).map_err(frame_error)?;
         let gray = frame::decode(
             0,
@@ -91,14 +91,7 @@ pub async fn measure_one(
             .map(|(m, _)| m)
             .map_err(ApiError::from)
     })
-    .await
-    .map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            format!("the measuring task failed: {e}"),
-        )
-    })?;
+    .await?;
     Ok(Json(result?))
 }
 

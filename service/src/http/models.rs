@@ -12,7 +12,7 @@ use weldvision_api::{
     Problem, RevisionInfo,
 };
 
-use super::error::{ApiError, ApiJson, ApiPath, ApiQuery};
+use super::error::{off_runtime, ApiError, ApiJson, ApiPath, ApiQuery};
 use super::export;
 use super::AppState;
 use crate::calibration::{calibrate_model, new_id, now_rfc3339, Upload};
@@ -117,18 +117,11 @@ pub async fn calibrate(
         ));
     }
     let limits = state.limits.decode;
-    let (model, uploads) = tokio::task::spawn_blocking(move || {
+    let (model, uploads) = off_runtime("calibration", move || {
         let model = calibrate_model(&uploads, &pattern, &options, &limits, name);
         (model, uploads)
     })
-    .await
-    .map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "internal",
-            format!("the calibration task failed: {e}"),
-        )
-    })?;
+    .await?;
     let model = model?;
     for u in &uploads {
         state.images.put(&u.bytes).await?;

@@ -2,14 +2,13 @@
 //! pixels → millimetres. Owns request parsing and revisions; the maths is tool_pose.rs's.
 
 use axum::extract::{Multipart, State};
-use axum::http::StatusCode;
 use axum::Json;
 use weldvision_api::{
     ExternalPose, MachineReadings, Model, ModelSource, Pattern, Pose, Problem, ProjectRequest,
     ProjectResponse,
 };
 
-use super::error::{ApiError, ApiJson, ApiPath};
+use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
 use super::AppState;
 use crate::calibration::now_rfc3339;
 use crate::store::images::digest;
@@ -101,19 +100,12 @@ pub async fn extrinsics_from_image(
     let (pose, bytes) = {
         let model = model.clone();
         let sha = sha.clone();
-        tokio::task::spawn_blocking(move || {
+        off_runtime("pose", move || {
             let pose =
                 tool_pose::pose_from_image(&model, &file, &bytes, sha, machine, pattern, &limits);
             (pose, bytes)
         })
-        .await
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "internal",
-                format!("the pose task failed: {e}"),
-            )
-        })?
+        .await?
     };
     let pose = pose?;
     state.images.put(&bytes).await?;
