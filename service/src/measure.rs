@@ -20,6 +20,15 @@ pub enum StartError {
     Invalid(String),
 }
 
+/// What a debug view draws of one frame beyond its measurement.
+#[derive(Debug, Default)]
+pub struct FrameTrace {
+    /// The width tracker's windows, lines, images and raw edge points.
+    pub width: Option<WidthFrame>,
+    /// Every edge point on the work surface, nozzle frame, mm (models with a pose).
+    pub edge_points_nozzle_mm: Option<[Vec<[f64; 3]>; 2]>,
+}
+
 /// A model revision and the trackers that follow one stream of frames through it.
 pub struct Measurer {
     pub model: Model,
@@ -70,6 +79,13 @@ impl Measurer {
         &self.request
     }
 
+    /// Makes every [`FrameTrace`] carry the width windows' filtered images and edge maps.
+    pub fn trace_images(&mut self, on: bool) {
+        if let Some(t) = self.width.as_mut() {
+            t.capture_images(on);
+        }
+    }
+
     /// Measures one decoded grey frame (already checked to be the model's size).
     pub fn measure(
         &mut self,
@@ -77,17 +93,19 @@ impl Measurer {
         gray: &Mat,
         header: Option<&FrameHeader>,
         arrived: Instant,
-    ) -> Result<(Measurement, Option<WidthFrame>), VisionError> {
+    ) -> Result<(Measurement, FrameTrace), VisionError> {
         let mut warnings = Vec::new();
         let mut width_out = None;
-        let mut debug = None;
+        let mut trace = FrameTrace::default();
         if let Some(tracker) = self.width.as_mut() {
             let frame = tracker.measure(gray)?;
             for (code, message) in &frame.warnings {
                 warnings.push(Warning::new(code, message.clone()));
             }
-            width_out = Some(width_of(&self.model, &frame, &mut warnings));
-            debug = Some(frame);
+            let (w, points) = width_of(&self.model, &frame, &mut warnings);
+            width_out = Some(w);
+            trace.edge_points_nozzle_mm = points;
+            trace.width = Some(frame);
         }
         let pose = self.request.measure.contains(&Quantity::Pose).then(|| {
             self.model.pose.as_ref().map(|p| {
@@ -110,18 +128,22 @@ impl Measurer {
                 latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
                 warnings,
             },
-            debug,
+            trace,
         ))
     }
 }
 
-/// The width message of a frame: pixels always, millimetres when the model has a pose.
+/// The width message of a frame (pixels always, millimetres when the model has a pose) and the
+/// edge points on the work surface.
+type EdgePoints3 = [Vec<[f64; 3]>; 2];
 fn width_of(
     model: &Model,
     frame: &WidthFrame,
     warnings: &mut Vec<Warning>,
-) -> Option<WidthMeasurement> {
-    let [a, b] = frame.edges.as_ref()?;
+) -> (Option<WidthMeasurement>, Option<EdgePoints3>) {
+    let Some([a, b]) = frame.edges.as_ref() else {
+        return (None, None);
+    };
     let mean = |e: &[[f64; 2]]| {
         let n = e.len().max(1) as f64;
         e.iter()
@@ -134,26 +156,28 @@ fn width_of(
             "no_pose",
             "the model has no pose, so the width is in pixels only; set the pose with POST /v1/models/{id}/extrinsics",
         ));
-        return Some(WidthMeasurement {
+        let w = WidthMeasurement {
             mm: None,
             px,
             edges_px: [ma, mb],
             edges_nozzle_mm: None,
             confidence: frame.confidence,
-        });
+        };
+        return (Some(w), None);
     }
     match tool_pose::width_on_plane(model, a, b) {
         Ok(w) => {
             let px = ((w.edges_px[1][0] - w.edges_px[0][0]).powi(2)
                 + (w.edges_px[1][1] - w.edges_px[0][1]).powi(2))
             .sqrt();
-            Some(WidthMeasurement {
+            let out = WidthMeasurement {
                 mm: Some(w.mm),
                 px,
                 edges_px: w.edges_px,
                 edges_nozzle_mm: Some(w.edges_nozzle_mm),
                 confidence: frame.confidence,
-            })
+            };
+            (Some(out), Some(w.points_nozzle_mm))
         }
         Err(
             e @ (PoseError::RayMissed { .. }
@@ -165,7 +189,7 @@ fn width_of(
                 "width_not_on_plane",
                 format!("the bead edges could not be put on the work surface: {e}"),
             ));
-            None
+            (None, None)
         }
     }
 }

@@ -258,6 +258,8 @@ pub struct WidthOnPlane {
     pub edges_nozzle_mm: [[f64; 3]; 2],
     /// The same two points in the raw image, pixels.
     pub edges_px: [[f64; 2]; 2],
+    /// Every edge point on the work surface, nozzle frame, mm (for a 3-D debug view).
+    pub points_nozzle_mm: [Vec<[f64; 3]>; 2],
 }
 
 /// Each edge's points meet the work surface; a line is fitted to each on the plane (grid X–Y),
@@ -326,6 +328,7 @@ pub fn width_on_plane(
         mm: (pb - pa).dot(&normal).abs(),
         edges_nozzle_mm: [arr(&nozzle(pa)), arr(&nozzle(pb))],
         edges_px: [pixel(pa), pixel(pb)],
+        points_nozzle_mm: [&a, &b].map(|e| e.iter().map(|p| arr(&nozzle(*p))).collect()),
     })
 }
 

@@ -66,13 +66,56 @@ pub(crate) struct Coarse {
     /// Hough votes of each candidate (step 7a's reliability).
     pub votes: Vec<f64>,
     pub chosen: Option<Segment>,
+    /// The smoothed window and its oriented edge map, when asked for (Rerun).
+    pub images: Option<WindowImages>,
+}
+
+/// A small 8-bit grey image, row-major, for a debug view.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GreyPatch {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<u8>,
+}
+
+impl GreyPatch {
+    fn of(mat: &Mat) -> Result<Self, VisionError> {
+        let owned;
+        let m = if mat.is_continuous() {
+            mat
+        } else {
+            owned = mat.try_clone()?;
+            &owned
+        };
+        Ok(Self {
+            width: m.cols().max(0) as u32,
+            height: m.rows().max(0) as u32,
+            pixels: m.data_bytes()?.to_vec(),
+        })
+    }
+}
+
+/// What steps 3–5 made of one window: the window in raw pixels, the factor it was shrunk by,
+/// the edge-preserving filter's output and the edge map Hough voted on (both shrunk).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WindowImages {
+    pub window: [i32; 4],
+    pub scale: i32,
+    pub filtered: GreyPatch,
+    pub edges: GreyPatch,
 }
 
 /// Rule a keeps this many of the lines with the most votes.
 const RELIABLE: usize = 5;
 
-/// Steps 2–8 for one edge: the window of side `size` around `prior.p`, and the chosen segment.
-pub(crate) fn locate(gray: &Mat, prior: &Prior, size: i32) -> Result<Coarse, VisionError> {
+/// Steps 2–8 for one edge: the window of side `size` around `prior.p`, and the chosen segment;
+/// `capture` keeps copies of the filtered window and the edge map.
+pub(crate) fn locate(
+    gray: &Mat,
+    prior: &Prior,
+    size: i32,
+    capture: bool,
+) -> Result<Coarse, VisionError> {
     let (w, h) = (gray.cols(), gray.rows());
     let half = size / 2;
     let (cx, cy) = (prior.p.x.round() as i32, prior.p.y.round() as i32);
@@ -108,6 +151,14 @@ pub(crate) fn locate(gray: &Mat, prior: &Prior, size: i32) -> Result<Coarse, Vis
     }
     let sm = smooth(&small, Smoothing::Bilateral)?;
     let edges = strong_oriented_edges(&sm, prior)?;
+    if capture {
+        out.images = Some(WindowImages {
+            window: out.window,
+            scale,
+            filtered: GreyPatch::of(&sm)?,
+            edges: GreyPatch::of(&edges)?,
+        });
+    }
     let side = sm.cols().min(sm.rows());
     let full = |p: V2| -> [f64; 2] {
         let k = scale as f64;
@@ -371,7 +422,7 @@ mod tests {
             0,
         )
         .unwrap();
-        let c = locate(&img, &prior(), 96).unwrap();
+        let c = locate(&img, &prior(), 96, false).unwrap();
         let s = c.chosen.expect("a line");
         for p in s {
             // Half resolution and 0.5° steps: within a couple of pixels (the sub-pixel stage's job).
@@ -382,6 +433,6 @@ mod tests {
             polarity: Some(-1.0),
             ..prior()
         };
-        assert!(locate(&img, &wrong, 96).unwrap().chosen.is_none());
+        assert!(locate(&img, &wrong, 96, false).unwrap().chosen.is_none());
     }
 }

@@ -37,6 +37,9 @@ pub struct WidthDebug {
     pub candidate_lines: Vec<[[f64; 2]; 2]>,
     /// The segments step 7 chose, one per edge found.
     pub chosen_lines: Vec<[[f64; 2]; 2]>,
+    /// Each window's filtered image and edge map, only while images are captured
+    /// ([`WidthTracker::capture_images`]).
+    pub images: Vec<coarse::WindowImages>,
 }
 
 /// One frame's result.
@@ -62,6 +65,8 @@ pub struct WidthTracker {
     edges: Option<[Edge; 2]>,
     /// No frame has been measured since the start or the last (re)acquisition.
     fresh: bool,
+    /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
+    capture: bool,
 }
 
 /// Side of the coarse window, pixels (grows while an edge is lost).
@@ -121,7 +126,14 @@ impl WidthTracker {
             seeded: config.seeds.is_some(),
             edges,
             fresh: true,
+            capture: false,
         })
+    }
+
+    /// Keeps (or stops keeping) each window's filtered image and edge map for a debug view;
+    /// off by default, as the copies cost time a stream without Rerun need not spend.
+    pub fn capture_images(&mut self, on: bool) {
+        self.capture = on;
     }
 
     /// Measures one raw grey frame (8-bit; colour frames are turned grey).
@@ -195,8 +207,9 @@ impl WidthTracker {
                 },
             };
             let size = (WINDOW as f64 * (1.0 + 0.5 * e.lost.min(4) as f64)) as i32;
-            let c = coarse::locate(mat, &prior, size)?;
+            let c = coarse::locate(mat, &prior, size, self.capture)?;
             out.debug.windows.push(c.window);
+            out.debug.images.extend(c.images);
             out.debug.candidate_lines.extend_from_slice(&c.candidates);
             let Some(seg) = c.chosen else {
                 reasons[i] = format!(

@@ -218,7 +218,7 @@ fn stage_costs() {
         tol_deg: 10.0,
         gate_px: 6.0,
     };
-    let seg = coarse::locate(img, &prior(&prev[0]), WINDOW)
+    let seg = coarse::locate(img, &prior(&prev[0]), WINDOW, false)
         .unwrap()
         .chosen
         .unwrap();
@@ -226,7 +226,7 @@ fn stage_costs() {
     let across = (prev[0].inward - prev[1].inward).normalize();
     let coarse_us = time(&mut || {
         for e in &prev {
-            std::hint::black_box(coarse::locate(img, &prior(e), WINDOW).unwrap());
+            std::hint::black_box(coarse::locate(img, &prior(e), WINDOW, false).unwrap());
         }
     });
     let fine_us = time(&mut || {
@@ -268,4 +268,32 @@ fn stage_costs() {
         2.0 * smooth_us,
         2.0 * ms_us
     );
+}
+
+#[test]
+fn captured_window_images_are_the_shrunk_windows_and_show_the_edge() {
+    let img = band(400, 300, 0.0, 100.0, 180.0);
+    let cfg = WidthConfig {
+        seeds: Some(seeds(0.0, 100.0, 180.0, V2::new(200.0, 0.0))),
+    };
+    let mut t = WidthTracker::new(cfg, 400, 300).unwrap();
+    assert!(
+        t.measure(&img).unwrap().debug.images.is_empty(),
+        "off by default"
+    );
+    t.capture_images(true);
+    let f = t.measure(&img).unwrap();
+    assert!(f.edges.is_some());
+    assert_eq!(f.debug.images.len(), 2);
+    for w in &f.debug.images {
+        let (cols, rows) = (w.window[2] / w.scale, w.window[3] / w.scale);
+        for p in [&w.filtered, &w.edges] {
+            assert_eq!((p.width as i32, p.height as i32), (cols, rows));
+            assert_eq!(p.pixels.len(), (cols * rows) as usize);
+        }
+        assert!(
+            w.edges.pixels.contains(&255),
+            "the edge is in the map"
+        );
+    }
 }
