@@ -3,6 +3,7 @@
 
 pub mod calibration;
 pub mod client;
+pub mod debug;
 pub mod geometry;
 pub mod http;
 pub mod measure;

@@ -18,6 +18,8 @@ pub struct Metrics {
     pub sessions_active: IntGauge,
     pub sessions: IntCounter,
     pub stage_seconds: HistogramVec,
+    pub recordings: IntCounter,
+    pub rerun_dropped: IntCounter,
 }
 
 fn build() -> Result<Metrics, prometheus::Error> {
@@ -69,6 +71,14 @@ fn build() -> Result<Metrics, prometheus::Error> {
             .buckets(fast),
             &["stage"],
         )?,
+        recordings: IntCounter::new(
+            "weldvision_rerun_recordings_total",
+            "Rerun recordings opened (stream sessions and calibrations)",
+        )?,
+        rerun_dropped: IntCounter::new(
+            "weldvision_rerun_dropped_total",
+            "Frames not logged to Rerun because the recording thread was behind",
+        )?,
         registry,
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
@@ -79,6 +89,8 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.sessions_active.clone()))?;
     m.registry.register(Box::new(m.sessions.clone()))?;
     m.registry.register(Box::new(m.stage_seconds.clone()))?;
+    m.registry.register(Box::new(m.recordings.clone()))?;
+    m.registry.register(Box::new(m.rerun_dropped.clone()))?;
     Ok(m)
 }
 
