@@ -274,4 +274,7 @@ pub struct CalibrateForm {
     pub options: Option<String>,
     /// A name for the model.
     pub name: Option<String>,
+    /// `true` records the views, detected corners, camera poses and per-view errors to Rerun;
+    /// the response's `Rerun-Recording` header says where to download the `.rrd`.
+    pub rerun: Option<bool>,
 }

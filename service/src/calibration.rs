@@ -6,6 +6,8 @@ use weldvision_api::{
     ViewReport, ViewStatus, Warning,
 };
 
+use crate::debug::calibration::calibration_job;
+use crate::debug::Recording;
 use crate::store::images::digest;
 use crate::vision::calibrate::{calibrate, CalibInput, Calibration};
 use crate::vision::decode::DecodeLimits;
@@ -40,6 +42,18 @@ pub fn calibrate_model(
     limits: &DecodeLimits,
     name: Option<String>,
 ) -> Result<Model, VisionError> {
+    calibrate_model_with(uploads, pattern, options, limits, name, None)
+}
+
+/// [`calibrate_model`], logging every view to `recording` when there is one.
+pub fn calibrate_model_with(
+    uploads: &[Upload],
+    pattern: &Pattern,
+    options: &CalibrationOptions,
+    limits: &DecodeLimits,
+    name: Option<String>,
+    recording: Option<&Recording>,
+) -> Result<Model, VisionError> {
     let inputs: Vec<CalibInput> = uploads
         .iter()
         .map(|u| CalibInput {
@@ -48,7 +62,15 @@ pub fn calibrate_model(
         })
         .collect();
     let cal = calibrate(&inputs, pattern, options, limits)?;
-    Ok(to_model(&cal, uploads, pattern, options, name))
+    let model = to_model(&cal, uploads, pattern, options, name);
+    if let Some(rec) = recording {
+        let images = uploads
+            .iter()
+            .map(|u| (u.file.clone(), u.bytes.clone()))
+            .collect();
+        rec.send(calibration_job(&model, &cal, images));
+    }
+    Ok(model)
 }
 
 fn matrix_rows(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {

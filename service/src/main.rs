@@ -7,6 +7,7 @@ use std::sync::Arc;
 use anyhow::{bail, Context};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use weldvision::calibration::{calibrate_model, Upload};
+use weldvision::debug::{Rerun, RerunConfig};
 use weldvision::http::{self, AppState, Limits};
 use weldvision::store::{ImageStore, ModelStore, SqliteStore};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
@@ -81,6 +82,9 @@ struct BenchArgs {
     /// Pace each stream at this many frames/s (default: as fast as the service takes them).
     #[arg(long)]
     rate: Option<f64>,
+    /// Ask the service to record every step of every frame to Rerun ("rerun": true).
+    #[arg(long)]
+    rerun: bool,
 }
 
 #[derive(Args)]
@@ -114,6 +118,9 @@ struct StreamArgs {
     /// lossless or live.
     #[arg(long, default_value = "lossless")]
     mode: String,
+    /// Record the session to Rerun; its .rrd is then at /v1/sessions/{session_id}/recording.
+    #[arg(long)]
+    rerun: bool,
 }
 
 fn measure_request(
@@ -164,7 +171,8 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     let frames: Vec<Vec<u8>> = (0..args.count)
         .map(|i| files[i % files.len()].clone())
         .collect();
-    let request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    request.rerun = args.rerun;
     let cpu0 = cpu_seconds();
     let t0 = std::time::Instant::now();
     let runs = futures_util::future::join_all(
@@ -191,12 +199,13 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     }
     let p = |q| weldvision::client::percentile(&rtt, q);
     println!(
-        "{} stream(s) × {} frames, {}{}: {:.1} frames/s measured ({measured} measured, {skipped} skipped, {errors} errors) in {wall:.2} s; \
+        "{} stream(s) × {} frames, {}{}{}: {:.1} frames/s measured ({measured} measured, {skipped} skipped, {errors} errors) in {wall:.2} s; \
          round trip p50 {:.2} ms, p95 {:.2} ms, p99 {:.2} ms, max {:.2} ms; client CPU {:.2} ms/frame",
         args.streams,
         args.count,
         args.mode,
         args.rate.map_or(String::new(), |r| format!(" paced at {r} frames/s")),
+        if args.rerun { ", Rerun on" } else { "" },
         measured as f64 / wall,
         p(50.0),
         p(95.0),
@@ -239,7 +248,8 @@ async fn stream_client(args: StreamArgs) -> anyhow::Result<()> {
         .into_iter()
         .map(|u| u.bytes)
         .collect();
-    let request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    request.rerun = args.rerun;
     let run = weldvision::client::run(&args.url, request, &frames, None).await?;
     println!("{}", serde_json::to_string(&run.started)?);
     for a in run.answers.iter().chain(run.summary.iter()) {
@@ -286,6 +296,17 @@ struct ServeArgs {
     /// Largest stream frame message, MiB.
     #[arg(long, env = "WELDVISION_MAX_FRAME_MB", default_value_t = 64)]
     max_frame_mb: usize,
+    /// A running Rerun viewer every stream and calibration is logged to, e.g.
+    /// rerun+http://127.0.0.1:9876/proxy (start one with `rerun`).
+    #[arg(long, env = "WELDVISION_RERUN_URL")]
+    rerun_url: Option<String>,
+    /// Record every stream to an .rrd under DATA/recordings, not only those started with
+    /// "rerun": true.
+    #[arg(long, env = "WELDVISION_RERUN_RECORD_ALL")]
+    rerun_record_all: bool,
+    /// Finished recordings kept under DATA/recordings; older ones are deleted.
+    #[arg(long, env = "WELDVISION_RERUN_KEEP", default_value_t = 50)]
+    rerun_keep: usize,
 }
 
 #[derive(Args)]
@@ -410,10 +431,18 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         },
         max_frame_bytes: args.max_frame_mb * 1024 * 1024,
     };
+    let rerun = Rerun::new(RerunConfig {
+        dir: args.data.join("recordings"),
+        url: args.rerun_url.clone(),
+        record_all: args.rerun_record_all,
+        keep: args.rerun_keep,
+    })
+    .context("setting up the Rerun sink")?;
     let state = AppState {
         store: Arc::new(store),
         images,
         limits,
+        rerun,
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
         .await

@@ -7,6 +7,7 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use weldvision_api::Problem;
 
+use crate::debug::DebugError;
 use crate::store::StoreError;
 use crate::tool_pose::PoseError;
 use crate::vision::VisionError;
@@ -95,6 +96,21 @@ impl From<StoreError> for ApiError {
             StoreError::ImageMissing(_) => (S::NOT_FOUND, "image_not_found"),
             StoreError::Database(_) | StoreError::Io(_) | StoreError::Corrupt(_) => {
                 (S::SERVICE_UNAVAILABLE, "store_unavailable")
+            }
+        };
+        Self::new(status, code, e.to_string())
+    }
+}
+
+impl From<DebugError> for ApiError {
+    fn from(e: DebugError) -> Self {
+        use StatusCode as S;
+        let (status, code) = match &e {
+            DebugError::Invalid(_) => (S::BAD_REQUEST, "invalid_parameter"),
+            DebugError::NotFound(..) => (S::NOT_FOUND, "recording_not_found"),
+            DebugError::InProgress(_) => (S::CONFLICT, "recording_in_progress"),
+            DebugError::Io(_) | DebugError::Rerun(_) => {
+                (S::SERVICE_UNAVAILABLE, "recording_unavailable")
             }
         };
         Self::new(status, code, e.to_string())

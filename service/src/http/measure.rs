@@ -3,14 +3,16 @@
 
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::{Multipart, State};
+use axum::http::HeaderValue;
 use axum::http::StatusCode;
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use axum::Json;
 use std::time::Instant;
 use weldvision_api::{MeasureRequest, Measurement, Problem};
 
 use super::error::{off_runtime, ApiError, ApiPath};
 use super::AppState;
+use crate::debug::stream::{frame_job, model_job, FrameRecord};
 use crate::measure::Measurer;
 use crate::stream::{self, frame, StreamContext};
 
@@ -31,6 +33,7 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
     let ctx = StreamContext {
         store: state.store.clone(),
         decode: state.limits.decode,
+        rerun: state.rerun.clone(),
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)
@@ -38,12 +41,17 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
 }
 
 /// Measure one frame: the same result as a stream `measurement` (seq 0).
+///
+/// With `"rerun": true` in the request the frame's steps are recorded like a stream's and the
+/// `Rerun-Recording` response header names the `.rrd`.
 #[utoipa::path(
     post, path = "/v1/models/{id}/measure", tag = "measure",
     params(("id" = String, Path, description = "Model id")),
     request_body(content = weldvision_api::MeasureForm, content_type = "multipart/form-data"),
     responses(
-        (status = 200, body = Measurement),
+        (status = 200, body = Measurement, headers(
+            ("Rerun-Recording" = String, description = "With `\"rerun\": true`: where the frame's `.rrd` is, `/v1/sessions/{id}/recording`"),
+        )),
         (status = 400, description = "`invalid_parameter`", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "`model_not_found`", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "`unsupported_image`", body = Problem, content_type = "application/problem+json"),
@@ -54,7 +62,7 @@ pub async fn measure_one(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
     mut form: Multipart,
-) -> Result<Json<Measurement>, ApiError> {
+) -> Result<Response, ApiError> {
     let arrived = Instant::now();
     let (mut image, mut request) = (None, None);
     while let Some(field) = form.next_field().await? {
@@ -73,8 +81,14 @@ pub async fn measure_one(
     let request: MeasureRequest = serde_json::from_str(request.as_deref().unwrap_or(r#"{"measure":["width"]}"#))
         .map_err(|e| ApiError::invalid(format!("the request field is not valid ({e}); send JSON like {{\"measure\":[\"width\"],\"width\":{{\"seeds\":[[u1,v1],[u2,v2]]}}}}")))?;
     let model = state.store.get(&id, None).await?;
+    let asked = request.rerun;
     let mut measurer =
         Measurer::new(model, request).map_err(|e| ApiError::invalid(e.to_string()))?;
+    let recording = state.rerun.open(&crate::calibration::new_id(), asked)?;
+    let recorded = recording
+        .as_ref()
+        .filter(|r| r.saved())
+        .map(|r| r.id().to_string());
     let limits = state.limits.decode;
     let result = off_runtime("measuring", move || {
         let (header, offset) = frame::split(&image).map_err(frame_error)?;
@@ -86,13 +100,33 @@ pub async fn measure_one(
             &limits,
         )
         .map_err(frame_error)?;
-        measurer
+        if recording.is_some() {
+            measurer.trace_images(true);
+        }
+        let (m, trace) = measurer
             .measure(0, &gray, header.as_ref(), arrived)
-            .map(|(m, _)| m)
-            .map_err(ApiError::from)
+            .map_err(ApiError::from)?;
+        if let Some(rec) = recording {
+            rec.send(model_job(measurer.model.clone()));
+            rec.send(frame_job(FrameRecord {
+                seq: 0,
+                image: image.slice(offset..),
+                gray: Some(gray),
+                trace,
+                measurement: m.clone(),
+            }));
+            rec.finish()?;
+        }
+        Ok::<_, ApiError>(m)
     })
     .await?;
-    Ok(Json(result?))
+    let mut response = Json(result?).into_response();
+    if let Some(id) = recorded {
+        if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
+            response.headers_mut().insert("rerun-recording", v);
+        }
+    }
+    Ok(response)
 }
 
 fn frame_error(e: frame::FrameError) -> ApiError {

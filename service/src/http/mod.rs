@@ -7,6 +7,7 @@ pub mod measure;
 pub mod models;
 pub mod ops;
 pub mod pose;
+pub mod sessions;
 pub mod web;
 
 use std::sync::Arc;
@@ -19,6 +20,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 use utoipa_swagger_ui::SwaggerUi;
 
+use crate::debug::Rerun;
 use crate::store::{ImageStore, ModelStore};
 use crate::vision::decode::DecodeLimits;
 
@@ -51,6 +53,7 @@ pub struct AppState {
     pub store: Arc<dyn ModelStore>,
     pub images: ImageStore,
     pub limits: Limits,
+    pub rerun: Rerun,
 }
 
 const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
@@ -97,6 +100,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(ops::metrics))
         .routes(routes!(measure::stream_route))
         .routes(routes!(measure::measure_one))
+        .routes(routes!(sessions::recording))
         .routes(routes!(web::index))
 }
 

@@ -15,7 +15,7 @@ use weldvision_api::{
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath, ApiQuery};
 use super::export;
 use super::AppState;
-use crate::calibration::{calibrate_model, new_id, now_rfc3339, Upload};
+use crate::calibration::{calibrate_model_with, new_id, now_rfc3339, Upload};
 
 const PATTERN_EXAMPLE: &str = r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":1.5}"#;
 
@@ -48,7 +48,10 @@ async fn text_field(
     post, path = "/v1/models/calibrate", tag = "models",
     request_body(content = CalibrateForm, content_type = "multipart/form-data"),
     responses(
-        (status = 201, description = "The new model (revision 1)", body = Model),
+        (status = 201, description = "The new model (revision 1)", body = Model, headers(
+            ("Location" = String, description = "The model's URL"),
+            ("Rerun-Recording" = String, description = "With `rerun=true` (or a service recording every session): where the calibration's `.rrd` is, `/v1/sessions/{id}/recording`"),
+        )),
         (status = 400, description = "A form field is missing or malformed (`invalid_parameter`)", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Over a limit: `payload_too_large`, `too_many_images`, `image_too_large`", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "A file is not a PNG, JPEG, BMP or TIFF (`unsupported_image`)", body = Problem, content_type = "application/problem+json"),
@@ -60,7 +63,7 @@ pub async fn calibrate(
     mut form: Multipart,
 ) -> Result<Response, ApiError> {
     let mut uploads: Vec<Upload> = Vec::new();
-    let (mut pattern, mut options, mut name) = (None, None, None);
+    let (mut pattern, mut options, mut name, mut rerun) = (None, None, None, false);
     while let Some(field) = form.next_field().await? {
         let field_name = field.name().unwrap_or_default().to_string();
         match field_name.as_str() {
@@ -82,9 +85,20 @@ pub async fn calibrate(
             "pattern" => pattern = Some(text_field(field, "pattern").await?),
             "options" => options = Some(text_field(field, "options").await?),
             "name" => name = Some(text_field(field, "name").await?),
+            "rerun" => {
+                rerun = match text_field(field, "rerun").await?.trim() {
+                    "true" | "1" => true,
+                    "false" | "0" | "" => false,
+                    other => {
+                        return Err(ApiError::invalid(format!(
+                            "the rerun field is {other:?}; send rerun=true or rerun=false"
+                        )))
+                    }
+                }
+            }
             other => {
                 return Err(ApiError::invalid(format!(
-                    "unknown form field {other:?}; the fields are images (repeated), pattern, options and name"
+                    "unknown form field {other:?}; the fields are images (repeated), pattern, options, name and rerun"
                 )))
             }
         }
@@ -117,9 +131,19 @@ pub async fn calibrate(
         ));
     }
     let limits = state.limits.decode;
-    let (model, uploads) = off_runtime("calibration", move || {
-        let model = calibrate_model(&uploads, &pattern, &options, &limits, name);
-        (model, uploads)
+    let recording = state.rerun.open(&new_id(), rerun)?;
+    let (model, uploads, recording) = off_runtime("calibration", move || {
+        let model = calibrate_model_with(
+            &uploads,
+            &pattern,
+            &options,
+            &limits,
+            name,
+            recording.as_ref(),
+        );
+        // Closing the recording waits for its thread to write every view.
+        let saved = recording.map(|r| (r.id().to_string(), r.finish()));
+        (model, uploads, saved)
     })
     .await?;
     let model = model?;
@@ -128,7 +152,13 @@ pub async fn calibrate(
     }
     state.store.create(&model).await?;
     tracing::info!(id = %model.id, rms_px = ?model.rms_px, views = model.per_view.len(), "model calibrated");
-    Ok(created(model))
+    let mut response = created(model);
+    if let Some((id, Ok(Some(_)))) = recording {
+        if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
+            response.headers_mut().insert("rerun-recording", v);
+        }
+    }
+    Ok(response)
 }
 
 /// Import a calibration made elsewhere (K, dist, image_size).

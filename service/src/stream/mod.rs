@@ -13,6 +13,7 @@ use futures_util::{SinkExt, StreamExt};
 use tokio::sync::mpsc;
 use weldvision_api::{ClientMessage, MeasureRequest, ServerMessage};
 
+use crate::debug::{Recording, Rerun};
 use crate::measure::Measurer;
 use crate::store::ModelStore;
 use crate::telemetry::METRICS;
@@ -27,6 +28,7 @@ const POLICY: u16 = 1008;
 pub struct StreamContext {
     pub store: Arc<dyn ModelStore>,
     pub decode: DecodeLimits,
+    pub rerun: Rerun,
 }
 
 /// Counts a session reports in its summary.
@@ -70,8 +72,13 @@ async fn refuse(mut socket: WebSocket, reason: String) {
         .await;
 }
 
-/// Reads the `start` message and pins the model revision; `Err` is the close reason.
-async fn start(socket: &mut WebSocket, ctx: &StreamContext) -> Result<Measurer, String> {
+/// Reads the `start` message, pins the model revision and opens the session's recording;
+/// `Err` is the close reason.
+async fn start(
+    socket: &mut WebSocket,
+    ctx: &StreamContext,
+    session_id: &str,
+) -> Result<(Measurer, Option<Recording>), String> {
     let first = loop {
         match socket.recv().await {
             Some(Ok(Message::Text(t))) => break t,
@@ -85,35 +92,39 @@ async fn start(socket: &mut WebSocket, ctx: &StreamContext) -> Result<Measurer, 
         Ok(ClientMessage::Stop) => return Err("stop before start".into()),
         Err(e) => return Err(format!("start is not valid: {e}")),
     };
-    if request.rerun {
-        return Err(
-            "rerun logging is not available in this version yet; start with \"rerun\": false"
-                .into(),
-        );
-    }
     let id = request.model_id.clone().ok_or("start needs model_id")?;
     let model = ctx.store.get(&id, None).await.map_err(|e| e.to_string())?;
-    Measurer::new(model, request).map_err(|e| e.to_string())
+    let asked = request.rerun;
+    let measurer = Measurer::new(model, request).map_err(|e| e.to_string())?;
+    let recording = ctx
+        .rerun
+        .open(session_id, asked)
+        .map_err(|e| format!("{e}; start with \"rerun\": false to measure without it"))?;
+    Ok((measurer, recording))
 }
 
 /// Runs one stream session to its end.
 pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
-    let measurer = match start(&mut socket, &ctx).await {
+    let session_id = crate::calibration::new_id();
+    let (measurer, recording) = match start(&mut socket, &ctx, &session_id).await {
         Ok(m) => m,
         Err(reason) => return refuse(socket, reason).await,
     };
-    let session_id = crate::calibration::new_id();
+    let recorded = recording.as_ref().map(|r| r.saved());
     let mode = measurer.request().mode;
     let started = ServerMessage::Started {
         session_id: session_id.clone(),
         model_revision: measurer.model.revision,
     };
     if socket.send(text(&started)).await.is_err() {
+        if let Some(r) = recording {
+            let _ = tokio::task::spawn_blocking(move || r.finish()).await;
+        }
         return;
     }
     METRICS.sessions.inc();
     METRICS.sessions_active.inc();
-    tracing::info!(%session_id, model = %measurer.model.id, revision = measurer.model.revision, ?mode, "stream started");
+    tracing::info!(%session_id, model = %measurer.model.id, revision = measurer.model.revision, ?mode, ?recorded, "stream started");
 
     let counts = Arc::new(Counts::default());
     let (out_tx, mut out_rx) = mpsc::channel::<ServerMessage>(32);
@@ -126,7 +137,14 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
         }
         Some(sink)
     });
-    let input = pipeline::start(measurer, mode, ctx.decode, counts.clone(), out_tx.clone());
+    let input = pipeline::start(
+        measurer,
+        recording,
+        mode,
+        ctx.decode,
+        counts.clone(),
+        out_tx.clone(),
+    );
 
     let mut seq: u64 = 0;
     let mut stopped = false;

@@ -11,9 +11,12 @@ use weldvision_api::{ServerMessage, StreamMode};
 
 use super::frame::{self, FrameError, Incoming};
 use super::{error, Counts};
+use crate::debug::stream::{error_job, frame_job, model_job, FrameRecord};
+use crate::debug::Recording;
 use crate::measure::Measurer;
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
+use crate::vision::decode::ImageFormat;
 
 /// Frames queued for decoding in lossless mode; beyond this the socket is not read.
 const QUEUED_FRAMES: usize = 2;
@@ -98,19 +101,94 @@ fn decode(incoming: Incoming, size: weldvision_api::ImageSize, limits: &DecodeLi
     Decoded { incoming, frame }
 }
 
-/// Measures a decoded frame and sends its answer; false when the client is gone.
+/// What a session's measuring worker owns.
+struct Worker {
+    measurer: Measurer,
+    recording: Option<Recording>,
+    /// Lossless sessions record every frame (the recording's queue pushes back like the
+    /// frame queue); live ones drop frames the recording thread is too busy for.
+    lossless: bool,
+    counts: Arc<Counts>,
+    out: mpsc::Sender<ServerMessage>,
+}
+
+impl Worker {
+    /// Measures a decoded frame, sends its answer, then hands the frame to the recording (after
+    /// the answer, so Rerun never delays it); false when the client is gone.
+    fn answer(&mut self, d: Decoded) -> bool {
+        let seq = d.incoming.seq;
+        let (msg, trace) = answer(&mut self.measurer, &d, &self.counts);
+        let record = self.recording.is_some().then(|| match &msg {
+            ServerMessage::Measurement(m) => Some((**m).clone()),
+            _ => None,
+        });
+        let failure = match &msg {
+            ServerMessage::Error { code, message, .. } => Some((code.clone(), message.clone())),
+            _ => None,
+        };
+        let sent = self.out.blocking_send(msg).is_ok();
+        if let (Some(rec), Some(record)) = (&self.recording, record) {
+            match (record, failure) {
+                (Some(measurement), _) => {
+                    let image = match &d.incoming.parsed {
+                        Ok((_, offset)) => d.incoming.bytes.slice(*offset..),
+                        Err(_) => d.incoming.bytes.clone(),
+                    };
+                    let encoded = matches!(
+                        ImageFormat::sniff(&image),
+                        Some(ImageFormat::Png | ImageFormat::Jpeg)
+                    );
+                    let job = frame_job(FrameRecord {
+                        seq,
+                        gray: if encoded { None } else { d.frame.ok() },
+                        image,
+                        trace: trace.unwrap_or_default(),
+                        measurement,
+                    });
+                    self.record(rec, job);
+                }
+                (None, Some((code, message))) => self.record(rec, error_job(seq, code, message)),
+                (None, None) => {}
+            }
+        }
+        sent
+    }
+
+    fn record(&self, rec: &Recording, job: crate::debug::Job) {
+        if self.lossless {
+            rec.send(job);
+        } else {
+            rec.offer(job);
+        }
+    }
+
+    /// Closes the recording (waits for it to be written) and says what it lost.
+    fn finish(self) {
+        if let Some(rec) = self.recording {
+            let (id, dropped) = (rec.id().to_string(), rec.dropped());
+            match rec.finish() {
+                Ok(path) => {
+                    tracing::info!(session_id = %id, dropped, saved = ?path, "recording finished")
+                }
+                Err(e) => tracing::warn!(session_id = %id, error = %e, "recording not finished"),
+            }
+        }
+    }
+}
+
+/// Measures a decoded frame: its answer and, when measured, what a debug view draws of it.
 fn answer(
     measurer: &mut Measurer,
-    d: Decoded,
+    d: &Decoded,
     counts: &Counts,
-    out: &mpsc::Sender<ServerMessage>,
-) -> bool {
+) -> (ServerMessage, Option<crate::measure::FrameTrace>) {
     let seq = d.incoming.seq;
-    let msg = match d.frame {
+    let mut trace = None;
+    let msg = match &d.frame {
         Err(e) => {
             counts.errors.fetch_add(1, Ordering::Relaxed);
             METRICS.frame_errors.with_label_values(&[e.code]).inc();
-            error(Some(seq), e.code, e.message)
+            error(Some(seq), e.code, e.message.clone())
         }
         Ok(gray) => {
             let t = Instant::now();
@@ -120,13 +198,14 @@ fn answer(
                 .as_ref()
                 .ok()
                 .and_then(|(h, _)| h.as_ref());
-            let result = measurer.measure(seq, &gray, header, d.incoming.arrived);
+            let result = measurer.measure(seq, gray, header, d.incoming.arrived);
             METRICS
                 .stage_seconds
                 .with_label_values(&["measure"])
                 .observe(t.elapsed().as_secs_f64());
             match result {
-                Ok((m, _)) => {
+                Ok((m, t)) => {
+                    trace = Some(t);
                     counts.measured.fetch_add(1, Ordering::Relaxed);
                     METRICS
                         .stage_seconds
@@ -145,18 +224,30 @@ fn answer(
             }
         }
     };
-    out.blocking_send(msg).is_ok()
+    (msg, trace)
 }
 
-/// Starts the workers of one session.
+/// Starts the workers of one session; with a recording, every step of every frame is logged.
 pub fn start(
     mut measurer: Measurer,
+    recording: Option<Recording>,
     mode: StreamMode,
     limits: DecodeLimits,
     counts: Arc<Counts>,
     out: mpsc::Sender<ServerMessage>,
 ) -> Input {
     let size = measurer.model.image_size;
+    if let Some(rec) = &recording {
+        measurer.trace_images(true);
+        rec.send(model_job(measurer.model.clone()));
+    }
+    let mut worker = Worker {
+        measurer,
+        recording,
+        lossless: mode == StreamMode::Lossless,
+        counts: counts.clone(),
+        out,
+    };
     match mode {
         StreamMode::Lossless => {
             let (in_tx, mut in_rx) = mpsc::channel::<Incoming>(QUEUED_FRAMES);
@@ -171,13 +262,13 @@ pub fn start(
                     }
                 }
             });
-            let c = counts.clone();
             let measuring = tokio::task::spawn_blocking(move || {
                 while let Some(d) = dec_rx.blocking_recv() {
-                    if !answer(&mut measurer, d, &c, &out) {
+                    if !worker.answer(d) {
                         break;
                     }
                 }
+                worker.finish();
             });
             Input {
                 feed: Feed::Lossless(in_tx),
@@ -188,8 +279,7 @@ pub fn start(
         StreamMode::Live => {
             let slot = Arc::new(Slot::default());
             let s = slot.clone();
-            let c = counts.clone();
-            let worker = tokio::task::spawn_blocking(move || loop {
+            let measuring = tokio::task::spawn_blocking(move || loop {
                 let next = {
                     let Ok(mut state) = s.state.lock() else {
                         return;
@@ -203,19 +293,21 @@ pub fn start(
                         }
                         state = match s.ready.wait(state) {
                             Ok(g) => g,
-                            Err(_) => return,
+                            Err(_) => break None,
                         };
                     }
                 };
-                let Some(incoming) = next else { return };
-                if !answer(&mut measurer, decode(incoming, size, &limits), &c, &out) {
-                    return;
+                let Some(incoming) = next else {
+                    return worker.finish();
+                };
+                if !worker.answer(decode(incoming, size, &limits)) {
+                    return worker.finish();
                 }
             });
             Input {
                 feed: Feed::Live(slot),
                 counts,
-                workers: vec![worker],
+                workers: vec![measuring],
             }
         }
     }
