@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Stream throughput on loopback, as a client sees it: the release binary serving, a posed
 # virtual-torch camera, 800×600 JPEG bead frames encoded once, `weldvision bench-stream` with
-# 1 and 4 streams in both modes; then the server's own per-stage costs from /metrics.
+# 1 and 4 streams in both modes, one stream with Rerun off and on; then the server's own
+# per-stage costs from /metrics.
 # Usage: benches/stream_bench.sh [COUNT]   (frames per stream, default 2000). Needs a quiet machine.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -32,6 +33,11 @@ done
 echo "== latency: one stream paced at 200 frames/s, then 300"
 bench --streams 1 --mode lossless --rate 200
 bench --streams 1 --mode lossless --rate 300
+echo "== Rerun: every step of every frame recorded to an .rrd (lossless records every frame), against the same without"
+bench --streams 1 --mode lossless
+bench --streams 1 --mode lossless --rerun
+bench --streams 1 --mode lossless --rate 300 --rerun
+echo "recordings: $(ls "$WORK/data/recordings" | wc -l) files, $(du -sh "$WORK/data/recordings" | cut -f1)"
 echo "== server per-stage cost, mean over every frame above (from /metrics)"
 curl -fsS "http://127.0.0.1:$PORT/metrics" | python3 -c '
 import re, sys
@@ -40,7 +46,8 @@ for line in sys.stdin:
     m = re.match(r"weldvision_stage_seconds_(sum|count)\{stage=\"(\w+)\"\} ([0-9.e+-]+)", line)
     if m:
         (sums if m[1] == "sum" else counts)[m[2]] = float(m[3])
-for stage in ("decode", "measure", "total"):
+for stage in ("decode", "measure", "total", "rerun"):
     if counts.get(stage):
         print(f"{stage:8} {1e3 * sums[stage] / counts[stage]:7.3f} ms/frame over {int(counts[stage])} frames")
 '
+curl -fsS "http://127.0.0.1:$PORT/metrics" | grep -E '^weldvision_rerun_(dropped|recordings)_total' || true

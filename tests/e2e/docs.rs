@@ -22,6 +22,9 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/models", &["get", "post"]),
         ("/v1/models/{id}", &["get", "delete"]),
         ("/v1/models/{id}/revisions", &["get"]),
+        ("/v1/models/{id}/measure", &["post"]),
+        ("/v1/stream", &["get"]),
+        ("/v1/sessions/{id}/recording", &["get"]),
         ("/healthz", &["get"]),
         ("/readyz", &["get"]),
     ] {
@@ -29,6 +32,9 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
             assert!(paths[path].get(*m).is_some(), "{m} {path} is documented");
         }
     }
+    let recording = &paths["/v1/sessions/{id}/recording"]["get"]["responses"];
+    assert!(recording["200"]["content"]["application/vnd.rerun.rrd"].is_object());
+    assert!(recording["409"].is_object() && recording["404"].is_object());
     let calibrate = &paths["/v1/models/calibrate"]["post"];
     assert!(calibrate["requestBody"]["content"]["multipart/form-data"].is_object());
     for status in ["201", "400", "413", "415", "422"] {

@@ -8,4 +8,5 @@ mod models;
 mod offline;
 mod packaging;
 mod pose;
+mod recording;
 mod stream;

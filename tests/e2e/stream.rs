@@ -14,10 +14,10 @@ use weldvision_api::{encode_envelope, FrameHeader};
 
 use crate::harness::Server;
 
-type Ws =
+pub(crate) type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-fn png(img: &opencv::core::Mat) -> Vec<u8> {
+pub(crate) fn png(img: &opencv::core::Mat) -> Vec<u8> {
     use opencv::prelude::*;
     let mut buf = opencv::core::Vector::<u8>::new();
     opencv::imgcodecs::imencode(".png", img, &mut buf, &opencv::core::Vector::new()).unwrap();
@@ -26,7 +26,7 @@ fn png(img: &opencv::core::Mat) -> Vec<u8> {
 
 /// Calibrates the rig's camera from synthetic views and sets its pose from a grid image, over
 /// HTTP as a client would; returns the model id.
-async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> String {
+pub(crate) async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> String {
     let http = reqwest::Client::new();
     let target = synth::target::for_pattern(&rig.grid).unwrap();
     let renderer = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2);
@@ -79,7 +79,7 @@ async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> String {
     id
 }
 
-async fn connect(server: &Server) -> Ws {
+pub(crate) async fn connect(server: &Server) -> Ws {
     let url = server.url.replace("http://", "ws://") + "/v1/stream";
     tokio_tungstenite::connect_async(url)
         .await
@@ -87,12 +87,12 @@ async fn connect(server: &Server) -> Ws {
         .0
 }
 
-async fn send(ws: &mut Ws, v: Value) {
+pub(crate) async fn send(ws: &mut Ws, v: Value) {
     ws.send(Message::Text(v.to_string().into())).await.unwrap();
 }
 
 /// The next text message as JSON (None when the socket closes).
-async fn recv(ws: &mut Ws) -> Option<Value> {
+pub(crate) async fn recv(ws: &mut Ws) -> Option<Value> {
     loop {
         match tokio::time::timeout(Duration::from_secs(120), ws.next())
             .await
@@ -106,11 +106,11 @@ async fn recv(ws: &mut Ws) -> Option<Value> {
 }
 
 /// Seeds: the true edges' midpoints at frame 0, in pixels (where a user would click).
-fn seeds(scene: &BeadScene) -> Value {
+pub(crate) fn seeds(scene: &BeadScene) -> Value {
     json!(scene.edge_midpoints_px(0).expect("the edges are in view"))
 }
 
-fn beads(n: usize, seed: u64) -> BeadScene {
+pub(crate) fn beads(n: usize, seed: u64) -> BeadScene {
     BeadScene::generate(n, seed, 0.0, &BeadOptions::default()).unwrap()
 }
 
