@@ -217,3 +217,71 @@ async fn a_recorded_calibration_logs_views_corners_and_errors() {
         .unwrap();
     assert_eq!(res.status(), 400, "a rerun field that is not a boolean");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_service_with_a_rerun_url_streams_every_session_to_the_viewer() {
+    // The Rerun CLI as the viewer's server, saving what arrives.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("viewer.rrd");
+    let mut viewer = Command::new(rerun_cli())
+        .arg("--save")
+        .arg(&saved)
+        .args(["--port", &port.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the Rerun CLI starts");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(std::time::Instant::now() < deadline, "rerun never listened");
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let server = tokio::task::spawn_blocking(move || Server::start_with(&["--rerun-url", &url]))
+        .await
+        .unwrap();
+    let rig = TorchRig::paw_like(18.0);
+    let id = calibrated_and_posed(&server, &rig).await;
+    let scene = beads(3, 22);
+    let mut ws = connect(&server).await;
+    // Not asked for: streamed to the viewer, not saved as a file.
+    send(
+        &mut ws,
+        json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)}}),
+    )
+    .await;
+    let session = recv(&mut ws).await.unwrap()["session_id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    for f in &scene.frames {
+        ws.send(Message::Binary(png(&f.image).into()))
+            .await
+            .unwrap();
+    }
+    for _ in &scene.frames {
+        assert_eq!(recv(&mut ws).await.unwrap()["type"], "measurement");
+    }
+    send(&mut ws, json!({"type":"stop"})).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "summary");
+    let res = reqwest::get(server.at(&format!("/v1/sessions/{session}/recording")))
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 404, "no file unless asked for");
+    // SIGINT makes the CLI finish its file.
+    let _ = Command::new("kill")
+        .args(["-INT", &viewer.id().to_string()])
+        .status();
+    let _ = viewer.wait();
+    let printed = print_rrd(&saved);
+    assert!(printed.contains(&session), "the session's recording id");
+    assert_entities(
+        &printed,
+        &["/world/camera/image", "/width/mm", "/world/edge_points"],
+    );
+}

@@ -291,9 +291,6 @@ fn captured_window_images_are_the_shrunk_windows_and_show_the_edge() {
             assert_eq!((p.width as i32, p.height as i32), (cols, rows));
             assert_eq!(p.pixels.len(), (cols * rows) as usize);
         }
-        assert!(
-            w.edges.pixels.contains(&255),
-            "the edge is in the map"
-        );
+        assert!(w.edges.pixels.contains(&255), "the edge is in the map");
     }
 }
