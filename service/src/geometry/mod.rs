@@ -5,6 +5,7 @@ pub mod camera;
 pub mod euler;
 pub mod frames;
 pub mod plane;
+pub mod plane_fit;
 pub mod rigid;
 
 pub use camera::CameraModel;
