@@ -1,12 +1,14 @@
 //! Wire types of the weldvision API: what crosses HTTP and the WebSocket, as serde + utoipa types.
 //! Owns the JSON shapes and their OpenAPI schemas only; no OpenCV, no I/O, no maths beyond validation.
 
+pub mod laser;
 pub mod model;
 pub mod pattern;
 pub mod pose;
 pub mod problem;
 pub mod stream;
 
+pub use laser::*;
 pub use model::*;
 pub use pattern::*;
 pub use pose::*;

@@ -138,6 +138,9 @@ pub struct Model {
     /// The camera's pose on the tool, once set (`/extrinsics`).
     #[serde(default)]
     pub pose: Option<Pose>,
+    /// The laser's light plane, once calibrated (`/laser-plane`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub laser_plane: Option<crate::LaserPlane>,
 }
 
 /// A line of `GET /v1/models`.

@@ -142,5 +142,6 @@ fn to_model(
         pattern: Some(pattern.clone()),
         options: Some(options.clone()),
         pose: None,
+        laser_plane: None,
     }
 }

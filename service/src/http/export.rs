@@ -124,6 +124,7 @@ mod tests {
             pattern: None,
             options: None,
             pose: None,
+            laser_plane: None,
         }
     }
 

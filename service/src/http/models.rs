@@ -202,6 +202,7 @@ pub async fn import(
         pattern: None,
         options: None,
         pose,
+        laser_plane: None,
     };
     state.store.create(&model).await?;
     Ok(created(model))

@@ -111,6 +111,7 @@ impl TorchRig {
             pattern: None,
             options: None,
             pose: Some(pose),
+            laser_plane: None,
         })
     }
 }

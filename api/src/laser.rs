@@ -1,0 +1,54 @@
+//! Laser light-plane wire types (structured-light paper): the calibrated plane a model carries,
+//! each calibration image's report, and the depth a frame measures. Shapes and schemas only.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::Warning;
+
+/// How the light plane was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum LaserPlaneMethod {
+    /// The line on the flat work surface with the tool raised by known offsets.
+    Offsets,
+    /// The line across the calibration grid at several board poses.
+    Board,
+}
+
+/// One calibration image of the laser line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LaserImageReport {
+    pub file: String,
+    pub sha256: String,
+    /// How far the tool was raised for this image, mm (offsets method).
+    pub offset_mm: Option<f64>,
+    /// Stripe centres found in the image.
+    pub points: usize,
+    /// Of those, the points the plane fit kept.
+    pub used: usize,
+    /// RMS distance of this image's points to the fitted plane, mm.
+    pub residual_mm: Option<f64>,
+    /// Why the image gave no points, when it did not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// The laser's light plane, nozzle frame: n · x = d (n unit).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LaserPlane {
+    pub n: [f64; 3],
+    /// mm.
+    pub d: f64,
+    /// RMS distance of the used points to the plane, mm.
+    pub rms_mm: f64,
+    /// Points used in the fit.
+    pub points: usize,
+    /// Points found but left out as stray (RANSAC outliers).
+    pub outliers: usize,
+    /// Angle between the light plane and the work surface, degrees.
+    pub elevation_deg: f64,
+    pub method: LaserPlaneMethod,
+    pub per_image: Vec<LaserImageReport>,
+    pub warnings: Vec<Warning>,
+}
