@@ -3,6 +3,7 @@
 
 pub mod bead;
 pub mod calib;
+pub mod laser;
 pub mod render;
 pub mod rng;
 pub mod target;
