@@ -7,6 +7,7 @@ pub mod decode;
 pub mod detect;
 pub mod error;
 pub mod grid_order;
+pub mod laser;
 pub mod pose;
 pub mod width;
 

@@ -1,0 +1,69 @@
+//! Stripe extraction on a 1528x1200 frame, stripe across, noise sigma 3.
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use weldvision::vision::laser::stripe::{
+    extract, orientation, Along, GreyView, Method, StripeOptions,
+};
+
+const W: usize = 1528;
+const H: usize = 1200;
+
+fn frame() -> Vec<u8> {
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 33) as f64 / 2_147_483_648.0
+    };
+    let mut px = vec![0u8; W * H];
+    for y in 0..H {
+        for x in 0..W {
+            let xf = x as f64;
+            let mu = 600.0 + 0.05 * xf + 40.0 * (xf / 300.0).sin();
+            let d = (y as f64 - mu) / 1.8;
+            let noise: f64 = (0..4).map(|_| uniform()).sum::<f64>() - 2.0;
+            let v = 25.0 + 150.0 * (-0.5 * d * d).exp() + 3.0 * 3.0f64.sqrt() * noise;
+            px[y * W + x] = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    px
+}
+
+fn bench(c: &mut Criterion) {
+    let px = frame();
+    let view = GreyView::new(W, H, W, &px).expect("valid frame");
+    let gauss = StripeOptions::default();
+    let centroid = StripeOptions {
+        method: Method::Centroid,
+        ..StripeOptions::default()
+    };
+    let res = extract(&view, None, &gauss);
+    assert_eq!(res.along, Along::Columns);
+    assert!(res.points.len() > W * 9 / 10, "{:?}", res.rejected);
+    c.bench_function("extract gaussian, columns given", |b| {
+        b.iter(|| extract(black_box(&view), Some(Along::Columns), &gauss))
+    });
+    c.bench_function("extract gaussian, orientation auto", |b| {
+        b.iter(|| extract(black_box(&view), None, &gauss))
+    });
+    c.bench_function("extract centroid, columns given", |b| {
+        b.iter(|| extract(black_box(&view), Some(Along::Columns), &centroid))
+    });
+    c.bench_function("orientation", |b| b.iter(|| orientation(black_box(&view))));
+    // The same frame transposed: the stripe runs down, one centre per row.
+    let mut t = vec![0u8; W * H];
+    for y in 0..H {
+        for x in 0..W {
+            t[x * H + y] = px[y * W + x];
+        }
+    }
+    let tview = GreyView::new(H, W, H, &t).expect("valid frame");
+    assert_eq!(orientation(&tview), Along::Rows);
+    c.bench_function("extract gaussian, rows given (transposed frame)", |b| {
+        b.iter(|| extract(black_box(&tview), Some(Along::Rows), &gauss))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

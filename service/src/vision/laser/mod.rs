@@ -1,0 +1,56 @@
+//! The laser line in a frame (structured-light paper): stripe centres per column or row, sub-pixel,
+//! from an OpenCV grey Mat. Owns the Mat → stripe step; no camera model, no 3-D, no state.
+
+pub mod stripe;
+
+use opencv::core::{Mat, CV_8UC1};
+use opencv::prelude::*;
+
+pub use stripe::{Along, Method, StripeOptions, StripePoint, StripeResult};
+
+use crate::vision::VisionError;
+
+/// The stripe centres of a frame and the frame's warnings (`no_stripe`, `two_stripes`,
+/// `saturated`).
+#[derive(Debug, Clone)]
+pub struct StripeFound {
+    /// Raw pixels (OpenCV's convention), in line order.
+    pub points: Vec<[f64; 2]>,
+    pub result: StripeResult,
+    pub warnings: Vec<(&'static str, String)>,
+}
+
+/// Stripe centres with the default options (Gaussian fit), orientation decided from the frame.
+pub fn stripe_pixels(gray: &Mat) -> Result<StripeFound, VisionError> {
+    stripe_pixels_with(gray, None, &StripeOptions::default())
+}
+
+/// Stripe centres of an 8-bit grey frame.
+pub fn stripe_pixels_with(
+    gray: &Mat,
+    along: Option<Along>,
+    options: &StripeOptions,
+) -> Result<StripeFound, VisionError> {
+    if gray.typ() != CV_8UC1 || gray.empty() {
+        return Err(VisionError::InvalidParameter(format!(
+            "the laser frame must be 8-bit grey (OpenCV type {} given)",
+            gray.typ()
+        )));
+    }
+    let owned;
+    let m = if gray.is_continuous() {
+        gray
+    } else {
+        owned = gray.try_clone()?;
+        &owned
+    };
+    let (w, h) = (m.cols() as usize, m.rows() as usize);
+    let view = stripe::GreyView::new(w, h, w, m.data_bytes()?)
+        .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
+    let result = stripe::extract(&view, along, options);
+    Ok(StripeFound {
+        points: result.points.iter().map(|p| [p.u, p.v]).collect(),
+        warnings: result.warnings.clone(),
+        result,
+    })
+}
