@@ -52,3 +52,16 @@ pub struct LaserPlane {
     pub per_image: Vec<LaserImageReport>,
     pub warnings: Vec<Warning>,
 }
+
+/// The multipart form of `POST /v1/models/{id}/laser-plane` (for the OpenAPI document).
+#[derive(Debug, ToSchema)]
+#[allow(dead_code)]
+pub struct LaserPlaneForm {
+    /// Images of the laser line on the flat work surface (PNG, JPEG, BMP or TIFF), one per raise.
+    #[schema(value_type = Vec<String>, format = Binary)]
+    pub images: Vec<Vec<u8>>,
+    /// How far the tool was raised (away from the surface, along its normal) for each image,
+    /// mm, as a JSON array in the images' order, e.g. `[0, 2, 4, 6]`.
+    #[schema(value_type = String, example = json!("[0, 2, 4, 6]"))]
+    pub offsets: String,
+}

@@ -103,6 +103,8 @@ pub enum ModelSource {
     Imported,
     /// The camera's pose on the tool was set (`/extrinsics`); the intrinsics are unchanged.
     Pose,
+    /// The laser's light plane was calibrated (`/laser-plane`); camera and pose unchanged.
+    LaserPlane,
 }
 
 /// The calibration a model revision holds (absent fields: not known for this revision).

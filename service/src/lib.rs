@@ -6,6 +6,7 @@ pub mod client;
 pub mod debug;
 pub mod geometry;
 pub mod http;
+pub mod laser_plane;
 pub mod measure;
 pub mod offline;
 pub mod store;

@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod export;
+pub mod laser;
 pub mod measure;
 pub mod models;
 pub mod ops;
@@ -72,6 +73,7 @@ decoding). Over a limit: 413 with the limit named.";
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
         (name = "measure", description = "Measuring frames: the WebSocket stream and one-frame /measure"),
+        (name = "laser", description = "The laser light plane (structured-light paper) for weld-pool depth"),
         (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
         (name = "operations", description = "Health, readiness and the API document"),
     )
@@ -95,6 +97,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         ))
         .routes(routes!(pose::get_pose))
         .routes(routes!(pose::project))
+        .routes(routes!(laser::laser_plane))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics))

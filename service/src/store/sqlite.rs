@@ -23,6 +23,7 @@ fn source_str(s: ModelSource) -> &'static str {
         ModelSource::Calibrated => "calibrated",
         ModelSource::Imported => "imported",
         ModelSource::Pose => "pose",
+        ModelSource::LaserPlane => "laser_plane",
     }
 }
 
@@ -31,6 +32,7 @@ fn parse_source(s: &str) -> Result<ModelSource, StoreError> {
         "calibrated" => Ok(ModelSource::Calibrated),
         "imported" => Ok(ModelSource::Imported),
         "pose" => Ok(ModelSource::Pose),
+        "laser_plane" => Ok(ModelSource::LaserPlane),
         other => Err(StoreError::Corrupt(format!("unknown source {other:?}"))),
     }
 }

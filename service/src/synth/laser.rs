@@ -20,6 +20,8 @@ use crate::geometry::{CameraModel, Plane, Rigid};
 #[derive(Debug, Clone, PartialEq)]
 pub enum HeightField {
     Flat,
+    /// The whole surface at this height (−h: the tool raised by h).
+    Level(f64),
     /// Blocks spanning the whole width across the line: `(x0, x1, height)`.
     Blocks(Vec<(f64, f64, f64)>),
     /// A round pool at `(cx, cy)` of `radius`: a parabolic dip (`depth` > 0) or bulge (< 0).
@@ -35,6 +37,7 @@ impl HeightField {
     pub fn height(&self, x: f64, y: f64) -> f64 {
         match self {
             HeightField::Flat => 0.0,
+            HeightField::Level(h) => *h,
             HeightField::Blocks(blocks) => blocks
                 .iter()
                 .filter(|(x0, x1, _)| x >= *x0 && x < *x1)
@@ -142,6 +145,60 @@ impl LaserRig {
 
     pub fn pixel(&self, p: &Vector3<f64>) -> Option<Point2<f64>> {
         self.camera.project(&self.cs.apply(p))
+    }
+
+    /// Height of the nozzle tip above the cross-hair centre, mm.
+    pub const TIP_MM: f64 = 10.0;
+
+    /// The light plane in the nozzle frame of [`Self::posed_model`] (axes of S, origin at the
+    /// tip): the truth a light-plane calibration must find.
+    pub fn light_plane_nozzle(&self) -> Plane {
+        let p = self.light_plane();
+        Plane {
+            n: p.n,
+            d: p.d - Self::TIP_MM * p.n.z,
+        }
+    }
+
+    /// The rig's camera as a stored model with its pose: grid = the surface frame turned so
+    /// that grid Z points into the surface (X = x, Y = −y), machine axes = S (`x,-y`), the tip
+    /// [`Self::TIP_MM`] above the grid origin.
+    pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
+        let sw = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+        let cw = Rigid::new(self.cs.r * sw, self.cs.t);
+        let rows = |m: &Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
+        let pose = crate::tool_pose::pose_from_external(weldvision_api::ExternalPose {
+            R_cw: rows(&cw.r),
+            t_cw: cw.t.into(),
+            machine: weldvision_api::MachineReadings {
+                cnc_origin: [100.0, 50.0, 20.0],
+                cnc_capture: [100.0, 50.0, 20.0 + Self::TIP_MM],
+                grid_to_machine: Some("x,-y".into()),
+            },
+        })?;
+        Ok(weldvision_api::Model {
+            id: "virtual-laser-sensor".into(),
+            name: "virtual laser sensor".into(),
+            revision: 2,
+            created_at: "2026-01-01T00:00:00Z".into(),
+            source: weldvision_api::ModelSource::Pose,
+            image_size: weldvision_api::ImageSize {
+                width: self.width as u32,
+                height: self.height as u32,
+            },
+            k: rows(&self.camera.k),
+            dist: self.camera.dist[..5].to_vec(),
+            rms_px: None,
+            per_view: vec![],
+            std: None,
+            coverage: None,
+            warnings: vec![],
+            origin_ambiguous: false,
+            pattern: None,
+            options: None,
+            pose: Some(pose),
+            laser_plane: None,
+        })
     }
 }
 
@@ -262,6 +319,22 @@ mod tests {
         // The light plane makes 25° with the surface (so does its normal with z).
         let n = rig.light_plane().n;
         assert!((n.angle(&Vector3::z()).to_degrees() - 25.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_posed_model_puts_the_tip_above_the_cross_hair() {
+        let rig = LaserRig::paper_like();
+        let model = rig.posed_model().unwrap();
+        let pose = model.pose.unwrap();
+        // The camera centre in the nozzle frame: S coordinates minus the tip height.
+        let centre_s = rig.cs.inverse().t;
+        for (a, b) in pose
+            .t_nc
+            .iter()
+            .zip([centre_s.x, centre_s.y, centre_s.z - LaserRig::TIP_MM])
+        {
+            assert!((a - b).abs() < 1e-9, "{:?} vs {centre_s:?}", pose.t_nc);
+        }
     }
 
     #[test]

@@ -1,0 +1,162 @@
+//! The laser routes: the light plane from images of the line on the flat work surface at known
+//! tool raises. Owns request parsing and the new revision; the maths is laser_plane.rs's.
+
+use axum::extract::{Multipart, State};
+use axum::http::StatusCode;
+use axum::Json;
+use weldvision_api::{LaserPlane, Model, ModelSource, Problem};
+
+use super::error::{off_runtime, ApiError, ApiPath};
+use super::AppState;
+use crate::calibration::now_rfc3339;
+use crate::laser_plane::{plane_from_offsets, LaserError, LaserImage};
+use crate::store::images::digest;
+use crate::vision::decode::decode_gray;
+use crate::vision::VisionError;
+
+impl From<LaserError> for ApiError {
+    fn from(e: LaserError) -> Self {
+        match e {
+            LaserError::Invalid(m) => ApiError::invalid(m),
+            LaserError::Degenerate(m) => {
+                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "degenerate_geometry", m)
+            }
+            LaserError::Pose(p) => p.into(),
+            LaserError::Vision(v) => v.into(),
+        }
+    }
+}
+
+/// Calibrate the laser's light plane from images of the line on the flat work surface.
+///
+/// Send one image per tool height and `offsets`, how far the tool was raised (away from the
+/// surface, along its normal) for each, mm, in the same order. Each image's stripe centres
+/// (sub-pixel, per column or row) become undistorted rays from the camera's pose, which meet the
+/// work surface shifted by that image's raise; a plane is fitted through all those points in
+/// the nozzle frame (least squares inside RANSAC against stray light). `n` is oriented like
+/// the work surface's normal (into the surface). The model needs a pose (`/extrinsics`).
+/// Refused with 422 `degenerate_geometry` when the images cannot fix a plane (fewer than two
+/// different raises with a usable line, too few stripe points, all points on one line).
+/// Creates a new model revision.
+#[utoipa::path(
+    post, path = "/v1/models/{id}/laser-plane", tag = "laser",
+    params(("id" = String, Path, description = "Model id")),
+    request_body(content = weldvision_api::LaserPlaneForm, content_type = "multipart/form-data"),
+    responses(
+        (status = 200, description = "The light plane (stored as a new revision)", body = LaserPlane),
+        (status = 400, description = "`invalid_parameter`: a field missing or malformed, offsets not matching the images", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "`model_not_found`, `no_pose`", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "`revision_conflict`: another change came first; retry", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "`payload_too_large`, `too_many_images`, `image_too_large`", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "`unsupported_image`", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`degenerate_geometry`, `image_size_mismatch`, `corrupt_image`", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn laser_plane(
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<String>,
+    mut form: Multipart,
+) -> Result<Json<LaserPlane>, ApiError> {
+    let (mut uploads, mut offsets) = (Vec::<(String, Vec<u8>)>::new(), None);
+    while let Some(field) = form.next_field().await? {
+        match field.name().unwrap_or_default() {
+            "images" => {
+                if uploads.len() >= state.limits.max_images {
+                    return Err(ApiError::new(
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        "too_many_images",
+                        format!(
+                            "at most {} images (max_images); send fewer",
+                            state.limits.max_images
+                        ),
+                    ));
+                }
+                let file = field
+                    .file_name()
+                    .map(str::to_string)
+                    .unwrap_or_else(|| format!("image{}", uploads.len()));
+                uploads.push((file, field.bytes().await?.to_vec()));
+            }
+            "offsets" => offsets = Some(field.text().await?),
+            other => {
+                return Err(ApiError::invalid(format!(
+                    "unknown form field {other:?}; the fields are images (repeated) and offsets"
+                )))
+            }
+        }
+    }
+    let offsets: Vec<f64> = serde_json::from_str(offsets.as_deref().ok_or_else(|| {
+        ApiError::invalid("the offsets field is missing; add -F 'offsets=[0,2,4,6]' (mm the tool was raised for each image)")
+    })?)
+    .map_err(|e| {
+        ApiError::invalid(format!(
+            "the offsets field is not a JSON array of numbers ({e}); send e.g. [0,2,4,6]"
+        ))
+    })?;
+    if uploads.is_empty() {
+        return Err(ApiError::invalid(
+            "no images were sent; add one -F images=@line.png per tool height",
+        ));
+    }
+    let model = state.store.get(&id, None).await?;
+    let limits = state.limits.decode;
+    let (plane, uploads) = {
+        let model = model.clone();
+        off_runtime("laser plane", move || {
+            let plane = decode_all(&model, &uploads, &limits).and_then(|images| {
+                plane_from_offsets(&model, &images, &offsets).map_err(ApiError::from)
+            });
+            (plane, uploads)
+        })
+        .await?
+    };
+    let plane = plane?;
+    for (_, bytes) in &uploads {
+        state.images.put(bytes).await?;
+    }
+    let next = Model {
+        revision: model.revision + 1,
+        created_at: now_rfc3339(),
+        source: ModelSource::LaserPlane,
+        laser_plane: Some(plane.clone()),
+        ..model
+    };
+    state.store.add_revision(&next).await?;
+    tracing::info!(id = %next.id, revision = next.revision, n = ?plane.n, d = plane.d, rms_mm = plane.rms_mm, "light plane set");
+    Ok(Json(plane))
+}
+
+fn decode_all(
+    model: &Model,
+    uploads: &[(String, Vec<u8>)],
+    limits: &crate::vision::decode::DecodeLimits,
+) -> Result<Vec<LaserImage>, ApiError> {
+    let size = model.image_size;
+    let mut out = Vec::with_capacity(uploads.len());
+    let mut odd = Vec::new();
+    for (file, bytes) in uploads {
+        use opencv::prelude::*;
+        let gray = decode_gray(file, bytes, limits)?;
+        let got = weldvision_api::ImageSize {
+            width: gray.cols() as u32,
+            height: gray.rows() as u32,
+        };
+        if got != size {
+            odd.push((file.clone(), got));
+            continue;
+        }
+        out.push(LaserImage {
+            file: file.clone(),
+            sha256: digest(bytes),
+            gray,
+        });
+    }
+    if !odd.is_empty() {
+        return Err(VisionError::ImageSizeMismatch {
+            expected: size,
+            odd,
+        }
+        .into());
+    }
+    Ok(out)
+}

@@ -1,0 +1,192 @@
+//! The laser's light plane as a product operation (structured-light paper, with known tool raises
+//! instead of a grid the band-pass camera cannot see): images of the line on the flat work surface
+//! → stripe centres → undistorted rays → the surface shifted by each raise → a plane fitted in
+//! the nozzle frame, with per-image residuals. Stores nothing.
+
+use nalgebra::{Point2, Vector3};
+use opencv::core::Mat;
+use weldvision_api::{LaserImageReport, LaserPlane, LaserPlaneMethod, Model, Warning};
+
+use crate::geometry::plane_fit::{fit_robust, PlaneFitError};
+use crate::geometry::{intersect, Plane};
+use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
+use crate::vision::laser::stripe_pixels;
+use crate::vision::VisionError;
+
+/// Points farther than this from the consensus plane are stray light, mm.
+const INLIER_MM: f64 = 0.15;
+/// Smallest spread of the points across the line direction accepted as a plane, mm.
+const MIN_SPREAD_MM: f64 = 0.05;
+/// Fewest stripe points an image must give to count.
+const MIN_POINTS: usize = 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LaserError {
+    #[error("{0}")]
+    Invalid(String),
+    /// The images cannot fix a plane (too few points, one height only, a line).
+    #[error("{0}")]
+    Degenerate(String),
+    #[error(transparent)]
+    Pose(#[from] PoseError),
+    #[error(transparent)]
+    Vision(#[from] VisionError),
+}
+
+/// One decoded calibration image.
+pub struct LaserImage {
+    pub file: String,
+    pub sha256: String,
+    pub gray: Mat,
+}
+
+/// Fits the light plane from images of the line on the flat work surface, the tool raised by
+/// `offsets_mm[i]` (away from the surface, along its normal) for image i.
+pub fn plane_from_offsets(
+    model: &Model,
+    images: &[LaserImage],
+    offsets_mm: &[f64],
+) -> Result<LaserPlane, LaserError> {
+    if images.len() != offsets_mm.len() {
+        return Err(LaserError::Invalid(format!(
+            "{} images but {} offsets; give one offset (mm the tool was raised) per image, in the same order",
+            images.len(),
+            offsets_mm.len()
+        )));
+    }
+    if let Some(bad) = offsets_mm
+        .iter()
+        .find(|o| !o.is_finite() || o.abs() > 1000.0)
+    {
+        return Err(LaserError::Invalid(format!(
+            "offset {bad} is not a tool raise in mm (finite, at most 1000)"
+        )));
+    }
+    let pose = model
+        .pose
+        .as_ref()
+        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
+    let tool = tool_pose_of(pose)?;
+    let camera = camera_of(model);
+    let (n_s, d_s) = tool.work_plane_in_nozzle();
+    let origin = tool.nc.t;
+    let mut all: Vec<Vector3<f64>> = Vec::new();
+    let mut owner: Vec<usize> = Vec::new();
+    let mut reports = Vec::with_capacity(images.len());
+    let mut warnings = Vec::new();
+    for (i, (img, &h)) in images.iter().zip(offsets_mm).enumerate() {
+        let found = stripe_pixels(&img.gray)?;
+        let surface = Plane::new(n_s, d_s + h)
+            .ok_or_else(|| LaserError::Invalid("the pose's work surface is degenerate".into()))?;
+        let mut points = 0;
+        for px in &found.points {
+            let Some(ray) = camera.undistort(Point2::new(px[0], px[1])) else {
+                continue;
+            };
+            let dir = tool.nc.r * Vector3::new(ray.x, ray.y, 1.0);
+            if let Ok(p) = intersect(&origin, &dir, &surface) {
+                all.push(p);
+                owner.push(i);
+                points += 1;
+            }
+        }
+        let reason = (points < MIN_POINTS).then(|| {
+            let why = found
+                .warnings
+                .first()
+                .map_or_else(String::new, |w| format!(" ({}: {})", w.0, w.1));
+            format!("only {points} stripe points{why}; the line must cross the image clearly")
+        });
+        if reason.is_some() {
+            // Too little of a line to trust: its points stay out of the fit.
+            while owner.last() == Some(&i) {
+                owner.pop();
+                all.pop();
+            }
+        }
+        reports.push(LaserImageReport {
+            file: img.file.clone(),
+            sha256: img.sha256.clone(),
+            offset_mm: Some(h),
+            points,
+            used: 0,
+            residual_mm: None,
+            reason,
+        });
+    }
+    let heights: Vec<f64> = reports
+        .iter()
+        .filter(|r| r.reason.is_none())
+        .filter_map(|r| r.offset_mm)
+        .collect();
+    let distinct = distinct_heights(&heights);
+    if distinct < 2 {
+        return Err(LaserError::Degenerate(format!(
+            "the usable images show the line at {distinct} tool height(s); a plane needs at least two different offsets (better three or more, a few mm apart)"
+        )));
+    }
+    let fit = fit_robust(&all, INLIER_MM, MIN_SPREAD_MM).map_err(|e| match e {
+        PlaneFitError::Collinear { .. } => LaserError::Degenerate(format!(
+            "{e}: the offsets are too close together for this camera; raise the tool further between images"
+        )),
+        e => LaserError::Degenerate(e.to_string()),
+    })?;
+    // Orient the plane's normal like the work surface's, so n and d read the same every time.
+    let plane = if fit.plane.n.dot(&n_s) < 0.0 {
+        Plane {
+            n: -fit.plane.n,
+            d: -fit.plane.d,
+        }
+    } else {
+        fit.plane
+    };
+    for (i, r) in reports.iter_mut().enumerate() {
+        let mine: Vec<f64> = owner
+            .iter()
+            .zip(&all)
+            .zip(&fit.inliers)
+            .filter(|((&o, _), &inl)| o == i && inl)
+            .map(|((_, p), _)| plane.distance(p).powi(2))
+            .collect();
+        r.used = mine.len();
+        if !mine.is_empty() {
+            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
+        }
+    }
+    let used = fit.inliers.iter().filter(|&&f| f).count();
+    let outliers = all.len() - used;
+    if outliers * 10 > all.len() {
+        warnings.push(Warning::new(
+            "stray_light",
+            format!("{outliers} of {} stripe points were off the plane and left out; check for reflections or arc light", all.len()),
+        ));
+    }
+    if distinct < 3 {
+        warnings.push(Warning::new(
+            "few_heights",
+            "only two tool heights: the fit cannot show whether the points really lie on a plane; add a third",
+        ));
+    }
+    // The angle between the planes is the acute angle between their normals.
+    let between = plane.n.angle(&n_s).to_degrees();
+    let elevation_deg = between.min(180.0 - between);
+    Ok(LaserPlane {
+        n: [plane.n.x, plane.n.y, plane.n.z],
+        d: plane.d,
+        rms_mm: fit.rms,
+        points: used,
+        outliers,
+        elevation_deg,
+        method: LaserPlaneMethod::Offsets,
+        per_image: reports,
+        warnings,
+    })
+}
+
+/// Heights more than 0.1 mm apart.
+fn distinct_heights(h: &[f64]) -> usize {
+    let mut v = h.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.dedup_by(|a, b| (*a - *b).abs() < 0.1);
+    v.len()
+}
