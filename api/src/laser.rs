@@ -65,3 +65,16 @@ pub struct LaserPlaneForm {
     #[schema(value_type = String, example = json!("[0, 2, 4, 6]"))]
     pub offsets: String,
 }
+
+/// Weld-pool surface of one frame from the laser line: the lit profile and its extremes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DepthMeasurement {
+    /// Deepest point of the profile below the work surface, mm (0 when none is below).
+    pub max_depth_mm: f64,
+    /// Highest point of the profile above the work surface, mm (0 when none is above).
+    pub max_height_mm: f64,
+    /// The lit profile: stripe centres' rays met with the light plane, nozzle frame, mm.
+    pub profile_nozzle_mm: Vec<[f64; 3]>,
+    /// Height of each profile point above the work surface, mm (negative: below), same order.
+    pub heights_mm: Vec<f64>,
+}

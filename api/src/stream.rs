@@ -109,6 +109,14 @@ pub struct Measurement {
     )]
     #[schema(nullable)]
     pub pose: Option<Option<PoseMeasurement>>,
+    /// Weld-pool depth from the laser line; null when no line was found (with a warning).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
+    #[schema(nullable)]
+    pub depth: Option<Option<crate::DepthMeasurement>>,
     /// Time from the frame's arrival to its result, ms.
     pub latency_ms: f64,
     pub warnings: Vec<Warning>,
@@ -264,6 +272,7 @@ mod tests {
             seq: 1,
             width: Some(None),
             pose: None,
+            depth: None,
             latency_ms: 1.0,
             warnings: vec![],
         };

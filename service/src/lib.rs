@@ -4,6 +4,7 @@
 pub mod calibration;
 pub mod client;
 pub mod debug;
+pub mod depth;
 pub mod geometry;
 pub mod http;
 pub mod laser_plane;

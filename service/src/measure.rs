@@ -9,6 +9,7 @@ use weldvision_api::{
     WidthMeasurement,
 };
 
+use crate::depth::DepthGauge;
 use crate::tool_pose::{self, PoseError};
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
@@ -27,6 +28,8 @@ pub struct FrameTrace {
     pub width: Option<WidthFrame>,
     /// Every edge point on the work surface, nozzle frame, mm (models with a pose).
     pub edge_points_nozzle_mm: Option<[Vec<[f64; 3]>; 2]>,
+    /// The laser stripe's centres (depth).
+    pub stripe: Option<crate::vision::laser::StripeFound>,
 }
 
 /// A model revision and the trackers that follow one stream of frames through it.
@@ -34,6 +37,7 @@ pub struct Measurer {
     pub model: Model,
     request: MeasureRequest,
     width: Option<WidthTracker>,
+    depth: Option<DepthGauge>,
 }
 
 impl Measurer {
@@ -41,16 +45,13 @@ impl Measurer {
     pub fn new(model: Model, request: MeasureRequest) -> Result<Self, StartError> {
         if request.measure.is_empty() {
             return Err(StartError::Invalid(
-                "measure is empty; ask for at least one of \"width\", \"pose\"".into(),
+                "measure is empty; ask for at least one of \"width\", \"depth\", \"pose\"".into(),
             ));
         }
-        for q in &request.measure {
-            if matches!(q, Quantity::Depth | Quantity::Position) {
-                return Err(StartError::Invalid(format!(
-                    "{q:?} is not measured by this version of the service yet; ask for \"width\" and \"pose\""
-                )
-                .to_lowercase()));
-            }
+        if request.measure.contains(&Quantity::Position) {
+            return Err(StartError::Invalid(
+                "position is not measured by this version of the service yet; ask for \"width\", \"depth\" and \"pose\"".into(),
+            ));
         }
         if request.measure.contains(&Quantity::Pose) && model.pose.is_none() {
             return Err(StartError::Invalid(format!(
@@ -68,10 +69,16 @@ impl Measurer {
         } else {
             None
         };
+        let depth = if request.measure.contains(&Quantity::Depth) {
+            Some(DepthGauge::new(&model).map_err(StartError::Invalid)?)
+        } else {
+            None
+        };
         Ok(Self {
             model,
             request,
             width,
+            depth,
         })
     }
 
@@ -107,6 +114,17 @@ impl Measurer {
             trace.edge_points_nozzle_mm = points;
             trace.width = Some(frame);
         }
+        let depth = match &self.depth {
+            None => None,
+            Some(gauge) => {
+                let frame = gauge.measure(gray)?;
+                for (code, message) in &frame.warnings {
+                    warnings.push(Warning::new(code, message.clone()));
+                }
+                trace.stripe = Some(frame.stripe);
+                Some(frame.depth)
+            }
+        };
         let pose = self.request.measure.contains(&Quantity::Pose).then(|| {
             self.model.pose.as_ref().map(|p| {
                 let camera_in_machine_mm = header.and_then(|h| h.cnc).map(|cnc| {
@@ -125,6 +143,7 @@ impl Measurer {
                 seq,
                 width: width_out,
                 pose,
+                depth,
                 latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
                 warnings,
             },

@@ -84,3 +84,128 @@ fn one_height_or_mismatched_offsets_are_refused_with_a_reason() {
         Err(LaserError::Degenerate(_))
     ));
 }
+
+/// The rig's model with its light plane calibrated from rendered raises (as a user would).
+fn calibrated_model(rig: &LaserRig) -> weldvision_api::Model {
+    let mut model = rig.posed_model().unwrap();
+    let offsets = [0.0, 1.5, 3.0, 4.5, 6.0];
+    model.laser_plane = Some(
+        plane_from_offsets(
+            &model,
+            &images(rig, &offsets, &LaserLook::default()),
+            &offsets,
+        )
+        .unwrap(),
+    );
+    model
+}
+
+#[test]
+fn block_heights_of_the_papers_table_within_one_percent() {
+    use weldvision::depth::DepthGauge;
+    let rig = LaserRig::paper_like();
+    let gauge = DepthGauge::new(&calibrated_model(&rig)).unwrap();
+    // The paper's table 1 heights, side by side along the line (it measured 1.8–5.3 % off).
+    let blocks = [
+        (-11.0, -6.5, 0.51),
+        (-5.0, -0.5, 1.23),
+        (1.0, 5.5, 2.00),
+        (7.0, 11.5, 2.23),
+    ];
+    let field = HeightField::Blocks(blocks.to_vec());
+    let frame = render(&rig, &field, &LaserLook::default(), 7).unwrap();
+    let depth = gauge
+        .measure(&frame.image)
+        .unwrap()
+        .depth
+        .expect("a profile");
+    assert!(depth.max_depth_mm < 0.01, "{}", depth.max_depth_mm);
+    for (x0, x1, h) in blocks {
+        // The block's top, away from its edges; the nozzle frame's x is the rig's.
+        let mut on: Vec<f64> = depth
+            .profile_nozzle_mm
+            .iter()
+            .zip(&depth.heights_mm)
+            .filter(|(p, _)| p[0] > x0 + 0.5 && p[0] < x1 - 0.5)
+            .map(|(_, z)| *z)
+            .collect();
+        assert!(on.len() > 50, "{} points on the block at {x0}", on.len());
+        on.sort_by(f64::total_cmp);
+        let measured = on[on.len() / 2];
+        let err = (measured - h).abs() / h * 100.0;
+        eprintln!(
+            "block {h:.2} mm: measured {measured:.4} mm ({err:.2} %) over {} points",
+            on.len()
+        );
+        assert!(err < 1.0, "{measured} vs {h}");
+    }
+    assert!((depth.max_height_mm - 2.23).abs() < 0.0223);
+}
+
+#[test]
+fn a_pool_dip_of_0_38_mm_within_two_hundredths() {
+    use weldvision::depth::DepthGauge;
+    let rig = LaserRig::paper_like();
+    let gauge = DepthGauge::new(&calibrated_model(&rig)).unwrap();
+    // Centred where the line lights the pool's bottom (the lit point moves by h / tan 25°).
+    let cy = 0.38 / 25f64.to_radians().tan();
+    for (depth_mm, seed) in [(0.38, 3), (-0.25, 4)] {
+        let field = HeightField::Pool {
+            cx: 0.0,
+            cy: if depth_mm > 0.0 {
+                cy
+            } else {
+                -0.25 / 25f64.to_radians().tan()
+            },
+            radius: 3.0,
+            depth: depth_mm,
+        };
+        let truth = rig
+            .lit_curve(&field, 0.01)
+            .iter()
+            .map(|p| p.z)
+            .fold(
+                0.0,
+                |a: f64, z| if depth_mm > 0.0 { a.min(z) } else { a.max(z) },
+            );
+        let frame = render(&rig, &field, &LaserLook::default(), seed).unwrap();
+        let d = gauge
+            .measure(&frame.image)
+            .unwrap()
+            .depth
+            .expect("a profile");
+        let measured = if depth_mm > 0.0 {
+            -d.max_depth_mm
+        } else {
+            d.max_height_mm
+        };
+        eprintln!("pool {depth_mm} mm: extreme {measured:.4} mm, truth {truth:.4} mm");
+        assert!((measured - truth).abs() < 0.02, "{measured} vs {truth}");
+        assert!(
+            (truth.abs() - depth_mm.abs()).abs() < 1e-3,
+            "the line crosses the pool's extreme"
+        );
+    }
+}
+
+#[test]
+fn a_dark_frame_gives_no_depth_and_says_why() {
+    use weldvision::depth::DepthGauge;
+    let rig = LaserRig::paper_like();
+    let gauge = DepthGauge::new(&calibrated_model(&rig)).unwrap();
+    let dark = LaserLook {
+        amplitude: 0.0,
+        ..Default::default()
+    };
+    let frame = render(&rig, &HeightField::Flat, &dark, 9).unwrap();
+    let out = gauge.measure(&frame.image).unwrap();
+    assert!(out.depth.is_none());
+    assert!(
+        out.warnings.iter().any(|w| w.0 == "no_stripe"),
+        "{:?}",
+        out.warnings
+    );
+    // Without a light plane a depth gauge is refused with the route to fix it.
+    let err = DepthGauge::new(&rig.posed_model().unwrap()).unwrap_err();
+    assert!(err.contains("/laser-plane"), "{err}");
+}
