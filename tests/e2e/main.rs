@@ -4,6 +4,7 @@
 mod bad_input;
 mod docs;
 mod harness;
+mod laser;
 mod models;
 mod offline;
 mod packaging;

@@ -1,0 +1,159 @@
+//! The laser light plane and weld-pool depth over HTTP and the WebSocket against the real
+//! binary: a posed band-pass camera imported, the plane calibrated from rendered raises, then a
+//! stream asking for width and depth together on a frame with a pool. Owns no product code.
+
+use serde_json::{json, Value};
+use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
+
+use crate::harness::Server;
+use crate::stream::{connect, png, recv, send};
+
+fn import(server: &Server, rig: &LaserRig) -> String {
+    let model = rig.posed_model().unwrap();
+    let pose = model.pose.unwrap();
+    let body = json!({
+        "name": "laser sensor",
+        "image_size": model.image_size,
+        "K": model.k,
+        "dist": model.dist,
+        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
+    });
+    let res = reqwest::blocking::Client::new()
+        .post(server.at("/v1/models"))
+        .json(&body)
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 201);
+    res.json::<Value>().unwrap()["id"].as_str().unwrap().to_string()
+}
+
+fn plane_form(rig: &LaserRig, offsets: &[f64], sent: &str) -> reqwest::blocking::multipart::Form {
+    let mut form = reqwest::blocking::multipart::Form::new().text("offsets", sent.to_string());
+    for (i, h) in offsets.iter().enumerate() {
+        let img = render(rig, &HeightField::Level(-h), &LaserLook::default(), i as u64)
+            .unwrap()
+            .image;
+        form = form.part(
+            "images",
+            reqwest::blocking::multipart::Part::bytes(png(&img)).file_name(format!("raise{i}.png")),
+        );
+    }
+    form
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_light_plane_then_width_and_depth_in_one_stream() {
+    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    let (server, id) = tokio::task::spawn_blocking(move || {
+        let rig = LaserRig::paper_like();
+        let id = import(&server, &rig);
+        let http = reqwest::blocking::Client::new();
+        let url = server.at(&format!("/v1/models/{id}/laser-plane"));
+        // Offsets that do not match the images, and one height only: refused, nothing stored.
+        let res = http
+            .post(&url)
+            .multipart(plane_form(&rig, &[0.0, 2.0], "[0]"))
+            .send()
+            .unwrap();
+        assert_eq!(res.status(), 400);
+        let res = http
+            .post(&url)
+            .multipart(plane_form(&rig, &[1.0, 1.0, 1.0], "[1,1,1]"))
+            .send()
+            .unwrap();
+        assert_eq!(res.status(), 422);
+        assert_eq!(res.json::<Value>().unwrap()["code"], "degenerate_geometry");
+        // Four raises: the plane.
+        let res = http
+            .post(&url)
+            .multipart(plane_form(&rig, &[0.0, 2.0, 4.0, 6.0], "[0,2,4,6]"))
+            .send()
+            .unwrap();
+        assert_eq!(res.status(), 200);
+        let plane: Value = res.json().unwrap();
+        let truth = rig.light_plane_nozzle();
+        let n: Vec<f64> = (0..3).map(|i| plane["n"][i].as_f64().unwrap()).collect();
+        let dot = n[0] * truth.n.x + n[1] * truth.n.y + n[2] * truth.n.z;
+        assert!(dot.abs().acos().to_degrees() < 0.05, "{plane}");
+        assert!((plane["elevation_deg"].as_f64().unwrap() - 25.0).abs() < 0.05);
+        assert_eq!(plane["per_image"].as_array().unwrap().len(), 4);
+        let model: Value = http
+            .get(server.at(&format!("/v1/models/{id}")))
+            .send()
+            .unwrap()
+            .json()
+            .unwrap();
+        assert_eq!(model["revision"], 2, "import, then the plane");
+        assert_eq!(model["source"], "laser_plane");
+        (server, id)
+    })
+    .await
+    .unwrap();
+
+    // A pool 0.38 mm deep where the line crosses it.
+    let rig = LaserRig::paper_like();
+    let cy = 0.38 / 25f64.to_radians().tan();
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy,
+        radius: 3.0,
+        depth: 0.38,
+    };
+    let frames: Vec<Vec<u8>> = (0..3)
+        .map(|s| png(&render(&rig, &pool, &LaserLook::default(), 100 + s).unwrap().image))
+        .collect();
+    let mut ws = connect(&server).await;
+    send(&mut ws, json!({"type":"start","model_id":id,"measure":["width","depth"]})).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    use futures_util::SinkExt;
+    for f in &frames {
+        ws.send(tokio_tungstenite::tungstenite::Message::Binary(f.clone().into()))
+            .await
+            .unwrap();
+    }
+    for _ in &frames {
+        let m = recv(&mut ws).await.unwrap();
+        assert_eq!(m["type"], "measurement", "{m}");
+        let depth = m["depth"]["max_depth_mm"].as_f64().expect("depth measured");
+        assert!((depth - 0.38).abs() < 0.02, "{depth}");
+        assert_eq!(
+            m["depth"]["profile_nozzle_mm"].as_array().unwrap().len(),
+            m["depth"]["heights_mm"].as_array().unwrap().len()
+        );
+        // No bead in a laser frame: width is null with a warning, never a made-up value.
+        assert!(m["width"].is_null(), "{m}");
+        assert!(m["warnings"].as_array().unwrap().iter().any(|w| w["code"] == "bead_not_found"));
+    }
+    send(&mut ws, json!({"type":"stop"})).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["measured"], 3);
+
+    // A model without a light plane refuses depth at start, naming the route to fix it.
+    let other = tokio::task::spawn_blocking({
+        let server_url = server.url.clone();
+        move || {
+            let rig = LaserRig::paper_like();
+            let model = rig.posed_model().unwrap();
+            let body = json!({"image_size": model.image_size, "K": model.k, "dist": model.dist});
+            let v: Value = reqwest::blocking::Client::new()
+                .post(format!("{server_url}/v1/models"))
+                .json(&body)
+                .send()
+                .unwrap()
+                .json()
+                .unwrap();
+            v["id"].as_str().unwrap().to_string()
+        }
+    })
+    .await
+    .unwrap();
+    let mut ws = connect(&server).await;
+    send(&mut ws, json!({"type":"start","model_id":other,"measure":["depth"]})).await;
+    use futures_util::StreamExt;
+    match ws.next().await.unwrap().unwrap() {
+        tokio_tungstenite::tungstenite::Message::Close(Some(f)) => {
+            assert_eq!(u16::from(f.code), 1008);
+            assert!(f.reason.contains("pose") || f.reason.contains("laser"), "{}", f.reason);
+        }
+        other => panic!("expected a close, got {other:?}"),
+    }
+}
