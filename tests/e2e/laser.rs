@@ -24,15 +24,23 @@ fn import(server: &Server, rig: &LaserRig) -> String {
         .send()
         .unwrap();
     assert_eq!(res.status(), 201);
-    res.json::<Value>().unwrap()["id"].as_str().unwrap().to_string()
+    res.json::<Value>().unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
 }
 
 fn plane_form(rig: &LaserRig, offsets: &[f64], sent: &str) -> reqwest::blocking::multipart::Form {
     let mut form = reqwest::blocking::multipart::Form::new().text("offsets", sent.to_string());
     for (i, h) in offsets.iter().enumerate() {
-        let img = render(rig, &HeightField::Level(-h), &LaserLook::default(), i as u64)
-            .unwrap()
-            .image;
+        let img = render(
+            rig,
+            &HeightField::Level(-h),
+            &LaserLook::default(),
+            i as u64,
+        )
+        .unwrap()
+        .image;
         form = form.part(
             "images",
             reqwest::blocking::multipart::Part::bytes(png(&img)).file_name(format!("raise{i}.png")),
@@ -100,16 +108,28 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         depth: 0.38,
     };
     let frames: Vec<Vec<u8>> = (0..3)
-        .map(|s| png(&render(&rig, &pool, &LaserLook::default(), 100 + s).unwrap().image))
+        .map(|s| {
+            png(&render(&rig, &pool, &LaserLook::default(), 100 + s)
+                .unwrap()
+                .image)
+        })
         .collect();
     let mut ws = connect(&server).await;
-    send(&mut ws, json!({"type":"start","model_id":id,"measure":["width","depth"]})).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    send(
+        &mut ws,
+        json!({"type":"start","model_id":id,"measure":["width","depth"],"rerun":true}),
+    )
+    .await;
+    let started = recv(&mut ws).await.unwrap();
+    assert_eq!(started["type"], "started");
+    let session = started["session_id"].as_str().unwrap().to_string();
     use futures_util::SinkExt;
     for f in &frames {
-        ws.send(tokio_tungstenite::tungstenite::Message::Binary(f.clone().into()))
-            .await
-            .unwrap();
+        ws.send(tokio_tungstenite::tungstenite::Message::Binary(
+            f.clone().into(),
+        ))
+        .await
+        .unwrap();
     }
     for _ in &frames {
         let m = recv(&mut ws).await.unwrap();
@@ -122,10 +142,31 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         );
         // No bead in a laser frame: width is null with a warning, never a made-up value.
         assert!(m["width"].is_null(), "{m}");
-        assert!(m["warnings"].as_array().unwrap().iter().any(|w| w["code"] == "bead_not_found"));
+        assert!(m["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w["code"] == "bead_not_found"));
     }
     send(&mut ws, json!({"type":"stop"})).await;
     assert_eq!(recv(&mut ws).await.unwrap()["measured"], 3);
+    // The recording shows the stripe, the profile, the light plane and the depth series.
+    let dir = tempfile::tempdir().unwrap();
+    let file = crate::recording::download(
+        &server,
+        &format!("/v1/sessions/{session}/recording"),
+        dir.path(),
+    )
+    .await;
+    crate::recording::assert_entities(
+        &crate::recording::print_rrd(&file),
+        &[
+            "/world/camera/image/stripe",
+            "/world/profile",
+            "/world/light_plane",
+            "/depth/max_depth_mm",
+        ],
+    );
 
     // A model without a light plane refuses depth at start, naming the route to fix it.
     let other = tokio::task::spawn_blocking({
@@ -147,12 +188,20 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
     .await
     .unwrap();
     let mut ws = connect(&server).await;
-    send(&mut ws, json!({"type":"start","model_id":other,"measure":["depth"]})).await;
+    send(
+        &mut ws,
+        json!({"type":"start","model_id":other,"measure":["depth"]}),
+    )
+    .await;
     use futures_util::StreamExt;
     match ws.next().await.unwrap().unwrap() {
         tokio_tungstenite::tungstenite::Message::Close(Some(f)) => {
             assert_eq!(u16::from(f.code), 1008);
-            assert!(f.reason.contains("pose") || f.reason.contains("laser"), "{}", f.reason);
+            assert!(
+                f.reason.contains("pose") || f.reason.contains("laser"),
+                "{}",
+                f.reason
+            );
         }
         other => panic!("expected a close, got {other:?}"),
     }

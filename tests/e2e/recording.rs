@@ -19,7 +19,7 @@ fn rerun_cli() -> String {
 }
 
 /// `rerun rrd print -v FILE`: the recording's summary, one line per chunk with its entity.
-fn print_rrd(path: &Path) -> String {
+pub(crate) fn print_rrd(path: &Path) -> String {
     let out = Command::new(rerun_cli())
         .args(["rrd", "print", "-v"])
         .arg(path)
@@ -38,7 +38,7 @@ fn print_rrd(path: &Path) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
 }
 
-async fn download(server: &Server, path: &str, dir: &Path) -> std::path::PathBuf {
+pub(crate) async fn download(server: &Server, path: &str, dir: &Path) -> std::path::PathBuf {
     let res = reqwest::get(server.at(path)).await.unwrap();
     assert_eq!(res.status(), 200, "{}", res.text().await.unwrap());
     assert_eq!(res.headers()["content-type"], "application/vnd.rerun.rrd");
@@ -66,7 +66,7 @@ fn rows(printed: &str, entity: &str) -> usize {
         .sum()
 }
 
-fn assert_entities(printed: &str, entities: &[&str]) {
+pub(crate) fn assert_entities(printed: &str, entities: &[&str]) {
     for e in entities {
         assert!(
             printed.contains(e),

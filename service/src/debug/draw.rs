@@ -95,6 +95,32 @@ pub fn segments(lines: &[[[f64; 2]; 2]]) -> LineStrips2D {
     }))
 }
 
+/// A square of side `2·half` on the plane n·x = d, centred on the point nearest the origin.
+pub fn plane_outline(n: [f64; 3], d: f64, half: f64) -> Vec<[f32; 3]> {
+    let n = Vector3::from(n)
+        .try_normalize(1e-12)
+        .unwrap_or(Vector3::z());
+    let u = n
+        .cross(&Vector3::x())
+        .try_normalize(1e-6)
+        .unwrap_or_else(|| n.cross(&Vector3::y()).normalize());
+    let v = n.cross(&u);
+    let c = n * d;
+    [
+        (-1.0, -1.0),
+        (1.0, -1.0),
+        (1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, -1.0),
+    ]
+    .iter()
+    .map(|(a, b)| {
+        let p = c + u * (a * half) + v * (b * half);
+        [p.x as f32, p.y as f32, p.z as f32]
+    })
+    .collect()
+}
+
 pub fn matrix(rows: &[[f64; 3]; 3]) -> Matrix3<f64> {
     Matrix3::from_fn(|r, c| rows[r][c])
 }

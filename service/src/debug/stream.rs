@@ -7,7 +7,7 @@
 //! chosen lines, sub-pixel edge points coloured by edge, landmarks), `world/edge_points` (the
 //! edge points on the work surface). `width/windows` is one mosaic of the step-3 filtered
 //! windows (top row) over their step-5 edge maps (bottom row), edge 1 left; `width/mm` and
-//! `width/confidence` the series, `log` the warnings and errors. (Each log call costs about
+//! `width/confidence` the series, `depth/{max_depth_mm,max_height_mm}` too, `log` the warnings and errors. (Each log call costs about
 //! 20 µs of Rerun's time, so related things share an entity.)
 
 use axum::body::Bytes;
@@ -62,6 +62,14 @@ pub fn model_job(model: Model) -> Job {
                         .with_radii([0.05]),
                 )?;
             }
+        }
+        if let Some(lp) = &model.laser_plane {
+            rec.log_static(
+                "world/light_plane",
+                &rerun::LineStrips3D::new([draw::plane_outline(lp.n, lp.d, 15.0)])
+                    .with_colors([draw::RED])
+                    .with_radii([0.05]),
+            )?;
         }
         rec.log_static(
             "log",
@@ -155,6 +163,27 @@ pub fn frame_job(f: FrameRecord) -> Job {
                 .with_colors(colors)
                 .with_radii([0.01]),
         )?;
+        if let Some(stripe) = &f.trace.stripe {
+            rec.log(
+                format!("{IMAGE}/stripe"),
+                &draw::points2(&stripe.points)
+                    .with_colors([draw::YELLOW])
+                    .with_radii([0.7]),
+            )?;
+        }
+        if let Some(depth) = &f.measurement.depth {
+            let profile = depth.as_ref().map_or(&[][..], |d| &d.profile_nozzle_mm[..]);
+            rec.log(
+                "world/profile",
+                &draw::points3(profile)
+                    .with_colors([draw::YELLOW])
+                    .with_radii([0.02]),
+            )?;
+            if let Some(d) = depth {
+                rec.log("depth/max_depth_mm", &Scalars::new([d.max_depth_mm]))?;
+                rec.log("depth/max_height_mm", &Scalars::new([d.max_height_mm]))?;
+            }
+        }
         for w in &f.measurement.warnings {
             rec.log(
                 "log",
