@@ -351,6 +351,16 @@ enum SynthCommand {
         #[arg(long, default_value_t = 0.0)]
         angle: f64,
     },
+    /// Laser-line frames at the structured-light paper's geometry (PNG): `plane/` with the
+    /// line on the flat surface at tool raises 0, 2, 4, 6 mm (for POST /v1/models/{id}/laser-plane,
+    /// offsets [0,2,4,6]), `blocks.png` (the paper's 0.51, 1.23, 2.00, 2.23 mm blocks),
+    /// `pool.png` (a 0.38 mm dip), camera.json (ready for POST /v1/models) and truth.json.
+    Laser {
+        /// Output folder.
+        outdir: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn parse_pattern(text: &str) -> anyhow::Result<Pattern> {
@@ -563,6 +573,74 @@ fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow:
     Ok(())
 }
 
+fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
+    use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
+    let rig = LaserRig::paper_like();
+    std::fs::create_dir_all(outdir.join("plane"))?;
+    let write = |path: PathBuf, field: &HeightField, s: u64| -> anyhow::Result<()> {
+        let frame = render(&rig, field, &LaserLook::default(), s)?;
+        let mut buf = opencv::core::Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".png", &frame.image, &mut buf, &opencv::core::Vector::new())?;
+        std::fs::write(path, buf.as_slice())?;
+        Ok(())
+    };
+    let offsets = [0.0, 2.0, 4.0, 6.0];
+    for (i, h) in offsets.iter().enumerate() {
+        write(
+            outdir.join(format!("plane/raise{i}.png")),
+            &HeightField::Level(-h),
+            seed + i as u64,
+        )?;
+    }
+    let blocks = vec![
+        (-11.0, -6.5, 0.51),
+        (-5.0, -0.5, 1.23),
+        (1.0, 5.5, 2.00),
+        (7.0, 11.5, 2.23),
+    ];
+    write(
+        outdir.join("blocks.png"),
+        &HeightField::Blocks(blocks.clone()),
+        seed + 10,
+    )?;
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy: 0.38 / 25f64.to_radians().tan(),
+        radius: 3.0,
+        depth: 0.38,
+    };
+    write(outdir.join("pool.png"), &pool, seed + 11)?;
+    let model = rig.posed_model()?;
+    let pose = model.pose.as_ref().context("the rig has a pose")?;
+    let camera = serde_json::json!({
+        "name": "virtual laser sensor",
+        "image_size": model.image_size,
+        "K": model.k,
+        "dist": model.dist,
+        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
+    });
+    std::fs::write(
+        outdir.join("camera.json"),
+        serde_json::to_string_pretty(&camera)?,
+    )?;
+    let plane = rig.light_plane_nozzle();
+    let truth = serde_json::json!({
+        "light_plane_nozzle": {"n": [plane.n.x, plane.n.y, plane.n.z], "d": plane.d},
+        "plane_offsets_mm": offsets,
+        "blocks": blocks.iter().map(|b| serde_json::json!({"x0_mm": b.0, "x1_mm": b.1, "height_mm": b.2})).collect::<Vec<_>>(),
+        "pool_depth_mm": 0.38,
+    });
+    std::fs::write(
+        outdir.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?,
+    )?;
+    eprintln!(
+        "wrote plane/raise0..3.png, blocks.png, pool.png, camera.json and truth.json to {}",
+        outdir.display()
+    );
+    Ok(())
+}
+
 fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Result<()> {
     use weldvision::synth::bead::{BeadOptions, BeadScene};
     let scene = BeadScene::generate(frames, seed, angle, &BeadOptions::default())?;
@@ -625,6 +703,7 @@ fn main() -> anyhow::Result<()> {
             seed,
             angle,
         }) => synth_bead(&outdir, frames, seed, angle),
+        Command::Synth(SynthCommand::Laser { outdir, seed }) => synth_laser(&outdir, seed),
         Command::Synth(SynthCommand::Calib {
             outdir,
             views,
