@@ -1,4 +1,5 @@
-//! Stripe extraction on a 1528x1200 frame, stripe across, noise sigma 3.
+//! Stripe extraction on a 1528x1200 frame, stripe across, noise sigma 3; then a whole depth frame
+//! (stripe, undistortion, rays ∩ light plane, heights) and the frame's PNG/JPEG decode beside it.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use weldvision::vision::laser::stripe::{
@@ -65,5 +66,47 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+fn depth(c: &mut Criterion) {
+    use weldvision::depth::DepthGauge;
+    use weldvision::laser_plane::{plane_from_offsets, LaserImage};
+    use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
+    let rig = LaserRig::paper_like();
+    let mut model = rig.posed_model().expect("posed rig");
+    let offsets = [0.0, 2.0, 4.0, 6.0];
+    let images: Vec<LaserImage> = offsets
+        .iter()
+        .map(|h| LaserImage {
+            file: String::new(),
+            sha256: String::new(),
+            gray: render(&rig, &HeightField::Level(-h), &LaserLook::default(), 1)
+                .expect("render")
+                .image,
+        })
+        .collect();
+    model.laser_plane = Some(plane_from_offsets(&model, &images, &offsets).expect("plane"));
+    let gauge = DepthGauge::new(&model).expect("gauge");
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy: 0.8,
+        radius: 3.0,
+        depth: 0.38,
+    };
+    let frame = render(&rig, &pool, &LaserLook::default(), 2)
+        .expect("render")
+        .image;
+    c.bench_function("depth frame (stripe + triangulation), 1528x1200", |b| {
+        b.iter(|| gauge.measure(black_box(&frame)).expect("depth"))
+    });
+    let mut jpg = opencv::core::Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".jpg", &frame, &mut jpg, &opencv::core::Vector::new())
+        .expect("encode");
+    c.bench_function("JPEG decode of the same frame (imdecode, grey)", |b| {
+        b.iter(|| {
+            opencv::imgcodecs::imdecode(black_box(&jpg), opencv::imgcodecs::IMREAD_GRAYSCALE)
+                .expect("decode")
+        })
+    });
+}
+
+criterion_group!(benches, bench, depth);
 criterion_main!(benches);
