@@ -78,3 +78,56 @@ pub struct DepthMeasurement {
     /// Height of each profile point above the work surface, mm (negative: below), same order.
     pub heights_mm: Vec<f64>,
 }
+
+/// The five imaged points of the laser cross-hair, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CrosshairPoints {
+    pub centre: [f64; 2],
+    /// End of arm l1, the arm pointing away from the camera.
+    pub top: [f64; 2],
+    /// End of arm l2, the arm pointing towards the camera.
+    pub bottom: [f64; 2],
+    /// End of arm l3, left as the camera sees it.
+    pub left: [f64; 2],
+    /// End of arm l4, right as the camera sees it.
+    pub right: [f64; 2],
+}
+
+/// Body of `POST /v1/models/{id}/crosshair` (structured-light paper, eqs. 1–5 and the laser angles).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CrosshairRequest {
+    pub points: CrosshairPoints,
+    /// Arm lengths on the work surface, centre to end, mm: [l1 top, l2 bottom, l3 left, l4 right].
+    pub l_mm: [f64; 4],
+    /// x′: lens centre to sensor, mm (27.42 in the paper; not the focal length).
+    pub image_distance_mm: f64,
+    /// Pixel pitch, mm (0.007 in the paper).
+    pub pixel_mm: f64,
+    /// Principal point, pixels; default: the model's (K).
+    #[serde(default)]
+    pub principal_px: Option<[f64; 2]>,
+    /// Full fan angle of the cross-hair optic, degrees (10 in the paper).
+    pub fan_deg: f64,
+}
+
+/// Where one device sits relative to the cross-hair centre.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DeviceGeometry {
+    /// Horizontal distance from the cross-hair centre, mm.
+    pub distance_mm: f64,
+    /// Height above the work surface, mm.
+    pub height_mm: f64,
+    /// Elevation above the work surface, degrees.
+    pub tilt_deg: f64,
+    /// Straight-line distance to the cross-hair centre, mm.
+    pub range_mm: f64,
+}
+
+/// The camera's and the laser's geometry from the cross-hair.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CrosshairResult {
+    pub camera: DeviceGeometry,
+    pub laser: DeviceGeometry,
+}

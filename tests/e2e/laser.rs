@@ -206,3 +206,55 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         other => panic!("expected a close, got {other:?}"),
     }
 }
+
+#[test]
+fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
+    use weldvision::geometry::crosshair::{render_points, CameraGeometry, LaserGeometry};
+    let server = Server::start();
+    let id = import(&server, &LaserRig::paper_like());
+    // The paper's set-up: camera 74.46 mm at 26.7°, x′ 27.42 mm, 7 µm pixels; laser 50 mm at 25°, fan 10°.
+    let (e, h) = (26.7f64.to_radians(), 74.46);
+    let camera = CameraGeometry {
+        distance_mm: h * e.cos(),
+        height_mm: h * e.sin(),
+        tilt_deg: 26.7,
+    };
+    let a = 25f64.to_radians();
+    let laser = LaserGeometry {
+        distance_mm: 50.0 * a.cos(),
+        height_mm: 50.0 * a.sin(),
+        tilt_deg: 25.0,
+        range_mm: 50.0,
+    };
+    let principal = [763.5, 599.5];
+    let (pts, l) = render_points(&camera, &laser, 10.0, 27.42, 0.007, principal);
+    let body = json!({
+        "points": {"centre": pts[0], "top": pts[1], "bottom": pts[2], "left": pts[3], "right": pts[4]},
+        "l_mm": l, "image_distance_mm": 27.42, "pixel_mm": 0.007, "fan_deg": 10.0,
+    });
+    let url = server.at(&format!("/v1/models/{id}/crosshair"));
+    let res = reqwest::blocking::Client::new()
+        .post(&url)
+        .json(&body)
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    let got: Value = res.json().unwrap();
+    let near = |v: &Value, x: f64, tol: f64| (v.as_f64().unwrap() - x).abs() < tol;
+    assert!(near(&got["camera"]["range_mm"], 74.46, 0.01), "{got}");
+    assert!(near(&got["camera"]["tilt_deg"], 26.7, 0.01), "{got}");
+    assert!(near(&got["laser"]["tilt_deg"], 25.0, 0.01), "{got}");
+    assert!(near(&got["laser"]["range_mm"], 50.0, 0.01), "{got}");
+    // Arms that no tilt can produce: 422 with the reason.
+    let mut bad = body.clone();
+    bad["l_mm"] = json!([l[0], l[1] * 3.0, l[2], l[3]]);
+    let res = reqwest::blocking::Client::new()
+        .post(&url)
+        .json(&bad)
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 422);
+    let problem: Value = res.json().unwrap();
+    assert_eq!(problem["code"], "crosshair_inconsistent");
+    assert!(!problem["detail"].as_str().unwrap().is_empty());
+}

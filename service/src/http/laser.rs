@@ -4,11 +4,14 @@
 use axum::extract::{Multipart, State};
 use axum::http::StatusCode;
 use axum::Json;
-use weldvision_api::{LaserPlane, Model, ModelSource, Problem};
+use weldvision_api::{
+    CrosshairRequest, CrosshairResult, DeviceGeometry, LaserPlane, Model, ModelSource, Problem,
+};
 
-use super::error::{off_runtime, ApiError, ApiPath};
+use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
 use super::AppState;
 use crate::calibration::now_rfc3339;
+use crate::geometry::crosshair::{self, CrosshairInput};
 use crate::laser_plane::{plane_from_offsets, LaserError, LaserImage};
 use crate::store::images::digest;
 use crate::vision::decode::decode_gray;
@@ -159,4 +162,66 @@ fn decode_all(
         .into());
     }
     Ok(out)
+}
+
+/// Camera and laser geometry from the laser cross-hair (structured-light paper, eqs. 1–5 and the
+/// laser angles α1..α5): for band-pass cameras that cannot see a calibration grid.
+///
+/// Give the five imaged points of the cross-hair (centre and the ends of the four arms), the
+/// arm lengths measured on the work surface, the lens-to-sensor distance x′, the pixel pitch and
+/// the optic's fan angle; the principal point defaults to the model's. Returns where the camera
+/// and the laser sit relative to the cross-hair centre. Points that no geometry of the model can
+/// produce (arms not straight or not square, lengths inconsistent with any tilt) are refused
+/// with 422 `crosshair_inconsistent`, saying which. Stores nothing.
+#[utoipa::path(
+    post, path = "/v1/models/{id}/crosshair", tag = "laser",
+    params(("id" = String, Path, description = "Model id")),
+    request_body = CrosshairRequest,
+    responses(
+        (status = 200, body = CrosshairResult),
+        (status = 400, description = "`invalid_parameter`: malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "`model_not_found`", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`crosshair_inconsistent`: the numbers fit no camera and laser", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn crosshair(
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<String>,
+    ApiJson(body): ApiJson<CrosshairRequest>,
+) -> Result<Json<CrosshairResult>, ApiError> {
+    let model = state.store.get(&id, None).await?;
+    let p = body.points;
+    let input = CrosshairInput {
+        centre_px: p.centre,
+        top_px: p.top,
+        bottom_px: p.bottom,
+        left_px: p.left,
+        right_px: p.right,
+        l_mm: body.l_mm,
+        image_distance_mm: body.image_distance_mm,
+        pixel_mm: body.pixel_mm,
+        principal_px: body.principal_px.unwrap_or([model.k[0][2], model.k[1][2]]),
+        fan_deg: body.fan_deg,
+    };
+    let (camera, laser) = crosshair::calibrate(&input).map_err(|e| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "crosshair_inconsistent",
+            e.to_string(),
+        )
+    })?;
+    Ok(Json(CrosshairResult {
+        camera: DeviceGeometry {
+            distance_mm: camera.distance_mm,
+            height_mm: camera.height_mm,
+            tilt_deg: camera.tilt_deg,
+            range_mm: camera.range_mm(),
+        },
+        laser: DeviceGeometry {
+            distance_mm: laser.distance_mm,
+            height_mm: laser.height_mm,
+            tilt_deg: laser.tilt_deg,
+            range_mm: laser.range_mm,
+        },
+    }))
 }

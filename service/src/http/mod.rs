@@ -98,6 +98,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(pose::get_pose))
         .routes(routes!(pose::project))
         .routes(routes!(laser::laser_plane))
+        .routes(routes!(laser::crosshair))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics))
