@@ -190,3 +190,140 @@ fn distinct_heights(h: &[f64]) -> usize {
     v.dedup_by(|a, b| (*a - *b).abs() < 0.1);
     v.len()
 }
+
+/// One image of the laser line across the calibration grid (colour: the grid is found in the
+/// red channel, where a green line nearly vanishes; the line is green minus red).
+pub struct BoardImage {
+    pub file: String,
+    pub sha256: String,
+    /// BGR, 8-bit.
+    pub color: Mat,
+}
+
+/// The light plane in the CAMERA frame from the classic board method: each image's grid pose
+/// (solvePnP), its stripe centres inside the grid, their rays met with the board's plane; one
+/// plane through all. With the model's pose the caller turns it into the nozzle frame.
+pub fn plane_from_board(
+    camera: &crate::geometry::CameraModel,
+    pattern: &weldvision_api::Pattern,
+    images: &[BoardImage],
+) -> Result<
+    (
+        Plane,
+        crate::geometry::plane_fit::PlaneFit,
+        Vec<LaserImageReport>,
+    ),
+    LaserError,
+> {
+    use opencv::core::{self, Vector};
+    use opencv::prelude::*;
+    let mut all = Vec::new();
+    let mut owner = Vec::new();
+    let mut reports = Vec::new();
+    for (i, img) in images.iter().enumerate() {
+        let mut ch = Vector::<Mat>::new();
+        core::split(&img.color, &mut ch).map_err(VisionError::from)?;
+        if ch.len() < 3 {
+            return Err(LaserError::Invalid(format!(
+                "{} is not a colour image; the board method needs the grid in red and the line in green",
+                img.file
+            )));
+        }
+        let (green, red) = (
+            ch.get(1).map_err(VisionError::from)?,
+            ch.get(2).map_err(VisionError::from)?,
+        );
+        let mut report = LaserImageReport {
+            file: img.file.clone(),
+            sha256: img.sha256.clone(),
+            offset_mm: None,
+            points: 0,
+            used: 0,
+            residual_mm: None,
+            reason: None,
+        };
+        let Some(det) = crate::vision::detect::detect(&red, pattern)? else {
+            report.reason = Some("the grid was not found in the red channel".into());
+            reports.push(report);
+            continue;
+        };
+        let pose = crate::vision::pose::solve_grid_pose_both(&det, camera)?.pose;
+        let mut line = Mat::default();
+        core::subtract(&green, &red, &mut line, &core::no_array(), -1)
+            .map_err(VisionError::from)?;
+        let found = stripe_pixels(&line)?;
+        // The board's plane in the camera frame, and the grid's outline in the image.
+        let n = pose.r * Vector3::z();
+        let board = Plane::new(n, n.dot(&pose.t))
+            .ok_or_else(|| LaserError::Invalid("degenerate grid pose".into()))?;
+        let (cols, rows) = (pattern.cols as usize, pattern.rows as usize);
+        let at = |c: usize, r: usize| det.image_points.get(r * cols + c).copied();
+        let quad: Vec<Point2<f64>> = [
+            at(0, 0),
+            at(cols - 1, 0),
+            at(cols - 1, rows - 1),
+            at(0, rows - 1),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        for px in &found.points {
+            let p = Point2::new(px[0], px[1]);
+            if quad.len() != 4 || !inside(&quad, &p) {
+                continue;
+            }
+            let Some(ray) = camera.undistort(p) else {
+                continue;
+            };
+            if let Ok(x) = intersect(&Vector3::zeros(), &Vector3::new(ray.x, ray.y, 1.0), &board) {
+                all.push(x);
+                owner.push(i);
+                report.points += 1;
+            }
+        }
+        if report.points < MIN_POINTS {
+            report.reason = Some(format!("only {} stripe points on the grid", report.points));
+        }
+        reports.push(report);
+    }
+    let poses = reports.iter().filter(|r| r.points >= MIN_POINTS).count();
+    if poses < 2 {
+        return Err(LaserError::Degenerate(format!(
+            "{poses} image(s) show the line on the grid; the board method needs at least two board poses (better five or more)"
+        )));
+    }
+    let fit =
+        fit_robust(&all, 1.0, MIN_SPREAD_MM).map_err(|e| LaserError::Degenerate(e.to_string()))?;
+    for (i, r) in reports.iter_mut().enumerate() {
+        let mine: Vec<f64> = owner
+            .iter()
+            .zip(&all)
+            .zip(&fit.inliers)
+            .filter(|((&o, _), &inl)| o == i && inl)
+            .map(|((_, p), _)| fit.plane.distance(p).powi(2))
+            .collect();
+        r.used = mine.len();
+        if !mine.is_empty() {
+            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
+        }
+    }
+    Ok((fit.plane, fit, reports))
+}
+
+/// Point in a convex quadrilateral (either winding).
+fn inside(quad: &[Point2<f64>], p: &Point2<f64>) -> bool {
+    let mut sign = 0.0;
+    for i in 0..quad.len() {
+        let (a, b) = (quad[i], quad[(i + 1) % quad.len()]);
+        let cross = (b - a).perp(&(p - a));
+        if cross.abs() < 1e-12 {
+            continue;
+        }
+        if sign == 0.0 {
+            sign = cross.signum();
+        } else if cross.signum() != sign {
+            return false;
+        }
+    }
+    true
+}

@@ -209,3 +209,55 @@ fn a_dark_frame_gives_no_depth_and_says_why() {
     let err = DepthGauge::new(&rig.posed_model().unwrap()).unwrap_err();
     assert!(err.contains("/laser-plane"), "{err}");
 }
+
+#[test]
+fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
+    use weldvision::laser_plane::{plane_from_board, BoardImage};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/laser-plane-board");
+    let k = nalgebra::Matrix3::new(
+        514.41205, 0.0, 329.83671, 0.0, 685.92876, 237.71471, 0.0, 0.0, 1.0,
+    );
+    let camera =
+        weldvision::geometry::CameraModel::new(k, &[-0.350373, 0.158447, 0.000735, -0.000231, 0.0]);
+    let pattern = weldvision_api::Pattern::chessboard(8, 6, 40.0);
+    let images: Vec<BoardImage> = (0..6)
+        .map(|i| {
+            let bytes = std::fs::read(dir.join(format!("{i}_right.jpg"))).unwrap();
+            BoardImage {
+                file: format!("{i}_right.jpg"),
+                sha256: String::new(),
+                color: opencv::imgcodecs::imdecode(
+                    &opencv::core::Vector::from_slice(&bytes),
+                    opencv::imgcodecs::IMREAD_COLOR,
+                )
+                .unwrap(),
+            }
+        })
+        .collect();
+    let (mut plane, fit, reports) = plane_from_board(&camera, &pattern, &images).unwrap();
+    if plane.n.x > 0.0 {
+        plane.n = -plane.n;
+        plane.d = -plane.d;
+    }
+    let reference = nalgebra::Vector3::new(-0.9999, -0.0151, -0.0052).normalize();
+    let angle = plane.n.angle(&reference).to_degrees();
+    let used = fit.inliers.iter().filter(|&&f| f).count();
+    eprintln!(
+        "board method: n {:?}, d {:.2} mm, {angle:.2}° from the reference, rms {:.3} mm over {used} points; per image {:?}",
+        plane.n.as_slice(),
+        plane.d,
+        fit.rms,
+        reports.iter().map(|r| (r.points, r.used)).collect::<Vec<_>>()
+    );
+    // The folder's README: n ≈ (−0.9999, −0.0151, −0.0052), d ≈ 39.4 mm, ≈ 0.29 mm RMS over
+    // about 1200 points.
+    assert!(angle < 0.3, "{angle}° from the reference normal");
+    assert!((plane.d.abs() - 39.4).abs() < 0.5, "d {}", plane.d);
+    assert!((fit.rms - 0.29).abs() < 0.05, "rms {}", fit.rms);
+    assert!((1000..1400).contains(&used), "{used} points");
+    assert!(
+        reports.iter().all(|r| r.used > 100),
+        "every pose gives the line on the grid"
+    );
+}
