@@ -63,7 +63,12 @@ pub struct LaserPlaneForm {
     /// How far the tool was raised (away from the surface, along its normal) for each image,
     /// mm, as a JSON array in the images' order, e.g. `[0, 2, 4, 6]`.
     #[schema(value_type = String, example = json!("[0, 2, 4, 6]"))]
-    pub offsets: String,
+    pub offsets: Option<String>,
+    /// `offsets` (default) or `board`: the line across the grid at unknown board poses.
+    pub method: Option<String>,
+    /// For `board`: the grid, as JSON (`Pattern`); default: the model's.
+    #[schema(value_type = Option<String>)]
+    pub pattern: Option<String>,
 }
 
 /// Weld-pool surface of one frame from the laser line: the lit profile and its extremes.

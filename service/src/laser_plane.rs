@@ -327,3 +327,44 @@ fn inside(quad: &[Point2<f64>], p: &Point2<f64>) -> bool {
     }
     true
 }
+
+/// The board method as an API plane in the nozzle frame (the model needs its pose).
+pub fn plane_from_board_images(
+    model: &Model,
+    pattern: &weldvision_api::Pattern,
+    images: &[BoardImage],
+) -> Result<LaserPlane, LaserError> {
+    let pose = model
+        .pose
+        .as_ref()
+        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
+    let tool = tool_pose_of(pose)?;
+    let camera = camera_of(model);
+    let (plane_c, fit, per_image) = plane_from_board(&camera, pattern, images)?;
+    // n_N · x_N = d_N with x_N = R_nc x_C + t_nc.
+    let n = tool.nc.r * plane_c.n;
+    let mut plane = Plane {
+        n,
+        d: plane_c.d + n.dot(&tool.nc.t),
+    };
+    let (n_s, _) = tool.work_plane_in_nozzle();
+    if plane.n.dot(&n_s) < 0.0 {
+        plane = Plane {
+            n: -plane.n,
+            d: -plane.d,
+        };
+    }
+    let between = plane.n.angle(&n_s).to_degrees();
+    let used = fit.inliers.iter().filter(|&&f| f).count();
+    Ok(LaserPlane {
+        n: [plane.n.x, plane.n.y, plane.n.z],
+        d: plane.d,
+        rms_mm: fit.rms,
+        points: used,
+        outliers: fit.inliers.len() - used,
+        elevation_deg: between.min(180.0 - between),
+        method: LaserPlaneMethod::Board,
+        per_image,
+        warnings: vec![],
+    })
+}

@@ -25,6 +25,8 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/models/{id}/measure", &["post"]),
         ("/v1/stream", &["get"]),
         ("/v1/sessions/{id}/recording", &["get"]),
+        ("/v1/models/{id}/laser-plane", &["post"]),
+        ("/v1/models/{id}/crosshair", &["post"]),
         ("/healthz", &["get"]),
         ("/readyz", &["get"]),
     ] {

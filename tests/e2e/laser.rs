@@ -258,3 +258,70 @@ fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
     assert_eq!(problem["code"], "crosshair_inconsistent");
     assert!(!problem["detail"].as_str().unwrap().is_empty());
 }
+
+#[test]
+fn the_board_method_over_http_on_the_real_photos() {
+    let server = Server::start();
+    let http = reqwest::blocking::Client::new();
+    let k = [
+        [514.41205, 0.0, 329.83671],
+        [0.0, 685.92876, 237.71471],
+        [0.0, 0.0, 1.0],
+    ];
+    let dist = [-0.350373, 0.158447, 0.000735, -0.000231, 0.0];
+    let mut body = json!({"image_size": {"width": 640, "height": 480}, "K": k, "dist": dist});
+    let bare: Value = http
+        .post(server.at("/v1/models"))
+        .json(&body)
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    // A pose found elsewhere: the camera looking straight down 300 mm above the grid origin.
+    body["pose"] = json!({"R_cw": [[1,0,0],[0,1,0],[0,0,1]], "t_cw": [0,0,300],
+                          "machine": {"cnc_origin": [0,0,0], "cnc_capture": [0,0,0]}});
+    let posed: Value = http
+        .post(server.at("/v1/models"))
+        .json(&body)
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let form = || {
+        let dir = crate::harness::shared_data().join("laser-plane-board");
+        let mut f = reqwest::blocking::multipart::Form::new()
+            .text("method", "board")
+            .text(
+                "pattern",
+                r#"{"kind":"chessboard","cols":8,"rows":6,"square_mm":40}"#,
+            );
+        for i in 0..6 {
+            let name = format!("{i}_right.jpg");
+            f = f.part(
+                "images",
+                reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(&name)).unwrap())
+                    .file_name(name),
+            );
+        }
+        f
+    };
+    let url = |m: &Value| {
+        server.at(&format!(
+            "/v1/models/{}/laser-plane",
+            m["id"].as_str().unwrap()
+        ))
+    };
+    let res = http.post(url(&bare)).multipart(form()).send().unwrap();
+    assert_eq!(res.status(), 404, "no pose, no nozzle frame");
+    assert_eq!(res.json::<Value>().unwrap()["code"], "no_pose");
+    let res = http.post(url(&posed)).multipart(form()).send().unwrap();
+    assert_eq!(res.status(), 200);
+    let plane: Value = res.json().unwrap();
+    assert_eq!(plane["method"], "board");
+    let rms = plane["rms_mm"].as_f64().unwrap();
+    assert!((rms - 0.29).abs() < 0.05, "{plane}");
+    assert_eq!(plane["per_image"].as_array().unwrap().len(), 6);
+    // With R_cw = I the nozzle axes are the camera's: n is the README's reference (up to sign).
+    let nx = plane["n"][0].as_f64().unwrap();
+    assert!(nx.abs() > 0.999, "{plane}");
+}

@@ -30,7 +30,13 @@ impl From<LaserError> for ApiError {
     }
 }
 
-/// Calibrate the laser's light plane from images of the line on the flat work surface.
+/// Calibrate the laser's light plane from images of the line on the flat work surface (or, with
+/// `method=board`, across the calibration grid at several board poses).
+///
+/// With `method=board` (the classic method; `pattern` defaults to the model's): colour images,
+/// the grid found in the red channel, the line taken as green minus red; each image's grid pose
+/// gives the board's plane, the stripe points inside the grid meet it, and one plane is fitted
+/// through all, turned into the nozzle frame through the model's pose.
 ///
 /// Send one image per tool height and `offsets`, how far the tool was raised (away from the
 /// surface, along its normal) for each, mm, in the same order. Each image's stripe centres
@@ -61,6 +67,7 @@ pub async fn laser_plane(
     mut form: Multipart,
 ) -> Result<Json<LaserPlane>, ApiError> {
     let (mut uploads, mut offsets) = (Vec::<(String, Vec<u8>)>::new(), None);
+    let (mut method, mut pattern) = (None, None);
     while let Some(field) = form.next_field().await? {
         match field.name().unwrap_or_default() {
             "images" => {
@@ -81,11 +88,27 @@ pub async fn laser_plane(
                 uploads.push((file, field.bytes().await?.to_vec()));
             }
             "offsets" => offsets = Some(field.text().await?),
+            "method" => method = Some(field.text().await?),
+            "pattern" => pattern = Some(field.text().await?),
             other => {
                 return Err(ApiError::invalid(format!(
-                    "unknown form field {other:?}; the fields are images (repeated) and offsets"
+                    "unknown form field {other:?}; the fields are images (repeated), offsets, method and pattern"
                 )))
             }
+        }
+    }
+    if uploads.is_empty() {
+        return Err(ApiError::invalid(
+            "no images were sent; add one -F images=@line.png per tool height (or board pose)",
+        ));
+    }
+    match method.as_deref().map(str::trim) {
+        None | Some("") | Some("offsets") => {}
+        Some("board") => return board(state, id, uploads, pattern).await,
+        Some(other) => {
+            return Err(ApiError::invalid(format!(
+                "method {other:?} is not known; use offsets (default) or board"
+            )))
         }
     }
     let offsets: Vec<f64> = serde_json::from_str(offsets.as_deref().ok_or_else(|| {
@@ -96,11 +119,6 @@ pub async fn laser_plane(
             "the offsets field is not a JSON array of numbers ({e}); send e.g. [0,2,4,6]"
         ))
     })?;
-    if uploads.is_empty() {
-        return Err(ApiError::invalid(
-            "no images were sent; add one -F images=@line.png per tool height",
-        ));
-    }
     let model = state.store.get(&id, None).await?;
     let limits = state.limits.decode;
     let (plane, uploads) = {
@@ -113,8 +131,60 @@ pub async fn laser_plane(
         })
         .await?
     };
-    let plane = plane?;
-    for (_, bytes) in &uploads {
+    store_plane(&state, model, plane?, &uploads).await
+}
+
+/// The board method: the line across the grid at several board poses (colour images).
+async fn board(
+    state: AppState,
+    id: String,
+    uploads: Vec<(String, Vec<u8>)>,
+    pattern: Option<String>,
+) -> Result<Json<LaserPlane>, ApiError> {
+    let model = state.store.get(&id, None).await?;
+    let pattern: weldvision_api::Pattern = match pattern.as_deref().map(str::trim) {
+        None | Some("") => model.pattern.clone().ok_or_else(|| {
+            ApiError::invalid("the model has no pattern; add -F 'pattern={\"kind\":\"chessboard\",\"cols\":8,\"rows\":6,\"square_mm\":40}'")
+        })?,
+        Some(text) => serde_json::from_str(text).map_err(|e| {
+            ApiError::invalid(format!("the pattern field is not a valid pattern ({e})"))
+        })?,
+    };
+    pattern.validate().map_err(ApiError::invalid)?;
+    let limits = state.limits.decode;
+    let (plane, uploads) = {
+        let model = model.clone();
+        off_runtime("laser plane (board)", move || {
+            let plane = uploads
+                .iter()
+                .map(|(file, bytes)| {
+                    Ok(crate::laser_plane::BoardImage {
+                        file: file.clone(),
+                        sha256: digest(bytes),
+                        color: crate::vision::decode::decode_color(file, bytes, &limits)?,
+                    })
+                })
+                .collect::<Result<Vec<_>, VisionError>>()
+                .map_err(ApiError::from)
+                .and_then(|images| {
+                    crate::laser_plane::plane_from_board_images(&model, &pattern, &images)
+                        .map_err(ApiError::from)
+                });
+            (plane, uploads)
+        })
+        .await?
+    };
+    store_plane(&state, model, plane?, &uploads).await
+}
+
+/// Keeps the images and stores the plane as the model's next revision.
+async fn store_plane(
+    state: &AppState,
+    model: Model,
+    plane: LaserPlane,
+    uploads: &[(String, Vec<u8>)],
+) -> Result<Json<LaserPlane>, ApiError> {
+    for (_, bytes) in uploads {
         state.images.put(bytes).await?;
     }
     let next = Model {
