@@ -166,39 +166,19 @@ impl LaserRig {
     pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
         let sw = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
         let cw = Rigid::new(self.cs.r * sw, self.cs.t);
-        let rows = |m: &Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
-        let pose = crate::tool_pose::pose_from_external(weldvision_api::ExternalPose {
-            R_cw: rows(&cw.r),
-            t_cw: cw.t.into(),
-            machine: weldvision_api::MachineReadings {
-                cnc_origin: [100.0, 50.0, 20.0],
-                cnc_capture: [100.0, 50.0, 20.0 + Self::TIP_MM],
-                grid_to_machine: Some("x,-y".into()),
-            },
-        })?;
-        Ok(weldvision_api::Model {
-            id: "virtual-laser-sensor".into(),
-            name: "virtual laser sensor".into(),
-            revision: 2,
-            created_at: "2026-01-01T00:00:00Z".into(),
-            source: weldvision_api::ModelSource::Pose,
-            image_size: weldvision_api::ImageSize {
-                width: self.width as u32,
-                height: self.height as u32,
-            },
-            k: rows(&self.camera.k),
-            dist: self.camera.dist[..5].to_vec(),
-            rms_px: None,
-            per_view: vec![],
-            std: None,
-            coverage: None,
-            warnings: vec![],
-            origin_ambiguous: false,
-            pattern: None,
-            options: None,
-            pose: Some(pose),
-            laser_plane: None,
-        })
+        let machine = weldvision_api::MachineReadings {
+            cnc_origin: [100.0, 50.0, 20.0],
+            cnc_capture: [100.0, 50.0, 20.0 + Self::TIP_MM],
+            grid_to_machine: Some("x,-y".into()),
+        };
+        super::posed_model(
+            "virtual-laser-sensor",
+            "virtual laser sensor",
+            &self.camera,
+            (self.width, self.height),
+            &cw,
+            machine,
+        )
     }
 }
 

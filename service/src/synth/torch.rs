@@ -82,36 +82,13 @@ impl TorchRig {
     /// The rig's true camera with its true pose on the torch, as a stored model revision
     /// would hold it: the reference model for measuring synthetic scenes.
     pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
-        let cw = self.cw();
-        let k = self.camera.k;
-        let rows = |m: &Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
-        let pose = crate::tool_pose::pose_from_external(weldvision_api::ExternalPose {
-            R_cw: rows(&cw.r),
-            t_cw: cw.t.into(),
-            machine: self.machine(),
-        })?;
-        Ok(weldvision_api::Model {
-            id: "virtual-torch".into(),
-            name: "virtual torch camera".into(),
-            revision: 2,
-            created_at: "2026-01-01T00:00:00Z".into(),
-            source: weldvision_api::ModelSource::Pose,
-            image_size: weldvision_api::ImageSize {
-                width: self.width as u32,
-                height: self.height as u32,
-            },
-            k: rows(&k),
-            dist: self.camera.dist[..5].to_vec(),
-            rms_px: None,
-            per_view: vec![],
-            std: None,
-            coverage: None,
-            warnings: vec![],
-            origin_ambiguous: false,
-            pattern: None,
-            options: None,
-            pose: Some(pose),
-            laser_plane: None,
-        })
+        super::posed_model(
+            "virtual-torch",
+            "virtual torch camera",
+            &self.camera,
+            (self.width, self.height),
+            &self.cw(),
+            self.machine(),
+        )
     }
 }
