@@ -62,11 +62,7 @@ pub fn plane_from_offsets(
             "offset {bad} is not a tool raise in mm (finite, at most 1000)"
         )));
     }
-    let pose = model
-        .pose
-        .as_ref()
-        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
-    let tool = tool_pose_of(pose)?;
+    let tool = posed_tool(model)?;
     let camera = camera_of(model);
     let (n_s, d_s) = tool.work_plane_in_nozzle();
     let origin = tool.nc.t;
@@ -131,28 +127,8 @@ pub fn plane_from_offsets(
         )),
         e => LaserError::Degenerate(e.to_string()),
     })?;
-    // Orient the plane's normal like the work surface's, so n and d read the same every time.
-    let plane = if fit.plane.n.dot(&n_s) < 0.0 {
-        Plane {
-            n: -fit.plane.n,
-            d: -fit.plane.d,
-        }
-    } else {
-        fit.plane
-    };
-    for (i, r) in reports.iter_mut().enumerate() {
-        let mine: Vec<f64> = owner
-            .iter()
-            .zip(&all)
-            .zip(&fit.inliers)
-            .filter(|((&o, _), &inl)| o == i && inl)
-            .map(|((_, p), _)| plane.distance(p).powi(2))
-            .collect();
-        r.used = mine.len();
-        if !mine.is_empty() {
-            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
-        }
-    }
+    let (plane, elevation_deg) = oriented(fit.plane, &n_s);
+    per_image_residuals(&mut reports, &owner, &all, &fit.inliers, &plane);
     let used = fit.inliers.iter().filter(|&&f| f).count();
     let outliers = all.len() - used;
     if outliers * 10 > all.len() {
@@ -167,9 +143,6 @@ pub fn plane_from_offsets(
             "only two tool heights: the fit cannot show whether the points really lie on a plane; add a third",
         ));
     }
-    // The angle between the planes is the acute angle between their normals.
-    let between = plane.n.angle(&n_s).to_degrees();
-    let elevation_deg = between.min(180.0 - between);
     Ok(LaserPlane {
         n: [plane.n.x, plane.n.y, plane.n.z],
         d: plane.d,
@@ -181,6 +154,53 @@ pub fn plane_from_offsets(
         per_image: reports,
         warnings,
     })
+}
+
+/// The composed transforms of the model's pose (a light plane lives in the nozzle frame).
+fn posed_tool(model: &Model) -> Result<crate::geometry::ToolPose, LaserError> {
+    let pose = model
+        .pose
+        .as_ref()
+        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
+    Ok(tool_pose_of(pose)?)
+}
+
+/// The plane with its normal oriented like the work surface's `n_s` (so n and d read the same
+/// every time), and its elevation: the acute angle between the two planes, degrees.
+fn oriented(plane: Plane, n_s: &Vector3<f64>) -> (Plane, f64) {
+    let plane = if plane.n.dot(n_s) < 0.0 {
+        Plane {
+            n: -plane.n,
+            d: -plane.d,
+        }
+    } else {
+        plane
+    };
+    let between = plane.n.angle(n_s).to_degrees();
+    (plane, between.min(180.0 - between))
+}
+
+/// Each image's points kept by the fit and their RMS distance to `plane`.
+fn per_image_residuals(
+    reports: &mut [LaserImageReport],
+    owner: &[usize],
+    points: &[Vector3<f64>],
+    inliers: &[bool],
+    plane: &Plane,
+) {
+    for (i, r) in reports.iter_mut().enumerate() {
+        let mine: Vec<f64> = owner
+            .iter()
+            .zip(points)
+            .zip(inliers)
+            .filter(|((&o, _), &inl)| o == i && inl)
+            .map(|((_, p), _)| plane.distance(p).powi(2))
+            .collect();
+        r.used = mine.len();
+        if !mine.is_empty() {
+            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
+        }
+    }
 }
 
 /// Heights more than 0.1 mm apart.
@@ -294,19 +314,7 @@ pub fn plane_from_board(
     }
     let fit =
         fit_robust(&all, 1.0, MIN_SPREAD_MM).map_err(|e| LaserError::Degenerate(e.to_string()))?;
-    for (i, r) in reports.iter_mut().enumerate() {
-        let mine: Vec<f64> = owner
-            .iter()
-            .zip(&all)
-            .zip(&fit.inliers)
-            .filter(|((&o, _), &inl)| o == i && inl)
-            .map(|((_, p), _)| fit.plane.distance(p).powi(2))
-            .collect();
-        r.used = mine.len();
-        if !mine.is_empty() {
-            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
-        }
-    }
+    per_image_residuals(&mut reports, &owner, &all, &fit.inliers, &fit.plane);
     Ok((fit.plane, fit, reports))
 }
 
@@ -334,27 +342,19 @@ pub fn plane_from_board_images(
     pattern: &weldvision_api::Pattern,
     images: &[BoardImage],
 ) -> Result<LaserPlane, LaserError> {
-    let pose = model
-        .pose
-        .as_ref()
-        .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
-    let tool = tool_pose_of(pose)?;
+    let tool = posed_tool(model)?;
     let camera = camera_of(model);
     let (plane_c, fit, per_image) = plane_from_board(&camera, pattern, images)?;
     // n_N · x_N = d_N with x_N = R_nc x_C + t_nc.
     let n = tool.nc.r * plane_c.n;
-    let mut plane = Plane {
-        n,
-        d: plane_c.d + n.dot(&tool.nc.t),
-    };
     let (n_s, _) = tool.work_plane_in_nozzle();
-    if plane.n.dot(&n_s) < 0.0 {
-        plane = Plane {
-            n: -plane.n,
-            d: -plane.d,
-        };
-    }
-    let between = plane.n.angle(&n_s).to_degrees();
+    let (plane, elevation_deg) = oriented(
+        Plane {
+            n,
+            d: plane_c.d + n.dot(&tool.nc.t),
+        },
+        &n_s,
+    );
     let used = fit.inliers.iter().filter(|&&f| f).count();
     Ok(LaserPlane {
         n: [plane.n.x, plane.n.y, plane.n.z],
@@ -362,7 +362,7 @@ pub fn plane_from_board_images(
         rms_mm: fit.rms,
         points: used,
         outliers: fit.inliers.len() - used,
-        elevation_deg: between.min(180.0 - between),
+        elevation_deg,
         method: LaserPlaneMethod::Board,
         per_image,
         warnings: vec![],
