@@ -3,12 +3,13 @@
 //! heights above the work surface. Stores nothing, keeps no state between frames.
 
 use nalgebra::{Point2, Vector3};
-use opencv::core::Mat;
+use opencv::core::{Mat, Rect};
+use opencv::prelude::*;
 use weldvision_api::{DepthMeasurement, Model};
 
 use crate::geometry::{intersect, CameraModel, Plane, Rigid};
 use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
-use crate::vision::laser::{stripe_pixels, StripeFound};
+use crate::vision::laser::{stripe_pixels_with, Along, StripeFound, StripeOptions};
 use crate::vision::VisionError;
 
 /// A model revision's camera, pose and light plane, ready for frames.
@@ -20,7 +21,22 @@ pub struct DepthGauge {
     light: Plane,
     /// The work surface, nozzle frame, n into the surface.
     surface: Plane,
+    /// Where the line can be in the image, and which way it runs (`None`: it never crosses
+    /// the image, so the whole frame is searched).
+    window: Option<StripeWindow>,
 }
+
+/// The part of the image the light plane can light for heights within ±[`HEIGHT_RANGE_MM`] of
+/// the work surface, and the line's direction there: a bead, arc glare or spatter outside it
+/// cannot be taken for the line, and a line down the image is read row by row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StripeWindow {
+    pub rect: [i32; 4],
+    pub along: Along,
+}
+
+/// Heights the gauge looks for, mm either side of the work surface.
+pub const HEIGHT_RANGE_MM: f64 = 4.0;
 
 /// One frame's depth and the stripe it came from.
 pub struct DepthFrame {
@@ -53,12 +69,23 @@ impl DepthGauge {
         let surface = Plane::new(n, d).ok_or("the pose's work surface is degenerate")?;
         let light = Plane::new(Vector3::from(plane.n), plane.d)
             .ok_or("the stored light plane has a zero normal; calibrate it again")?;
+        let camera = camera_of(model);
+        let size = (
+            model.image_size.width as i32,
+            model.image_size.height as i32,
+        );
+        let window = stripe_window(&camera, size, &tool.nc, &light, &surface);
         Ok(Self {
-            camera: camera_of(model),
+            camera,
             nc: tool.nc,
             light,
             surface,
+            window,
         })
+    }
+
+    pub fn window(&self) -> Option<StripeWindow> {
+        self.window
     }
 
     /// Height above the work surface of a nozzle-frame point, mm (negative below).
@@ -68,7 +95,7 @@ impl DepthGauge {
 
     /// The profile of one raw grey frame.
     pub fn measure(&self, gray: &Mat) -> Result<DepthFrame, VisionError> {
-        let stripe = stripe_pixels(gray)?;
+        let stripe = self.stripe(gray)?;
         let mut warnings = stripe.warnings.clone();
         let mut profile = Vec::with_capacity(stripe.points.len());
         for px in &stripe.points {
@@ -112,6 +139,96 @@ impl DepthGauge {
             warnings,
         })
     }
+}
+
+impl DepthGauge {
+    /// The stripe centres inside the window, in full-frame pixels.
+    fn stripe(&self, gray: &Mat) -> Result<StripeFound, VisionError> {
+        let opts = StripeOptions::default();
+        let Some(w) = self.window else {
+            return stripe_pixels_with(gray, None, &opts);
+        };
+        let [x, y, width, height] = w.rect;
+        if gray.cols() < x + width || gray.rows() < y + height {
+            return stripe_pixels_with(gray, Some(w.along), &opts);
+        }
+        let roi = Mat::roi(gray, Rect::new(x, y, width, height))?.try_clone()?;
+        let mut found = stripe_pixels_with(&roi, Some(w.along), &opts)?;
+        let (dx, dy) = (x as f64, y as f64);
+        for p in &mut found.points {
+            p[0] += dx;
+            p[1] += dy;
+        }
+        for p in &mut found.result.points {
+            p.u += dx;
+            p.v += dy;
+        }
+        Ok(found)
+    }
+}
+
+/// Projects the light plane's lines on the surface shifted by −range, 0 and +range into the
+/// image; their bounding box (plus a margin) is the window, the middle line's direction the
+/// stripe's.
+fn stripe_window(
+    camera: &CameraModel,
+    size: (i32, i32),
+    nc: &Rigid,
+    light: &Plane,
+    surface: &Plane,
+) -> Option<StripeWindow> {
+    const MARGIN_PX: f64 = 8.0;
+    let cn = nc.inverse();
+    let dir = light.n.cross(&surface.n);
+    let len = dir.norm();
+    if len < 1e-6 {
+        return None;
+    }
+    let dir = dir / len;
+    let c = light.n.dot(&surface.n);
+    let (w, h) = (size.0 as f64, size.1 as f64);
+    let inside = |p: &Point2<f64>| p.x >= 0.0 && p.y >= 0.0 && p.x <= w - 1.0 && p.y <= h - 1.0;
+    let reach = 4.0 * nc.t.norm().max(1.0);
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    let mut middle: Vec<Point2<f64>> = Vec::new();
+    for (k, height) in [-HEIGHT_RANGE_MM, 0.0, HEIGHT_RANGE_MM]
+        .into_iter()
+        .enumerate()
+    {
+        // The surface at `height`: n·x = d − height (n points into the surface).
+        let (d1, d2) = (light.d, surface.d - height);
+        let p0 =
+            light.n * ((d1 - d2 * c) / (1.0 - c * c)) + surface.n * ((d2 - d1 * c) / (1.0 - c * c));
+        for i in 0..=2000 {
+            let t = reach * (i as f64 / 1000.0 - 1.0);
+            let Some(px) = camera.project(&cn.apply(&(p0 + dir * t))) else {
+                continue;
+            };
+            if !inside(&px) {
+                continue;
+            }
+            lo = [lo[0].min(px.x), lo[1].min(px.y)];
+            hi = [hi[0].max(px.x), hi[1].max(px.y)];
+            if k == 1 {
+                middle.push(px);
+            }
+        }
+    }
+    let (first, last) = (middle.first()?, middle.last()?);
+    let along = if (last.x - first.x).abs() >= (last.y - first.y).abs() {
+        Along::Columns
+    } else {
+        Along::Rows
+    };
+    let x0 = (lo[0] - MARGIN_PX).floor().max(0.0);
+    let y0 = (lo[1] - MARGIN_PX).floor().max(0.0);
+    let x1 = (hi[0] + MARGIN_PX).ceil().min(w);
+    let y1 = (hi[1] + MARGIN_PX).ceil().min(h);
+    (x1 - x0 >= 8.0 && y1 - y0 >= 8.0).then_some(StripeWindow {
+        rect: [x0 as i32, y0 as i32, (x1 - x0) as i32, (y1 - y0) as i32],
+        along,
+    })
 }
 
 fn running_median5(v: &[f64]) -> Vec<f64> {

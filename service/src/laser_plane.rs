@@ -345,16 +345,8 @@ pub fn plane_from_board_images(
     let tool = posed_tool(model)?;
     let camera = camera_of(model);
     let (plane_c, fit, per_image) = plane_from_board(&camera, pattern, images)?;
-    // n_N · x_N = d_N with x_N = R_nc x_C + t_nc.
-    let n = tool.nc.r * plane_c.n;
     let (n_s, _) = tool.work_plane_in_nozzle();
-    let (plane, elevation_deg) = oriented(
-        Plane {
-            n,
-            d: plane_c.d + n.dot(&tool.nc.t),
-        },
-        &n_s,
-    );
+    let (plane, elevation_deg) = oriented(plane_c.moved(&tool.nc), &n_s);
     let used = fit.inliers.iter().filter(|&&f| f).count();
     Ok(LaserPlane {
         n: [plane.n.x, plane.n.y, plane.n.z],

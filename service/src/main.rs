@@ -634,10 +634,83 @@ fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
         outdir.join("truth.json"),
         serde_json::to_string_pretty(&truth)?,
     )?;
+    synth_bead_line(&outdir.join("torch"), seed)?;
     eprintln!(
-        "wrote plane/raise0..3.png, blocks.png, pool.png, camera.json and truth.json to {}",
+        "wrote plane/raise0..3.png, blocks.png, pool.png, camera.json and truth.json to {}, \
+         and the torch camera seeing bead and line together to torch/",
         outdir.display()
     );
+    Ok(())
+}
+
+/// The torch camera of the bead scenes with a laser line across the bead dipping into a pool:
+/// raises for the light plane, then frames where width and depth are both measured.
+fn synth_bead_line(outdir: &Path, seed: u64) -> anyhow::Result<()> {
+    use weldvision::synth::bead::{BeadOptions, BeadScene};
+    use weldvision::synth::laser::{overlay, render, HeightField, LaserLook, LaserRig};
+    std::fs::create_dir_all(outdir.join("plane"))?;
+    std::fs::create_dir_all(outdir.join("frames"))?;
+    let png = |path: PathBuf, image: &opencv::core::Mat| -> anyhow::Result<()> {
+        let mut buf = opencv::core::Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".png", image, &mut buf, &opencv::core::Vector::new())?;
+        std::fs::write(path, buf.as_slice())?;
+        Ok(())
+    };
+    let scene = BeadScene::generate(10, seed, 0.0, &BeadOptions::default())?;
+    let rig = LaserRig::on_torch(&scene, -4.0);
+    let offsets = [0.0, 1.0, 2.0, 3.0];
+    for (i, h) in offsets.iter().enumerate() {
+        let frame = render(
+            &rig,
+            &HeightField::Level(-h),
+            &LaserLook::default(),
+            seed + i as u64,
+        )?;
+        png(outdir.join(format!("plane/raise{i}.png")), &frame.image)?;
+    }
+    let depth = 0.30;
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy: depth / 25f64.to_radians().tan(),
+        radius: 2.0,
+        depth,
+    };
+    let look = LaserLook {
+        amplitude: 80.0,
+        noise: 0.0,
+        ..Default::default()
+    };
+    let mut widths = Vec::new();
+    for (k, f) in scene.frames.iter().enumerate() {
+        let frame = overlay(&rig, &pool, &look, &f.image, seed + 20 + k as u64)?;
+        png(outdir.join(format!("frames/{k:03}.png")), &frame.image)?;
+        widths.push(f.width_mm);
+    }
+    let model = rig.posed_model()?;
+    let pose = model.pose.as_ref().context("the rig has a pose")?;
+    let camera = serde_json::json!({
+        "name": "virtual torch camera with laser",
+        "image_size": model.image_size,
+        "K": model.k,
+        "dist": model.dist,
+        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
+    });
+    std::fs::write(
+        outdir.join("camera.json"),
+        serde_json::to_string_pretty(&camera)?,
+    )?;
+    let plane = rig.light_plane_nozzle();
+    let truth = serde_json::json!({
+        "light_plane_nozzle": {"n": [plane.n.x, plane.n.y, plane.n.z], "d": plane.d},
+        "plane_offsets_mm": offsets,
+        "seeds_px": scene.edge_midpoints_px(0),
+        "width_mm": widths,
+        "pool_depth_mm": depth,
+    });
+    std::fs::write(
+        outdir.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?,
+    )?;
     Ok(())
 }
 

@@ -87,13 +87,16 @@ fn one_height_or_mismatched_offsets_are_refused_with_a_reason() {
 
 /// The rig's model with its light plane calibrated from rendered raises (as a user would).
 fn calibrated_model(rig: &LaserRig) -> weldvision_api::Model {
+    calibrated_model_with(rig, &[0.0, 1.5, 3.0, 4.5, 6.0])
+}
+
+fn calibrated_model_with(rig: &LaserRig, offsets: &[f64]) -> weldvision_api::Model {
     let mut model = rig.posed_model().unwrap();
-    let offsets = [0.0, 1.5, 3.0, 4.5, 6.0];
     model.laser_plane = Some(
         plane_from_offsets(
             &model,
-            &images(rig, &offsets, &LaserLook::default()),
-            &offsets,
+            &images(rig, offsets, &LaserLook::default()),
+            offsets,
         )
         .unwrap(),
     );
@@ -260,4 +263,81 @@ fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
         reports.iter().all(|r| r.used > 100),
         "every pose gives the line on the grid"
     );
+}
+
+/// The torch camera sees the bead and, 4 mm behind the image centre, the laser line across
+/// it dipping into a 0.30 mm pool: width and depth measured together on the same frames. (The
+/// torch's view is 20 mm wide; a raise of h moves the line 2.1·h along the bead, so the plane is
+/// calibrated from raises up to 3 mm.)
+#[test]
+fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
+    use std::time::Instant;
+    use weldvision::measure::Measurer;
+    use weldvision::synth::bead::{BeadOptions, BeadScene};
+    use weldvision::synth::laser::overlay;
+    use weldvision_api::{MeasureRequest, Quantity, WidthRequest};
+
+    let scene = BeadScene::generate(6, 17, 0.0, &BeadOptions::default()).unwrap();
+    let rig = LaserRig::on_torch(&scene, -4.0);
+    let model = calibrated_model_with(&rig, &[0.0, 1.0, 2.0, 3.0]);
+    let plane = model.laser_plane.clone().unwrap();
+    let truth = rig.light_plane_nozzle();
+    let n = plane.n;
+    // The same plane either way round (the service orients n; the rig does not).
+    let angle = (n[0] * truth.n.x + n[1] * truth.n.y + n[2] * truth.n.z)
+        .abs()
+        .min(1.0)
+        .acos()
+        .to_degrees();
+    eprintln!(
+        "torch light plane: {angle:.4}° from truth, rms {:.4} mm",
+        plane.rms_mm
+    );
+    assert!(angle < 0.05, "{angle}");
+
+    let depth_mm = 0.30;
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy: depth_mm / 25f64.to_radians().tan(),
+        radius: 2.0,
+        depth: depth_mm,
+    };
+    let look = LaserLook {
+        amplitude: 80.0,
+        noise: 0.0,
+        ..Default::default()
+    };
+    let request = MeasureRequest {
+        model_id: None,
+        measure: vec![Quantity::Width, Quantity::Depth],
+        width: Some(WidthRequest {
+            seeds: Some(scene.edge_midpoints_px(0).unwrap()),
+        }),
+        mode: Default::default(),
+        rerun: false,
+    };
+    // The line runs down the torch's image (across a bead running along u), well away from the
+    // arc glare ahead of the torch, so the gauge reads it row by row inside its window.
+    let gauge = weldvision::depth::DepthGauge::new(&model).unwrap();
+    let window = gauge.window().expect("the light plane crosses the image");
+    assert_eq!(window.along, weldvision::vision::laser::Along::Rows);
+    assert!(window.rect[0] + window.rect[2] < 620, "{window:?}");
+    let mut measurer = Measurer::new(model, request).unwrap();
+    let (mut worst_w, mut worst_d) = (0f64, 0f64);
+    for (k, f) in scene.frames.iter().enumerate() {
+        let frame = overlay(&rig, &pool, &look, &f.image, 70 + k as u64).unwrap();
+        let (m, _) = measurer
+            .measure(k as u64, &frame.image, None, Instant::now())
+            .unwrap();
+        let w = m.width.flatten().expect("width measured beside the line");
+        let d = m
+            .depth
+            .flatten()
+            .unwrap_or_else(|| panic!("depth measured on the bead: {:?}", m.warnings));
+        worst_w = worst_w.max((w.mm.unwrap() - f.width_mm).abs());
+        worst_d = worst_d.max((d.max_depth_mm - depth_mm).abs());
+    }
+    eprintln!("bead + line: worst width error {worst_w:.4} mm, worst depth error {worst_d:.4} mm");
+    assert!(worst_w < 0.02, "{worst_w}");
+    assert!(worst_d < 0.02, "{worst_d}");
 }

@@ -207,6 +207,88 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
     }
 }
 
+/// The torch camera sees the bead and the line across it: one stream measures width and depth
+/// on every frame, each against the renderer's truth.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn width_and_depth_both_measured_on_frames_that_show_bead_and_line() {
+    use weldvision::synth::bead::{BeadOptions, BeadScene};
+    use weldvision::synth::laser::overlay;
+    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    let scene = BeadScene::generate(4, 23, 0.0, &BeadOptions::default()).unwrap();
+    let rig = LaserRig::on_torch(&scene, -4.0);
+    let (server, id) = tokio::task::spawn_blocking({
+        let rig = rig.clone();
+        move || {
+            let id = import(&server, &rig);
+            let res = reqwest::blocking::Client::new()
+                .post(server.at(&format!("/v1/models/{id}/laser-plane")))
+                .multipart(plane_form(&rig, &[0.0, 1.0, 2.0, 3.0], "[0,1,2,3]"))
+                .send()
+                .unwrap();
+            assert_eq!(res.status(), 200, "{}", res.text().unwrap());
+            (server, id)
+        }
+    })
+    .await
+    .unwrap();
+    let depth_mm = 0.30;
+    let pool = HeightField::Pool {
+        cx: 0.0,
+        cy: depth_mm / 25f64.to_radians().tan(),
+        radius: 2.0,
+        depth: depth_mm,
+    };
+    let look = LaserLook {
+        amplitude: 80.0,
+        noise: 0.0,
+        ..Default::default()
+    };
+    let frames: Vec<Vec<u8>> = scene
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            png(&overlay(&rig, &pool, &look, &f.image, k as u64)
+                .unwrap()
+                .image)
+        })
+        .collect();
+    let mut ws = connect(&server).await;
+    send(
+        &mut ws,
+        json!({"type":"start","model_id":id,"measure":["width","depth"],
+               "width":{"seeds":scene.edge_midpoints_px(0).unwrap()}}),
+    )
+    .await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    use futures_util::SinkExt;
+    for f in &frames {
+        ws.send(tokio_tungstenite::tungstenite::Message::Binary(
+            f.clone().into(),
+        ))
+        .await
+        .unwrap();
+    }
+    for truth in &scene.frames {
+        let m = recv(&mut ws).await.unwrap();
+        assert_eq!(m["type"], "measurement", "{m}");
+        let width = m["width"]["mm"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("width: {m}"));
+        let depth = m["depth"]["max_depth_mm"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("depth: {m}"));
+        assert!(
+            (width - truth.width_mm).abs() < 0.02,
+            "{width} vs {}",
+            truth.width_mm
+        );
+        assert!((depth - depth_mm).abs() < 0.02, "{depth}");
+    }
+    send(&mut ws, json!({"type":"stop"})).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["measured"], 4);
+}
+
 #[test]
 fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
     use weldvision::geometry::crosshair::{render_points, CameraGeometry, LaserGeometry};
@@ -314,6 +396,61 @@ fn the_board_method_over_http_on_the_real_photos() {
     let res = http.post(url(&bare)).multipart(form()).send().unwrap();
     assert_eq!(res.status(), 404, "no pose, no nozzle frame");
     assert_eq!(res.json::<Value>().unwrap()["code"], "no_pose");
+    // Refusals, each saying what to change; nothing is stored by any of them.
+    let dir = crate::harness::shared_data().join("laser-plane-board");
+    let part = |name: &str| {
+        reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
+            .file_name(name.to_string())
+    };
+    let refusals = [
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "sheet")
+                .part("images", part("0_right.jpg")),
+            400,
+            "offsets (default) or board",
+        ),
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "board")
+                .text("pattern", "{\"kind\":\"chessboard\"")
+                .part("images", part("0_right.jpg")),
+            400,
+            "pattern",
+        ),
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "board")
+                .part("images", part("0_right.jpg")),
+            400,
+            "pattern",
+        ),
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "board")
+                .text(
+                    "pattern",
+                    r#"{"kind":"chessboard","cols":8,"rows":6,"square_mm":40}"#,
+                )
+                .part("images", part("0_right.jpg")),
+            422,
+            "",
+        ),
+    ];
+    for (form, status, says) in refusals {
+        let res = http.post(url(&posed)).multipart(form).send().unwrap();
+        assert_eq!(res.status(), status);
+        let problem: Value = res.json().unwrap();
+        let detail = problem["detail"].as_str().unwrap_or_default();
+        assert!(detail.contains(says), "{problem}");
+    }
+    let model: Value = http
+        .get(server.at(&format!("/v1/models/{}", posed["id"].as_str().unwrap())))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(model["revision"], 1, "refusals store nothing");
     let res = http.post(url(&posed)).multipart(form()).send().unwrap();
     assert_eq!(res.status(), 200);
     let plane: Value = res.json().unwrap();

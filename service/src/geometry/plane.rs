@@ -3,6 +3,8 @@
 
 use nalgebra::Vector3;
 
+use super::Rigid;
+
 /// A plane n · x = d with unit n.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
@@ -23,6 +25,16 @@ impl Plane {
     /// Signed distance of a point from the plane (positive along n).
     pub fn distance(&self, p: &Vector3<f64>) -> f64 {
         self.n.dot(p) - self.d
+    }
+
+    /// The same plane in another frame, `by` mapping this plane's frame into it
+    /// (x' = R x + t gives n' = R n, d' = d + n' · t).
+    pub fn moved(&self, by: &Rigid) -> Plane {
+        let n = by.r * self.n;
+        Plane {
+            n,
+            d: self.d + n.dot(&by.t),
+        }
     }
 }
 

@@ -13,7 +13,9 @@ use nalgebra::{Matrix3, Point2, Vector3};
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
+use super::bead::{pixel_on_plane, BeadScene};
 use super::rng::Rng;
+use super::torch::TorchRig;
 use crate::geometry::{CameraModel, Plane, Rigid};
 
 /// The surface under the line, heights in mm above the flat work surface.
@@ -60,7 +62,18 @@ impl HeightField {
     }
 }
 
-/// The sensor of the structured-light paper: camera and laser around the cross-hair centre.
+/// What the camera is mounted on, for the stored model that goes with the rig.
+#[derive(Debug, Clone)]
+pub enum Mount {
+    /// The structured-light paper's sensor, the nozzle tip [`LaserRig::TIP_MM`] above the
+    /// cross-hair centre, nozzle axes = S.
+    Paper,
+    /// The virtual torch of the width scenes, the line crossing its bead.
+    Torch(Box<TorchRig>),
+}
+
+/// A camera and a laser around a line on the work surface: the structured-light paper's sensor,
+/// or the torch camera of the bead scenes with a line across the bead.
 #[derive(Debug, Clone)]
 pub struct LaserRig {
     pub camera: CameraModel,
@@ -73,6 +86,9 @@ pub struct LaserRig {
     pub laser_height: f64,
     /// Length of the line on the surface, mm.
     pub line_mm: f64,
+    /// Surface frame S → nozzle frame of [`Self::posed_model`].
+    pub s_to_nozzle: Rigid,
+    pub mount: Mount,
 }
 
 impl LaserRig {
@@ -110,6 +126,40 @@ impl LaserRig {
             laser_distance: 50.0 * laser.cos(),
             laser_height: 50.0 * laser.sin(),
             line_mm: 25.4,
+            s_to_nozzle: Rigid::new(Matrix3::identity(), Vector3::new(0.0, 0.0, -Self::TIP_MM)),
+            mount: Mount::Paper,
+        }
+    }
+
+    /// The torch camera of [`BeadScene`]s with a laser at 25° from 50 mm whose line crosses the
+    /// bead square, `ahead_mm` along it from the image centre's point: frame S has x along the
+    /// line (the bead's normal), y along the bead, z up.
+    pub fn on_torch(scene: &BeadScene, ahead_mm: f64) -> Self {
+        let rig = scene.rig.clone();
+        let cw = rig.cw();
+        let (cu, cv) = (
+            (rig.width as f64 - 1.0) / 2.0,
+            (rig.height as f64 - 1.0) / 2.0,
+        );
+        let centre = pixel_on_plane(&rig, &cw, cu, cv).unwrap_or_default();
+        let dir = Vector3::new(scene.dir_grid[0], scene.dir_grid[1], 0.0);
+        let normal = Vector3::new(-dir.y, dir.x, 0.0);
+        // Grid Z points into the surface, so S's up is −Z; x × y = up.
+        let s_to_grid = Rigid::new(
+            Matrix3::from_columns(&[normal, dir, -Vector3::z()]),
+            Vector3::new(centre.x, centre.y, 0.0) + dir * ahead_mm,
+        );
+        let laser = 25f64.to_radians();
+        Self {
+            camera: rig.camera.clone(),
+            width: rig.width,
+            height: rig.height,
+            cs: cw.compose(&s_to_grid),
+            laser_distance: 50.0 * laser.cos(),
+            laser_height: 50.0 * laser.sin(),
+            line_mm: 16.0,
+            s_to_nozzle: rig.wn().inverse().compose(&s_to_grid),
+            mount: Mount::Torch(Box::new(rig)),
         }
     }
 
@@ -150,20 +200,19 @@ impl LaserRig {
     /// Height of the nozzle tip above the cross-hair centre, mm.
     pub const TIP_MM: f64 = 10.0;
 
-    /// The light plane in the nozzle frame of [`Self::posed_model`] (axes of S, origin at the
-    /// tip): the truth a light-plane calibration must find.
+    /// The light plane in the nozzle frame of [`Self::posed_model`]: the truth a light-plane
+    /// calibration must find.
     pub fn light_plane_nozzle(&self) -> Plane {
-        let p = self.light_plane();
-        Plane {
-            n: p.n,
-            d: p.d - Self::TIP_MM * p.n.z,
-        }
+        self.light_plane().moved(&self.s_to_nozzle)
     }
 
-    /// The rig's camera as a stored model with its pose: grid = the surface frame turned so
-    /// that grid Z points into the surface (X = x, Y = −y), machine axes = S (`x,-y`), the tip
-    /// [`Self::TIP_MM`] above the grid origin.
+    /// The rig's camera as a stored model with its pose. Paper mount: grid = the surface frame
+    /// turned so that grid Z points into the surface (X = x, Y = −y), machine axes = S (`x,-y`),
+    /// the tip [`Self::TIP_MM`] above the grid origin. Torch mount: the torch's own model.
     pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
+        if let Mount::Torch(rig) = &self.mount {
+            return rig.posed_model();
+        }
         let sw = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
         let cw = Rigid::new(self.cs.r * sw, self.cs.t);
         let machine = weldvision_api::MachineReadings {
@@ -216,13 +265,79 @@ pub struct LaserFrame {
     pub pixels: Vec<[f64; 2]>,
 }
 
-/// Renders the line over `field`.
+/// Renders the line over `field` on a dark band-pass background.
 pub fn render(
     rig: &LaserRig,
     field: &HeightField,
     look: &LaserLook,
     seed: u64,
 ) -> opencv::Result<LaserFrame> {
+    compose(rig, field, look, None, seed)
+}
+
+/// Adds the line over `field` to `base` (8-bit grey, the rig's size): a camera without a
+/// band-pass filter that sees the bead and the line together. The height field bends only the
+/// line; the base image stays as it was drawn.
+pub fn overlay(
+    rig: &LaserRig,
+    field: &HeightField,
+    look: &LaserLook,
+    base: &Mat,
+    seed: u64,
+) -> opencv::Result<LaserFrame> {
+    let (w, h) = (rig.width as i32, rig.height as i32);
+    if base.typ() != CV_8UC1 || base.cols() != w || base.rows() != h {
+        return Err(opencv::Error::new(
+            opencv::core::StsBadArg,
+            format!("the base image must be {w}×{h} 8-bit grey"),
+        ));
+    }
+    compose(rig, field, look, Some(base), seed)
+}
+
+fn compose(
+    rig: &LaserRig,
+    field: &HeightField,
+    look: &LaserLook,
+    base: Option<&Mat>,
+    seed: u64,
+) -> opencv::Result<LaserFrame> {
+    let (w, h) = (rig.width, rig.height);
+    let (acc, curve, pixels) = line_light(rig, field, look.sigma_px);
+    let mut rng = Rng::new(seed);
+    let mut img = match base {
+        Some(b) => b.try_clone()?,
+        None => Mat::zeros(h as i32, w as i32, CV_8UC1)?.to_mat()?,
+    };
+    let background = if base.is_some() { 0.0 } else { look.background };
+    let buf = img.data_bytes_mut()?;
+    for (i, px) in buf.iter_mut().enumerate() {
+        let mut g =
+            *px as f64 + background + look.amplitude * acc[i] as f64 + look.noise * rng.normal();
+        if let Some((c, r)) = look.arc {
+            let (u, v) = ((i % w) as f64, (i / w) as f64);
+            let d = ((u - c[0]).powi(2) + (v - c[1]).powi(2)).sqrt();
+            if d < r {
+                g = 255.0;
+            } else if d < 2.0 * r {
+                g += 200.0 * (1.0 - (d - r) / r);
+            }
+        }
+        *px = g.round().clamp(0.0, 255.0) as u8;
+    }
+    Ok(LaserFrame {
+        image: img,
+        curve,
+        pixels,
+    })
+}
+
+/// The line's light per pixel (unit peak for a straight line), the lit curve in S and its pixels.
+fn line_light(
+    rig: &LaserRig,
+    field: &HeightField,
+    sigma_px: f64,
+) -> (Vec<f32>, Vec<Vector3<f64>>, Vec<[f64; 2]>) {
     let (w, h) = (rig.width, rig.height);
     let mut acc = vec![0f32; w * h];
     let curve = rig.lit_curve(field, 0.002);
@@ -235,7 +350,7 @@ pub fn render(
     }
     // Weight each sample by its spacing in the image, so brightness does not depend on how
     // fast the curve runs across the sensor.
-    let s = look.sigma_px;
+    let s = sigma_px;
     let reach = (3.5 * s).ceil() as i64;
     for (i, q) in pixels.iter().enumerate() {
         let next = pixels.get(i + 1).or(pixels.get(i.wrapping_sub(1)));
@@ -254,27 +369,7 @@ pub fn render(
             }
         }
     }
-    let mut rng = Rng::new(seed);
-    let mut img = Mat::zeros(h as i32, w as i32, CV_8UC1)?.to_mat()?;
-    let buf = img.data_bytes_mut()?;
-    for (i, px) in buf.iter_mut().enumerate() {
-        let mut g = look.background + look.amplitude * acc[i] as f64 + look.noise * rng.normal();
-        if let Some((c, r)) = look.arc {
-            let (u, v) = ((i % w) as f64, (i / w) as f64);
-            let d = ((u - c[0]).powi(2) + (v - c[1]).powi(2)).sqrt();
-            if d < r {
-                g = 255.0;
-            } else if d < 2.0 * r {
-                g += 200.0 * (1.0 - (d - r) / r);
-            }
-        }
-        *px = g.round().clamp(0.0, 255.0) as u8;
-    }
-    Ok(LaserFrame {
-        image: img,
-        curve: kept,
-        pixels,
-    })
+    (acc, kept, pixels)
 }
 
 #[cfg(test)]
