@@ -40,6 +40,19 @@ pub struct WidthRequest {
     pub seeds: Option<[[f64; 2]; 2]>,
 }
 
+/// Options of the `depth` quantity.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DepthRequest {
+    /// The structured-light paper's reference line: base64 of one image file (PNG, JPEG, BMP,
+    /// TIFF) of the laser line on the undisturbed surface before the arc is struck, sent once.
+    /// Heights are then measured from that line (at the same place along it) instead of from
+    /// the work surface of the pose, which removes plate thickness and warp; profile points
+    /// beyond the reference line's ends are left out with the warning `outside_reference`.
+    #[serde(default)]
+    pub reference: Option<String>,
+}
+
 /// What to measure: the body of a stream `start` and of `/measure`'s `request` field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -50,6 +63,8 @@ pub struct MeasureRequest {
     pub measure: Vec<Quantity>,
     #[serde(default)]
     pub width: Option<WidthRequest>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<DepthRequest>,
     #[serde(default)]
     pub mode: StreamMode,
     /// Log every step of every frame to Rerun.
@@ -289,6 +304,7 @@ mod tests {
         assert!(matches!(
             start,
             ClientMessage::Start(MeasureRequest {
+                depth: None,
                 mode: StreamMode::Live,
                 ..
             })

@@ -24,6 +24,31 @@ pub struct DepthGauge {
     /// Where the line can be in the image, and which way it runs (`None`: it never crosses
     /// the image, so the whole frame is searched).
     window: Option<StripeWindow>,
+    /// The line on the undisturbed surface, when the client sent one.
+    reference: Option<Reference>,
+}
+
+/// The reference line as heights along the light plane's line on the surface.
+#[derive(Debug, Clone)]
+struct Reference {
+    /// Unit direction of the line (light plane ∩ work surface), nozzle frame.
+    along: Vector3<f64>,
+    /// `(p · along, height)` of each reference point, sorted by the first.
+    samples: Vec<(f64, f64)>,
+}
+
+impl Reference {
+    /// The reference height at `s` along the line, linearly interpolated; `None` beyond its ends.
+    fn at(&self, s: f64) -> Option<f64> {
+        let i = self.samples.partition_point(|&(x, _)| x < s);
+        let (x1, h1) = *self.samples.get(i)?;
+        if i == 0 {
+            return (x1 == s).then_some(h1);
+        }
+        let (x0, h0) = self.samples[i - 1];
+        let t = if x1 > x0 { (s - x0) / (x1 - x0) } else { 0.0 };
+        Some(h0 + t * (h1 - h0))
+    }
 }
 
 /// The part of the image the light plane can light for heights within ±[`HEIGHT_RANGE_MM`] of
@@ -81,7 +106,35 @@ impl DepthGauge {
             light,
             surface,
             window,
+            reference: None,
         })
+    }
+
+    /// Measures heights from now on from the line in `gray` (the surface before the arc is
+    /// struck) instead of from the work surface. Returns the reference's point count.
+    pub fn set_reference(&mut self, gray: &Mat) -> Result<usize, String> {
+        self.reference = None;
+        let frame = self.measure(gray).map_err(|e| e.to_string())?;
+        let Some(depth) = frame.depth else {
+            let why: Vec<String> = frame.warnings.iter().map(|w| w.1.clone()).collect();
+            return Err(format!(
+                "the reference image shows no usable laser line ({}); send the line on the flat surface before the arc is struck",
+                why.join("; ")
+            ));
+        };
+        let along = self.light.n.cross(&self.surface.n).normalize();
+        let mut samples: Vec<(f64, f64)> = depth
+            .profile_nozzle_mm
+            .iter()
+            .zip(&depth.heights_mm)
+            .map(|(p, h)| (Vector3::from(*p).dot(&along), *h))
+            .filter(|(s, h)| s.is_finite() && h.is_finite())
+            .collect();
+        samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+        samples.dedup_by(|a, b| a.0 == b.0);
+        let n = samples.len();
+        self.reference = Some(Reference { along, samples });
+        Ok(n)
     }
 
     pub fn window(&self) -> Option<StripeWindow> {
@@ -123,7 +176,40 @@ impl DepthGauge {
                 warnings,
             });
         }
-        let heights: Vec<f64> = profile.iter().map(|p| self.height(p)).collect();
+        let mut heights: Vec<f64> = profile.iter().map(|p| self.height(p)).collect();
+        if let Some(r) = &self.reference {
+            let before = profile.len();
+            let (kept, relative): (Vec<_>, Vec<_>) = profile
+                .iter()
+                .zip(&heights)
+                .filter_map(|(p, h)| r.at(p.dot(&r.along)).map(|base| (*p, h - base)))
+                .unzip();
+            if kept.len() < before {
+                warnings.push((
+                    "outside_reference",
+                    format!(
+                        "{} of {before} profile points lie beyond the ends of the reference line and were left out",
+                        before - kept.len()
+                    ),
+                ));
+            }
+            if kept.len() < MIN_POINTS {
+                warnings.push((
+                    "no_stripe",
+                    format!(
+                        "only {} points of the line lie along the reference line; send a reference that spans the line",
+                        kept.len()
+                    ),
+                ));
+                return Ok(DepthFrame {
+                    depth: None,
+                    stripe,
+                    warnings,
+                });
+            }
+            profile = kept;
+            heights = relative;
+        }
         // The extremes of a 5-point running median: one stray centre cannot make a pool.
         let smooth = running_median5(&heights);
         let lowest = smooth.iter().cloned().fold(f64::INFINITY, f64::min);

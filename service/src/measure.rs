@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use opencv::core::Mat;
+use opencv::prelude::*;
 use weldvision_api::{
     FrameHeader, MeasureRequest, Measurement, Model, PoseMeasurement, Quantity, Warning,
     WidthMeasurement,
@@ -19,6 +20,36 @@ use crate::vision::VisionError;
 pub enum StartError {
     #[error("{0}")]
     Invalid(String),
+}
+
+/// Decodes the base64 reference-line image and checks it is the model's size.
+fn reference_image(text: &str, model: &Model) -> Result<Mat, StartError> {
+    use base64::Engine;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(text.trim())
+        .map_err(|e| {
+            StartError::Invalid(format!(
+                "depth.reference is not base64 ({e}); send the image file's bytes base64-encoded"
+            ))
+        })?;
+    let gray = crate::vision::decode::decode_gray(
+        "depth.reference",
+        &bytes,
+        &crate::vision::decode::DecodeLimits::default(),
+    )
+    .map_err(|e| StartError::Invalid(format!("depth.reference: {e}")))?;
+    let size = model.image_size;
+    if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
+        return Err(StartError::Invalid(format!(
+            "depth.reference is {}×{} but model {} takes {}×{} images",
+            gray.cols(),
+            gray.rows(),
+            model.id,
+            size.width,
+            size.height
+        )));
+    }
+    Ok(gray)
 }
 
 /// What a debug view draws of one frame beyond its measurement.
@@ -69,9 +100,20 @@ impl Measurer {
         } else {
             None
         };
+        let reference = request.depth.as_ref().and_then(|d| d.reference.as_deref());
         let depth = if request.measure.contains(&Quantity::Depth) {
-            Some(DepthGauge::new(&model).map_err(StartError::Invalid)?)
+            let mut gauge = DepthGauge::new(&model).map_err(StartError::Invalid)?;
+            if let Some(text) = reference {
+                let gray = reference_image(text, &model)?;
+                gauge.set_reference(&gray).map_err(StartError::Invalid)?;
+            }
+            Some(gauge)
         } else {
+            if reference.is_some() {
+                return Err(StartError::Invalid(
+                    "depth.reference was sent but depth is not measured; add \"depth\" to measure or leave the reference out".into(),
+                ));
+            }
             None
         };
         Ok(Self {

@@ -308,6 +308,7 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
         ..Default::default()
     };
     let request = MeasureRequest {
+        depth: None,
         model_id: None,
         measure: vec![Quantity::Width, Quantity::Depth],
         width: Some(WidthRequest {
@@ -340,4 +341,100 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
     eprintln!("bead + line: worst width error {worst_w:.4} mm, worst depth error {worst_d:.4} mm");
     assert!(worst_w < 0.02, "{worst_w}");
     assert!(worst_d < 0.02, "{worst_d}");
+}
+
+/// The plate is 0.8 mm thinner than the pose says: heights from the work surface are off by
+/// 0.8 mm, heights from the reference line (sent once at start) are right.
+#[test]
+fn a_reference_line_removes_a_plate_that_is_not_where_the_pose_says() {
+    use base64::Engine;
+    use std::time::Instant;
+    use weldvision::measure::Measurer;
+    use weldvision_api::{DepthRequest, MeasureRequest, Quantity};
+
+    let rig = LaserRig::paper_like();
+    let model = calibrated_model(&rig);
+    let low = -0.8;
+    let plate = HeightField::Level(low);
+    let pool = HeightField::Raised(
+        low,
+        Box::new(HeightField::Pool {
+            cx: 0.0,
+            cy: (0.38 - low) / 25f64.to_radians().tan(),
+            radius: 3.0,
+            depth: 0.38,
+        }),
+    );
+    let reference = render(&rig, &plate, &LaserLook::default(), 5)
+        .unwrap()
+        .image;
+    let mut png = opencv::core::Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".png", &reference, &mut png, &opencv::core::Vector::new())
+        .unwrap();
+    let frame = render(&rig, &pool, &LaserLook::default(), 6).unwrap().image;
+    let request = |reference: Option<String>| MeasureRequest {
+        model_id: None,
+        measure: vec![Quantity::Depth],
+        width: None,
+        depth: Some(DepthRequest { reference }),
+        mode: Default::default(),
+        rerun: false,
+    };
+    let depth_with = |reference: Option<String>| {
+        let mut m = Measurer::new(model.clone(), request(reference)).unwrap();
+        let (out, _) = m.measure(0, &frame, None, Instant::now()).unwrap();
+        out.depth.flatten().unwrap()
+    };
+    let plain = depth_with(None);
+    let text = base64::engine::general_purpose::STANDARD.encode(png.as_slice());
+    let referenced = depth_with(Some(text));
+    eprintln!(
+        "plate 0.8 mm low: pool depth {:.4} mm from the work surface, {:.4} mm from the reference line (truth 0.38)",
+        plain.max_depth_mm, referenced.max_depth_mm
+    );
+    assert!(
+        (plain.max_depth_mm - 1.18).abs() < 0.02,
+        "{}",
+        plain.max_depth_mm
+    );
+    assert!(
+        (referenced.max_depth_mm - 0.38).abs() < 0.02,
+        "{}",
+        referenced.max_depth_mm
+    );
+    // Away from the pool the referenced heights are zero.
+    let flat = referenced
+        .heights_mm
+        .iter()
+        .filter(|h| h.abs() < 0.02)
+        .count();
+    assert!(flat > referenced.heights_mm.len() / 2, "{flat}");
+
+    // A reference without a line, not base64, or of the wrong size is refused at start.
+    let dark = render(
+        &rig,
+        &HeightField::Flat,
+        &LaserLook {
+            amplitude: 0.0,
+            ..Default::default()
+        },
+        7,
+    )
+    .unwrap()
+    .image;
+    let mut dark_png = opencv::core::Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".png", &dark, &mut dark_png, &opencv::core::Vector::new())
+        .unwrap();
+    for (text, says) in [
+        (
+            base64::engine::general_purpose::STANDARD.encode(dark_png.as_slice()),
+            "no usable laser line",
+        ),
+        ("not base64!".to_string(), "not base64"),
+    ] {
+        let err = Measurer::new(model.clone(), request(Some(text)))
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains(says), "{err}");
+    }
 }

@@ -114,10 +114,17 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
                 .image)
         })
         .collect();
+    // The reference line: the flat surface before the arc is struck, sent once at start.
+    let reference = {
+        use base64::Engine;
+        let flat = render(&rig, &HeightField::Flat, &LaserLook::default(), 99).unwrap();
+        base64::engine::general_purpose::STANDARD.encode(png(&flat.image))
+    };
     let mut ws = connect(&server).await;
     send(
         &mut ws,
-        json!({"type":"start","model_id":id,"measure":["width","depth"],"rerun":true}),
+        json!({"type":"start","model_id":id,"measure":["width","depth"],"rerun":true,
+               "depth":{"reference":reference}}),
     )
     .await;
     let started = recv(&mut ws).await.unwrap();

@@ -270,6 +270,7 @@ mod tests {
             })
             .collect();
         let request = MeasureRequest {
+            depth: None,
             model_id: None,
             measure: vec![Quantity::Width],
             width: Some(WidthRequest {

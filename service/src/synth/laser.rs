@@ -33,6 +33,8 @@ pub enum HeightField {
         radius: f64,
         depth: f64,
     },
+    /// Another field moved up by `.0` mm (a thicker or thinner plate than the pose says).
+    Raised(f64, Box<HeightField>),
 }
 
 impl HeightField {
@@ -58,6 +60,7 @@ impl HeightField {
                     0.0
                 }
             }
+            HeightField::Raised(h, inner) => h + inner.height(x, y),
         }
     }
 }
