@@ -103,7 +103,14 @@ pub struct CrosshairPoints {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CrosshairRequest {
-    pub points: CrosshairPoints,
+    /// The five imaged points, ideal (undistorted) pixels. Give these or `image`.
+    #[serde(default)]
+    pub points: Option<CrosshairPoints>,
+    /// Base64 of an image file of the cross-hair on the dark plate, upright (the arm pointing
+    /// away from the camera towards the top of the image): the centre and the arm ends are found
+    /// sub-pixel and undistorted through the model's lens. Give this or `points`.
+    #[serde(default)]
+    pub image: Option<String>,
     /// Arm lengths on the work surface, centre to end, mm: [l1 top, l2 bottom, l3 left, l4 right].
     pub l_mm: [f64; 4],
     /// x′: lens centre to sensor, mm (27.42 in the paper; not the focal length).
@@ -135,4 +142,10 @@ pub struct DeviceGeometry {
 pub struct CrosshairResult {
     pub camera: DeviceGeometry,
     pub laser: DeviceGeometry,
+    /// The points the geometry was computed from (found in the image, undistorted, or as sent).
+    pub points: CrosshairPoints,
+    /// With `image`: how far the lit pixels lie from the two fitted lines, px
+    /// [top–bottom, left–right]; large values mean a bent or cluttered line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line_rms_px: Option<[f64; 2]>,
 }

@@ -469,3 +469,105 @@ fn the_board_method_over_http_on_the_real_photos() {
     let nx = plane["n"][0].as_f64().unwrap();
     assert!(nx.abs() > 0.999, "{plane}");
 }
+
+/// The cross-hair as an image: rendered from a known camera and laser (the paper's set-up), found
+/// by the service, and the geometry returned within hundredths of the truth.
+#[test]
+fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
+    use base64::Engine;
+    use weldvision::geometry::crosshair::{render_points, CameraGeometry, LaserGeometry};
+    use weldvision::synth::crosshair::{render_image, CrosshairLook};
+    let server = Server::start();
+    let http = reqwest::blocking::Client::new();
+    // A band-pass camera with the paper's pinhole: f = x′ / pitch = 27.42 / 0.007 px, no distortion.
+    let f = 27.42 / 0.007;
+    let principal = [763.5, 599.5];
+    let body = json!({"name": "band-pass camera", "image_size": {"width": 1528, "height": 1200},
+                      "K": [[f, 0.0, principal[0]], [0.0, f, principal[1]], [0.0, 0.0, 1.0]],
+                      "dist": [0.0, 0.0, 0.0, 0.0, 0.0]});
+    let model: Value = http
+        .post(server.at("/v1/models"))
+        .json(&body)
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    let url = server.at(&format!(
+        "/v1/models/{}/crosshair",
+        model["id"].as_str().unwrap()
+    ));
+    let (e, range) = (26.7f64.to_radians(), 74.46);
+    let camera = CameraGeometry {
+        distance_mm: range * e.cos(),
+        height_mm: range * e.sin(),
+        tilt_deg: 26.7,
+    };
+    let a = 25f64.to_radians();
+    let laser = LaserGeometry {
+        distance_mm: 50.0 * a.cos(),
+        height_mm: 50.0 * a.sin(),
+        tilt_deg: 25.0,
+        range_mm: 50.0,
+    };
+    let (pts, l) = render_points(&camera, &laser, 10.0, 27.42, 0.007, principal);
+    let image = render_image(1528, 1200, pts, 200.0, &CrosshairLook::default(), 3).unwrap();
+    let b64 = |m: &opencv::core::Mat| base64::engine::general_purpose::STANDARD.encode(png(m));
+    let request = json!({"image": b64(&image), "l_mm": l, "image_distance_mm": 27.42,
+                         "pixel_mm": 0.007, "fan_deg": 10.0});
+    let res = http.post(&url).json(&request).send().unwrap();
+    assert_eq!(res.status(), 200);
+    let got: Value = res.json().unwrap();
+    let err = |v: &Value, x: f64| (v.as_f64().unwrap() - x).abs();
+    let worst_px = (0..5)
+        .map(|k| {
+            let name = ["centre", "top", "bottom", "left", "right"][k];
+            err(&got["points"][name][0], pts[k][0]).hypot(err(&got["points"][name][1], pts[k][1]))
+        })
+        .fold(0.0, f64::max);
+    let (cr, ct) = (
+        err(&got["camera"]["range_mm"], range),
+        err(&got["camera"]["tilt_deg"], 26.7),
+    );
+    let (lr, lt) = (
+        err(&got["laser"]["range_mm"], 50.0),
+        err(&got["laser"]["tilt_deg"], 25.0),
+    );
+    eprintln!(
+        "cross-hair image: worst point {worst_px:.3} px; camera range {cr:.4} mm tilt {ct:.4}°; laser range {lr:.4} mm tilt {lt:.4}°"
+    );
+    assert!(worst_px < 0.3, "{got}");
+    assert!(cr < 0.1 && ct < 0.05, "{got}");
+    assert!(lr < 0.2 && lt < 0.05, "{got}");
+    assert!(got["line_rms_px"][0].as_f64().unwrap() < 0.2, "{got}");
+
+    // Both points and image, a dark plate, and an image of the wrong size: refused, saying why.
+    let mut both = request.clone();
+    both["points"] =
+        json!({"centre": pts[0], "top": pts[1], "bottom": pts[2], "left": pts[3], "right": pts[4]});
+    let dark = render_image(1528, 1200, pts, 0.0, &CrosshairLook::default(), 4).unwrap();
+    let small = render_image(640, 480, pts, 200.0, &CrosshairLook::default(), 5).unwrap();
+    for (body, status, code) in [
+        (both, 400, "invalid_parameter"),
+        (
+            json!({"image": b64(&dark), "l_mm": l, "image_distance_mm": 27.42, "pixel_mm": 0.007, "fan_deg": 10.0}),
+            422,
+            "crosshair_not_found",
+        ),
+        (
+            json!({"image": b64(&small), "l_mm": l, "image_distance_mm": 27.42, "pixel_mm": 0.007, "fan_deg": 10.0}),
+            422,
+            "image_size_mismatch",
+        ),
+        (
+            json!({"image": "%%%", "l_mm": l, "image_distance_mm": 27.42, "pixel_mm": 0.007, "fan_deg": 10.0}),
+            400,
+            "invalid_parameter",
+        ),
+    ] {
+        let res = http.post(&url).json(&body).send().unwrap();
+        assert_eq!(res.status(), status);
+        let problem: Value = res.json().unwrap();
+        assert_eq!(problem["code"], code, "{problem}");
+        assert!(!problem["detail"].as_str().unwrap().is_empty());
+    }
+}

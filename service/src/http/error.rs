@@ -77,6 +77,7 @@ impl From<VisionError> for ApiError {
                 (S::UNPROCESSABLE_ENTITY, "image_size_mismatch")
             }
             VisionError::PatternNotFound(_) => (S::UNPROCESSABLE_ENTITY, "pattern_not_found"),
+            VisionError::CrosshairNotFound(_) => (S::UNPROCESSABLE_ENTITY, "crosshair_not_found"),
             VisionError::TooFewViews(_) => (S::UNPROCESSABLE_ENTITY, "too_few_views"),
             VisionError::InvalidParameter(_) => (S::BAD_REQUEST, "invalid_parameter"),
             VisionError::SolveFailed(_) => (S::UNPROCESSABLE_ENTITY, "calibration_failed"),

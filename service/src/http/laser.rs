@@ -1,11 +1,13 @@
-//! The laser routes: the light plane from images of the line on the flat work surface at known
-//! tool raises. Owns request parsing and the new revision; the maths is laser_plane.rs's.
+//! The laser routes: the light plane (from tool raises or board poses) and the cross-hair
+//! geometry. Owns request parsing and the new revision; the maths is laser_plane.rs's and geometry's.
 
 use axum::extract::{Multipart, State};
 use axum::http::StatusCode;
 use axum::Json;
+use opencv::prelude::*;
 use weldvision_api::{
-    CrosshairRequest, CrosshairResult, DeviceGeometry, LaserPlane, Model, ModelSource, Problem,
+    CrosshairPoints, CrosshairRequest, CrosshairResult, DeviceGeometry, LaserPlane, Model,
+    ModelSource, Problem,
 };
 
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
@@ -237,7 +239,8 @@ fn decode_all(
 /// Camera and laser geometry from the laser cross-hair (structured-light paper, eqs. 1–5 and the
 /// laser angles α1..α5): for band-pass cameras that cannot see a calibration grid.
 ///
-/// Give the five imaged points of the cross-hair (centre and the ends of the four arms), the
+/// Give the cross-hair image (base64, upright; the centre and arm ends are found sub-pixel and
+/// undistorted) or its five imaged points (centre and the ends of the four arms), the
 /// arm lengths measured on the work surface, the lens-to-sensor distance x′, the pixel pitch and
 /// the optic's fan angle; the principal point defaults to the model's. Returns where the camera
 /// and the laser sit relative to the cross-hair centre. Points that no geometry of the model can
@@ -251,16 +254,30 @@ fn decode_all(
         (status = 200, body = CrosshairResult),
         (status = 400, description = "`invalid_parameter`: malformed JSON", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "`model_not_found`", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "`crosshair_inconsistent`: the numbers fit no camera and laser", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "`unsupported_image`", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`crosshair_inconsistent`: the numbers fit no camera and laser; `crosshair_not_found`: no cross-hair in the image; `image_size_mismatch`", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub async fn crosshair(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
-    ApiJson(body): ApiJson<CrosshairRequest>,
+    ApiJson(mut body): ApiJson<CrosshairRequest>,
 ) -> Result<Json<CrosshairResult>, ApiError> {
     let model = state.store.get(&id, None).await?;
-    let p = body.points;
+    let (p, line_rms_px) = match (body.points, body.image.take()) {
+        (Some(points), None) => (points, None),
+        (None, Some(text)) => {
+            let limits = state.limits.decode;
+            let model = model.clone();
+            off_runtime("cross-hair", move || crosshair_in_image(&model, &text, &limits))
+                .await??
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                "give either points (the five imaged points) or image (base64 of the cross-hair image), not both and not neither",
+            ))
+        }
+    };
     let input = CrosshairInput {
         centre_px: p.centre,
         top_px: p.top,
@@ -293,5 +310,60 @@ pub async fn crosshair(
             tilt_deg: laser.tilt_deg,
             range_mm: laser.range_mm,
         },
+        points: p,
+        line_rms_px,
     }))
+}
+
+/// The cross-hair found in a base64 image of the model's size, its points undistorted through
+/// the model's lens into ideal pixels (the closed form assumes a pinhole).
+fn crosshair_in_image(
+    model: &Model,
+    text: &str,
+    limits: &crate::vision::decode::DecodeLimits,
+) -> Result<(CrosshairPoints, Option<[f64; 2]>), ApiError> {
+    use base64::Engine;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(text.trim())
+        .map_err(|e| {
+            ApiError::invalid(format!(
+                "image is not base64 ({e}); send the image file's bytes base64-encoded"
+            ))
+        })?;
+    let gray = decode_gray("image", &bytes, limits)?;
+    let size = model.image_size;
+    if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
+        return Err(VisionError::ImageSizeMismatch {
+            expected: size,
+            odd: vec![(
+                "image".into(),
+                weldvision_api::ImageSize {
+                    width: gray.cols() as u32,
+                    height: gray.rows() as u32,
+                },
+            )],
+        }
+        .into());
+    }
+    let found = crate::vision::laser::crosshair_pixels(&gray)?;
+    let camera = crate::tool_pose::camera_of(model);
+    let ideal = |px: [f64; 2]| -> [f64; 2] {
+        match camera.undistort(nalgebra::Point2::new(px[0], px[1])) {
+            Some(n) => [
+                camera.fx() * n.x + camera.cx(),
+                camera.fy() * n.y + camera.cy(),
+            ],
+            None => px,
+        }
+    };
+    Ok((
+        CrosshairPoints {
+            centre: ideal(found.centre),
+            top: ideal(found.top),
+            bottom: ideal(found.bottom),
+            left: ideal(found.left),
+            right: ideal(found.right),
+        },
+        Some(found.line_rms_px),
+    ))
 }

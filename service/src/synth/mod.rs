@@ -3,6 +3,7 @@
 
 pub mod bead;
 pub mod calib;
+pub mod crosshair;
 pub mod laser;
 pub mod render;
 pub mod rng;

@@ -33,6 +33,9 @@ pub enum VisionError {
     PatternNotFound(String),
 
     #[error("{0}")]
+    CrosshairNotFound(String),
+
+    #[error("{0}")]
     TooFewViews(String),
 
     #[error("{0}")]

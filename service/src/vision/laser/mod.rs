@@ -1,12 +1,13 @@
 //! The laser line in a frame (structured-light paper): stripe centres per column or row, sub-pixel,
 //! from an OpenCV grey Mat. Owns the Mat → stripe step; no camera model, no 3-D, no state.
 
+pub mod crosshair;
 pub mod stripe;
 
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
-pub use stripe::{Along, Method, StripeOptions, StripePoint, StripeResult};
+pub use stripe::{Along, GreyView, Method, StripeOptions, StripePoint, StripeResult};
 
 use crate::vision::VisionError;
 
@@ -18,6 +19,31 @@ pub struct StripeFound {
     pub points: Vec<[f64; 2]>,
     pub result: StripeResult,
     pub warnings: Vec<(&'static str, String)>,
+}
+
+/// The laser cross-hair's centre and arm ends in an 8-bit grey frame (raw pixels).
+pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
+    if gray.typ() != CV_8UC1 || gray.empty() {
+        return Err(VisionError::InvalidParameter(format!(
+            "the cross-hair image must be 8-bit grey (OpenCV type {} given)",
+            gray.typ()
+        )));
+    }
+    let owned;
+    let m = if gray.is_continuous() {
+        gray
+    } else {
+        owned = gray.try_clone()?;
+        &owned
+    };
+    let (w, h) = (m.cols() as usize, m.rows() as usize);
+    let view = GreyView::new(w, h, w, m.data_bytes()?)
+        .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
+    crosshair::find_crosshair(&view, &crosshair::FindOptions::default()).map_err(|e| {
+        VisionError::CrosshairNotFound(format!(
+            "the laser cross-hair was not found: {e}; send an image of the cross-hair alone on the dark plate, upright, or its five points"
+        ))
+    })
 }
 
 /// Stripe centres with the default options (Gaussian fit), orientation decided from the frame.
