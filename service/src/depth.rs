@@ -160,7 +160,10 @@ impl DepthGauge {
                 profile.push(p);
             }
         }
-        if profile.len() < MIN_POINTS {
+        // Two lines over a tenth of the frame (a reflection, a second laser): which one is the
+        // surface is unknown, so no depth rather than one read off whichever line is alone.
+        let two_lines = warnings.iter().any(|w| w.0 == "two_stripes");
+        if profile.len() < MIN_POINTS || two_lines {
             if warnings.is_empty() {
                 warnings.push((
                     "no_stripe",

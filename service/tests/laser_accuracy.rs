@@ -438,3 +438,64 @@ fn a_reference_line_removes_a_plate_that_is_not_where_the_pose_says() {
         assert!(err.to_string().contains(says), "{err}");
     }
 }
+
+/// Arc light over part of the line, a frame burnt out white, and two lines at once: the part
+/// that can be read is, the rest is a warning, and nothing is made up.
+#[test]
+fn arc_light_saturation_and_two_lines_are_warnings_not_depths() {
+    use weldvision::depth::DepthGauge;
+    let rig = LaserRig::paper_like();
+    let gauge = DepthGauge::new(&calibrated_model(&rig)).unwrap();
+    let codes = |w: &[(&'static str, String)]| w.iter().map(|w| w.0).collect::<Vec<_>>();
+
+    // An arc blob sitting on the middle of the line: the columns it covers are rejected, the
+    // others still give the flat surface.
+    let centre = rig.pixel(&nalgebra::Vector3::zeros()).unwrap();
+    let arc = LaserLook {
+        arc: Some(([centre.x, centre.y], 100.0)),
+        ..Default::default()
+    };
+    let frame = render(&rig, &HeightField::Flat, &arc, 31).unwrap();
+    let out = gauge.measure(&frame.image).unwrap();
+    assert!(
+        codes(&out.warnings).contains(&"saturated"),
+        "{:?}",
+        out.warnings
+    );
+    let d = out.depth.expect("the line either side of the arc");
+    eprintln!(
+        "arc blob: {} profile points, max depth {:.4} mm, max height {:.4} mm",
+        d.heights_mm.len(),
+        d.max_depth_mm,
+        d.max_height_mm
+    );
+    assert!(d.max_depth_mm < 0.02 && d.max_height_mm < 0.02, "{d:?}");
+
+    // Burnt out: no depth, a warning.
+    let mut white = frame.image.clone();
+    opencv::prelude::MatTrait::set_to_def(&mut white, &opencv::core::Scalar::all(255.0)).unwrap();
+    let out = gauge.measure(&white).unwrap();
+    assert!(out.depth.is_none());
+    assert!(!out.warnings.is_empty());
+
+    // Two lines (a reflection 2 mm down): refused as two stripes, not averaged into a depth.
+    let a = render(&rig, &HeightField::Flat, &LaserLook::default(), 32)
+        .unwrap()
+        .image;
+    let b = render(&rig, &HeightField::Level(-2.0), &LaserLook::default(), 33)
+        .unwrap()
+        .image;
+    let mut both = opencv::core::Mat::default();
+    opencv::core::max(&a, &b, &mut both).unwrap();
+    let out = gauge.measure(&both).unwrap();
+    assert!(
+        out.depth.is_none(),
+        "{:?}",
+        out.depth.map(|d| d.max_depth_mm)
+    );
+    assert!(
+        codes(&out.warnings).contains(&"two_stripes"),
+        "{:?}",
+        out.warnings
+    );
+}
