@@ -5,6 +5,7 @@ pub mod laser;
 pub mod model;
 pub mod pattern;
 pub mod pose;
+pub mod position;
 pub mod problem;
 pub mod stream;
 
@@ -12,5 +13,6 @@ pub use laser::*;
 pub use model::*;
 pub use pattern::*;
 pub use pose::*;
+pub use position::*;
 pub use problem::Problem;
 pub use stream::*;

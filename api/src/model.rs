@@ -105,6 +105,8 @@ pub enum ModelSource {
     Pose,
     /// The laser's light plane was calibrated (`/laser-plane`); camera and pose unchanged.
     LaserPlane,
+    /// The positioning scale was taught (`/scale`); camera, pose and plane unchanged.
+    Scale,
 }
 
 /// The calibration a model revision holds (absent fields: not known for this revision).
@@ -143,6 +145,9 @@ pub struct Model {
     /// The laser's light plane, once calibrated (`/laser-plane`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub laser_plane: Option<crate::LaserPlane>,
+    /// The positioning scale, once taught (`/scale`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<crate::Scale>,
 }
 
 /// A line of `GET /v1/models`.

@@ -65,6 +65,8 @@ pub struct MeasureRequest {
     pub width: Option<WidthRequest>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth: Option<DepthRequest>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<crate::PositionRequest>,
     #[serde(default)]
     pub mode: StreamMode,
     /// Log every step of every frame to Rerun.
@@ -132,6 +134,14 @@ pub struct Measurement {
     )]
     #[schema(nullable)]
     pub depth: Option<Option<crate::DepthMeasurement>>,
+    /// Where to send the robot; null when no target was found (with a warning).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
+    #[schema(nullable)]
+    pub position: Option<Option<crate::PositionMeasurement>>,
     /// Time from the frame's arrival to its result, ms.
     pub latency_ms: f64,
     pub warnings: Vec<Warning>,
@@ -177,8 +187,12 @@ pub struct FrameHeader {
     /// The machine's nozzle-tip reading for this frame, mm.
     #[serde(default)]
     pub cnc: Option<[f64; 3]>,
+    /// The laser range sensor's reading for this frame, mm.
     #[serde(default)]
     pub range_mm: Option<f64>,
+    /// The tool touches the work (the laser-ranging paper's resistance circuit).
+    #[serde(default)]
+    pub contact: Option<bool>,
     /// Raw pixels instead of an image file.
     #[serde(default)]
     pub raw: Option<RawFormat>,
@@ -288,6 +302,7 @@ mod tests {
             width: Some(None),
             pose: None,
             depth: None,
+            position: None,
             latency_ms: 1.0,
             warnings: vec![],
         };
@@ -305,6 +320,7 @@ mod tests {
             start,
             ClientMessage::Start(MeasureRequest {
                 depth: None,
+                position: None,
                 mode: StreamMode::Live,
                 ..
             })

@@ -143,5 +143,6 @@ fn to_model(
         options: Some(options.clone()),
         pose: None,
         laser_plane: None,
+        scale: None,
     }
 }

@@ -10,6 +10,7 @@ pub mod http;
 pub mod laser_plane;
 pub mod measure;
 pub mod offline;
+pub mod positioning;
 pub mod store;
 pub mod stream;
 pub mod synth;

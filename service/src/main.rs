@@ -140,6 +140,7 @@ fn measure_request(
     }
     Ok(weldvision_api::MeasureRequest {
         depth: None,
+        position: None,
         model_id,
         measure: vec![weldvision_api::Quantity::Width],
         width: Some(weldvision_api::WidthRequest {

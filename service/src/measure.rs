@@ -11,6 +11,7 @@ use weldvision_api::{
 };
 
 use crate::depth::DepthGauge;
+use crate::positioning::PositionGauge;
 use crate::tool_pose::{self, PoseError};
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
@@ -22,22 +23,27 @@ pub enum StartError {
     Invalid(String),
 }
 
-/// Decodes the base64 reference-line image and checks it is the model's size.
-fn reference_image(text: &str, model: &Model) -> Result<Mat, StartError> {
+/// Decodes a base64 image file sent in a start message (`field` names it in errors).
+fn decode_base64_image(field: &str, text: &str) -> Result<Mat, StartError> {
     use base64::Engine;
     let bytes = base64::engine::general_purpose::STANDARD
         .decode(text.trim())
         .map_err(|e| {
             StartError::Invalid(format!(
-                "depth.reference is not base64 ({e}); send the image file's bytes base64-encoded"
+                "{field} is not base64 ({e}); send the image file's bytes base64-encoded"
             ))
         })?;
-    let gray = crate::vision::decode::decode_gray(
-        "depth.reference",
+    crate::vision::decode::decode_gray(
+        field,
         &bytes,
         &crate::vision::decode::DecodeLimits::default(),
     )
-    .map_err(|e| StartError::Invalid(format!("depth.reference: {e}")))?;
+    .map_err(|e| StartError::Invalid(format!("{field}: {e}")))
+}
+
+/// Decodes the base64 reference-line image and checks it is the model's size.
+fn reference_image(text: &str, model: &Model) -> Result<Mat, StartError> {
+    let gray = decode_base64_image("depth.reference", text)?;
     let size = model.image_size;
     if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
         return Err(StartError::Invalid(format!(
@@ -61,6 +67,8 @@ pub struct FrameTrace {
     pub edge_points_nozzle_mm: Option<[Vec<[f64; 3]>; 2]>,
     /// The laser stripe's centres (depth).
     pub stripe: Option<crate::vision::laser::StripeFound>,
+    /// The blobs and the chosen target (position).
+    pub position: Option<crate::positioning::PositionTrace>,
 }
 
 /// A model revision and the trackers that follow one stream of frames through it.
@@ -69,6 +77,7 @@ pub struct Measurer {
     request: MeasureRequest,
     width: Option<WidthTracker>,
     depth: Option<DepthGauge>,
+    position: Option<PositionGauge>,
 }
 
 impl Measurer {
@@ -76,12 +85,7 @@ impl Measurer {
     pub fn new(model: Model, request: MeasureRequest) -> Result<Self, StartError> {
         if request.measure.is_empty() {
             return Err(StartError::Invalid(
-                "measure is empty; ask for at least one of \"width\", \"depth\", \"pose\"".into(),
-            ));
-        }
-        if request.measure.contains(&Quantity::Position) {
-            return Err(StartError::Invalid(
-                "position is not measured by this version of the service yet; ask for \"width\", \"depth\" and \"pose\"".into(),
+                "measure is empty; ask for at least one of \"width\", \"depth\", \"pose\", \"position\"".into(),
             ));
         }
         if request.measure.contains(&Quantity::Pose) && model.pose.is_none() {
@@ -116,11 +120,26 @@ impl Measurer {
             }
             None
         };
+        let position = if request.measure.contains(&Quantity::Position) {
+            let Some(p) = request.position.clone() else {
+                return Err(StartError::Invalid(
+                    "position needs its options: add \"position\":{\"target\":\"largest\",\"z_mm\":300.0} (z_mm: the preset robot z)".into(),
+                ));
+            };
+            let template = match p.template.as_deref() {
+                Some(text) => Some(decode_base64_image("position.template", text)?),
+                None => None,
+            };
+            Some(PositionGauge::new(&model, p, template).map_err(StartError::Invalid)?)
+        } else {
+            None
+        };
         Ok(Self {
             model,
             request,
             width,
             depth,
+            position,
         })
     }
 
@@ -167,6 +186,14 @@ impl Measurer {
                 Some(frame.depth)
             }
         };
+        let position = match &self.position {
+            None => None,
+            Some(gauge) => {
+                let (p, t) = gauge.measure(gray, header, &mut warnings)?;
+                trace.position = Some(t);
+                Some(p)
+            }
+        };
         let pose = self.request.measure.contains(&Quantity::Pose).then(|| {
             self.model.pose.as_ref().map(|p| {
                 let camera_in_machine_mm = header.and_then(|h| h.cnc).map(|cnc| {
@@ -186,6 +213,7 @@ impl Measurer {
                 width: width_out,
                 pose,
                 depth,
+                position,
                 latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
                 warnings,
             },

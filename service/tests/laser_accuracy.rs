@@ -309,6 +309,7 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
     };
     let request = MeasureRequest {
         depth: None,
+        position: None,
         model_id: None,
         measure: vec![Quantity::Width, Quantity::Depth],
         width: Some(WidthRequest {
@@ -377,6 +378,7 @@ fn a_reference_line_removes_a_plate_that_is_not_where_the_pose_says() {
         measure: vec![Quantity::Depth],
         width: None,
         depth: Some(DepthRequest { reference }),
+        position: None,
         mode: Default::default(),
         rerun: false,
     };

@@ -27,6 +27,7 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/sessions/{id}/recording", &["get"]),
         ("/v1/models/{id}/laser-plane", &["post"]),
         ("/v1/models/{id}/crosshair", &["post"]),
+        ("/v1/models/{id}/scale", &["post"]),
         ("/healthz", &["get"]),
         ("/readyz", &["get"]),
     ] {

@@ -9,5 +9,6 @@ mod models;
 mod offline;
 mod packaging;
 mod pose;
+mod position;
 mod recording;
 mod stream;

@@ -7,7 +7,9 @@
 //! chosen lines, sub-pixel edge points coloured by edge, landmarks), `world/edge_points` (the
 //! edge points on the work surface). `width/windows` is one mosaic of the step-3 filtered
 //! windows (top row) over their step-5 edge maps (bottom row), edge 1 left; `width/mm` and
-//! `width/confidence` the series, `depth/{max_depth_mm,max_height_mm}` too, `log` the warnings and errors. (Each log call costs about
+//! `width/confidence` the series, `depth/{max_depth_mm,max_height_mm}` and `position/robot_mm`
+//! (x, y, z) too, the blobs and the target under `world/camera/image/{marks,target}`, `log` the
+//! warnings and errors. (Each log call costs about
 //! 20 µs of Rerun's time, so related things share an entity.)
 
 use axum::body::Bytes;
@@ -184,6 +186,24 @@ pub fn frame_job(f: FrameRecord) -> Job {
                 rec.log("depth/max_height_mm", &Scalars::new([d.max_height_mm]))?;
             }
         }
+        if let Some(pos) = &f.trace.position {
+            rec.log(
+                format!("{IMAGE}/marks"),
+                &draw::points2(&pos.blobs)
+                    .with_colors([draw::CYAN])
+                    .with_radii([1.5]),
+            )?;
+            let target: Vec<[f64; 2]> = pos.target.into_iter().collect();
+            rec.log(
+                format!("{IMAGE}/target"),
+                &draw::points2(&target)
+                    .with_colors([draw::RED])
+                    .with_radii([4.0]),
+            )?;
+        }
+        if let Some(Some(p)) = &f.measurement.position {
+            rec.log("position/robot_mm", &Scalars::new(p.robot_mm))?;
+        }
         for w in &f.measurement.warnings {
             rec.log(
                 "log",
@@ -271,6 +291,7 @@ mod tests {
             .collect();
         let request = MeasureRequest {
             depth: None,
+            position: None,
             model_id: None,
             measure: vec![Quantity::Width],
             width: Some(WidthRequest {

@@ -7,7 +7,10 @@ pub mod euler;
 pub mod frames;
 pub mod plane;
 pub mod plane_fit;
+pub mod position;
+pub mod ranging;
 pub mod rigid;
+pub mod scale;
 
 pub use camera::CameraModel;
 pub use frames::{AxisMap, ToolPose};

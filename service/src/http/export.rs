@@ -125,6 +125,7 @@ mod tests {
             options: None,
             pose: None,
             laser_plane: None,
+            scale: None,
         }
     }
 

@@ -8,6 +8,7 @@ pub mod measure;
 pub mod models;
 pub mod ops;
 pub mod pose;
+pub mod scale;
 pub mod sessions;
 pub mod web;
 
@@ -74,6 +75,7 @@ decoding). Over a limit: 413 with the limit named.";
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
         (name = "measure", description = "Measuring frames: the WebSocket stream and one-frame /measure"),
         (name = "laser", description = "The laser light plane (structured-light paper) for weld-pool depth"),
+        (name = "positioning", description = "The teaching scale (laser-ranging paper) for robot positioning"),
         (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
         (name = "operations", description = "Health, readiness and the API document"),
     )
@@ -99,6 +101,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(pose::project))
         .routes(routes!(laser::laser_plane))
         .routes(routes!(laser::crosshair))
+        .routes(routes!(scale::scale))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics))

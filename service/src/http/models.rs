@@ -203,6 +203,7 @@ pub async fn import(
         options: None,
         pose,
         laser_plane: None,
+        scale: None,
     };
     state.store.create(&model).await?;
     Ok(created(model))

@@ -24,6 +24,7 @@ fn source_str(s: ModelSource) -> &'static str {
         ModelSource::Imported => "imported",
         ModelSource::Pose => "pose",
         ModelSource::LaserPlane => "laser_plane",
+        ModelSource::Scale => "scale",
     }
 }
 
@@ -33,6 +34,7 @@ fn parse_source(s: &str) -> Result<ModelSource, StoreError> {
         "imported" => Ok(ModelSource::Imported),
         "pose" => Ok(ModelSource::Pose),
         "laser_plane" => Ok(ModelSource::LaserPlane),
+        "scale" => Ok(ModelSource::Scale),
         other => Err(StoreError::Corrupt(format!("unknown source {other:?}"))),
     }
 }
@@ -278,6 +280,7 @@ mod tests {
             options: None,
             pose: None,
             laser_plane: None,
+            scale: None,
         }
     }
 

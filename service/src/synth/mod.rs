@@ -4,6 +4,7 @@
 pub mod bead;
 pub mod calib;
 pub mod crosshair;
+pub mod endface;
 pub mod laser;
 pub mod render;
 pub mod rng;
@@ -52,5 +53,6 @@ pub fn posed_model(
         options: None,
         pose: Some(pose),
         laser_plane: None,
+        scale: None,
     })
 }

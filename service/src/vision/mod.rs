@@ -8,6 +8,7 @@ pub mod detect;
 pub mod error;
 pub mod grid_order;
 pub mod laser;
+pub mod marks;
 pub mod pose;
 pub mod width;
 
