@@ -15,12 +15,15 @@ pub struct ScaleSpread {
 /// One mark of the teaching image.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MarkReport {
-    /// Index in the `marks` sent.
+    /// Index in the `marks` (or `distances`) sent.
     pub index: usize,
-    pub world_mm: [f64; 2],
+    /// As sent in `marks`; absent when the marks were given by their distances.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_mm: Option<[f64; 2]>,
     /// Centroid of its blob (eqs. 11–12), raw pixels.
     pub pixel: [f64; 2],
-    /// Distance between the mark and its pixel mapped back through the similarity fit, mm.
+    /// Distance between the mark and its pixel mapped back through the similarity fit, mm (with
+    /// `distances`: the mean misfit of its pairs' lengths at F).
     pub residual_mm: f64,
 }
 
@@ -71,8 +74,12 @@ pub struct ScaleForm {
     /// The marks on the face at the working distance (PNG, JPEG, BMP or TIFF).
     #[schema(value_type = String, format = Binary)]
     pub image: Vec<u8>,
-    /// JSON: world `[x, y]` of each mark, mm; mark 0 is the origin.
-    pub marks: String,
+    /// JSON: world `[x, y]` of each mark, mm; mark 0 is the origin. Or give `distances`.
+    pub marks: Option<String>,
+    /// JSON instead of `marks`: `[[m, n, mm], …]`, the measured distance between marks m and n
+    /// (the paper's D_mn). The image must then show the marks only; the rotation is taken as 0
+    /// and no face pose is solved, so positions use eq. 19 as printed.
+    pub distances: Option<String>,
     /// The laser range at teaching, mm.
     pub range_mm: f64,
     /// JSON: robot `[x, y, z]` of mark 0, mm.

@@ -57,11 +57,7 @@ pub fn teach(
     range_mm: f64,
     origin_robot_mm: [f64; 3],
 ) -> Result<Scale, PositioningError> {
-    if !(range_mm.is_finite() && range_mm > 0.0) {
-        return Err(PositioningError::Invalid(format!(
-            "range_mm must be the laser's distance to the face, a positive number of mm (got {range_mm})"
-        )));
-    }
+    check_teaching(range_mm, &origin_robot_mm)?;
     if marks_mm.len() < 2 {
         return Err(PositioningError::Invalid(format!(
             "marks holds {} mark(s); give the world [x, y] in mm of at least 2 (better 4 or more, not on one line)",
@@ -79,18 +75,7 @@ pub fn teach(
         ));
     }
     let camera = camera_of(model);
-    let found = marks::find_blobs(gray)?;
-    if found.blobs.is_empty() {
-        return Err(PositioningError::MarksNotFound(format!(
-            "no dark marks were found on a bright face (Otsu threshold {:.0}); image the marks square to the camera, in focus and inside the frame",
-            found.threshold
-        )));
-    }
-    let blobs: Vec<(Blob, [f64; 2])> = found
-        .blobs
-        .iter()
-        .filter_map(|b| ideal(&camera, b.centroid).map(|p| (*b, p)))
-        .collect();
+    let blobs = mark_blobs(&camera, gray)?;
     let ideal_px: Vec<[f64; 2]> = blobs.iter().map(|b| b.1).collect();
     let assignment = scale::match_marks(&ideal_px, marks_mm, MATCH_TOLERANCE).map_err(|e| {
         PositioningError::Unmatched(format!(
@@ -137,7 +122,7 @@ pub fn teach(
             .enumerate()
             .map(|(m, &i)| MarkReport {
                 index: m,
-                world_mm: marks_mm[m],
+                world_mm: Some(marks_mm[m]),
                 pixel: blobs[i].0.centroid,
                 residual_mm: fit.residuals_mm.get(m).copied().unwrap_or(f64::NAN),
             })
@@ -145,6 +130,112 @@ pub fn teach(
         rms_mm: fit.rms_mm,
         face_pose,
         warnings,
+    })
+}
+
+/// The dark blobs of a teaching image with their ideal pixels; none at all is an error.
+fn mark_blobs(camera: &CameraModel, gray: &Mat) -> Result<Vec<(Blob, [f64; 2])>, PositioningError> {
+    let found = marks::find_blobs(gray)?;
+    if found.blobs.is_empty() {
+        return Err(PositioningError::MarksNotFound(format!(
+            "no dark marks were found on a bright face (Otsu threshold {:.0}); image the marks square to the camera, in focus and inside the frame",
+            found.threshold
+        )));
+    }
+    Ok(found
+        .blobs
+        .iter()
+        .filter_map(|b| ideal(camera, b.centroid).map(|p| (*b, p)))
+        .collect())
+}
+
+fn check_teaching(range_mm: f64, origin_robot_mm: &[f64; 3]) -> Result<(), PositioningError> {
+    if !(range_mm.is_finite() && range_mm > 0.0) {
+        return Err(PositioningError::Invalid(format!(
+            "range_mm must be the laser's distance to the face, a positive number of mm (got {range_mm})"
+        )));
+    }
+    if origin_robot_mm.iter().any(|v| !v.is_finite()) {
+        return Err(PositioningError::Invalid(
+            "origin must be three finite numbers (robot x, y, z of mark 0, mm)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Teaches the scale from marks known only by their pair distances (the paper's D_mn, eq. 13):
+/// the blobs are ordered so their pixel distances agree with the given ones, F is the mean
+/// ratio; no rotation (the paper's square camera) and no face pose.
+pub fn teach_from_distances(
+    model: &Model,
+    gray: &Mat,
+    pairs: &[(usize, usize, f64)],
+    range_mm: f64,
+    origin_robot_mm: [f64; 3],
+) -> Result<Scale, PositioningError> {
+    check_teaching(range_mm, &origin_robot_mm)?;
+    if let Some((a, b, d)) = pairs
+        .iter()
+        .find(|(a, b, d)| a == b || !(d.is_finite() && *d > 0.0))
+    {
+        return Err(PositioningError::Invalid(format!(
+            "distance [{a}, {b}, {d}] is not a distance between two different marks (mm > 0)"
+        )));
+    }
+    let camera = camera_of(model);
+    let blobs = mark_blobs(&camera, gray)?;
+    let ideal_px: Vec<[f64; 2]> = blobs.iter().map(|b| b.1).collect();
+    let order = scale::match_by_distances(&ideal_px, pairs).map_err(|e| {
+        PositioningError::Unmatched(format!(
+            "the {} blobs found do not fit the given distances: {e}; the image must show exactly the marks named in distances, and the layout must tell mark 0 apart",
+            ideal_px.len()
+        ))
+    })?;
+    let px: Vec<[f64; 2]> = order.iter().map(|&i| ideal_px[i]).collect();
+    let fit = scale::fit_scale_from_distances(&px, pairs)
+        .map_err(|e| PositioningError::Unmatched(format!("the marks cannot fix a scale: {e}")))?;
+    let f = fit.f_px_per_mm;
+    let residual = |m: usize| {
+        let errs: Vec<f64> = pairs
+            .iter()
+            .filter(|p| p.0 == m || p.1 == m)
+            .map(|&(a, b, d)| ((px[a][0] - px[b][0]).hypot(px[a][1] - px[b][1]) / f - d).abs())
+            .collect();
+        errs.iter().sum::<f64>() / errs.len().max(1) as f64
+    };
+    let marks: Vec<MarkReport> = order
+        .iter()
+        .enumerate()
+        .map(|(m, &i)| MarkReport {
+            index: m,
+            world_mm: None,
+            pixel: blobs[i].0.centroid,
+            residual_mm: residual(m),
+        })
+        .collect();
+    let rms_mm = (marks.iter().map(|m| m.residual_mm.powi(2)).sum::<f64>()
+        / marks.len().max(1) as f64)
+        .sqrt();
+    Ok(Scale {
+        f_px_per_mm: f,
+        f_spread: ScaleSpread {
+            std: fit.spread.std,
+            min: fit.spread.min,
+            max: fit.spread.max,
+        },
+        f_lsq_px_per_mm: f,
+        rotation_deg: 0.0,
+        range_mm,
+        origin_px: px[0],
+        origin_robot_mm,
+        principal_px: [camera.cx(), camera.cy()],
+        marks,
+        rms_mm,
+        face_pose: None,
+        warnings: vec![Warning::new(
+            "distances_only",
+            "marks known by their distances only: the image axes are taken as the robot's (rotation 0) and the face as square to the camera, as in the paper's eq. 19",
+        )],
     })
 }
 
@@ -257,7 +348,7 @@ impl PositionGauge {
         let face = s.face_pose.as_ref().and_then(|p| {
             let r = Matrix3::from_fn(|i, j| p.R_fc[i][j]);
             let rot = UnitQuaternion::from_matrix(&r);
-            let mark0 = s.marks.first()?.world_mm;
+            let mark0 = s.marks.first()?.world_mm?;
             Some((
                 Isometry3::from_parts(Translation3::new(p.t_fc[0], p.t_fc[1], p.t_fc[2]), rot),
                 FaceOrigin {

@@ -2,6 +2,7 @@
 //! seen through the paper's camera, the scale taught from it, then targets mapped to the robot
 //! at the teaching range, at ±10 % range, and on a face tilted 5°.
 
+use opencv::prelude::*;
 use weldvision::positioning::{teach, PositionGauge};
 use weldvision::synth::endface::{EndFace, EndFaceRig};
 use weldvision_api::{FrameHeader, Model, PositionPath, PositionRequest, TargetChoice};
@@ -226,4 +227,110 @@ fn marks_that_are_missing_or_do_not_match_are_refused() {
     let mut w = Vec::new();
     assert!(gauge.measure(&blank, None, &mut w).unwrap().0.is_none());
     assert_eq!(w[0].code, "target_not_found", "{w:?}");
+}
+
+/// The paper's own teaching data: marks known only by their distances (eq. 13), the camera
+/// square and unrolled. Eq. 19 as printed then maps targets within a tenth of a millimetre.
+#[test]
+fn marks_known_by_distances_alone_teach_eq_19() {
+    use weldvision::positioning::teach_from_distances;
+    let rig = EndFaceRig::paper_like();
+    let mut m = model(&rig);
+    let (face, marks) = EndFace::teaching();
+    let pose = rig.pose([15.0, 15.0], 200.0, 0.0, 0.0);
+    let image = rig.render(&face, &pose, 3).unwrap();
+    let pairs: Vec<(usize, usize, f64)> = (0..marks.len())
+        .flat_map(|a| (a + 1..marks.len()).map(move |b| (a, b)))
+        .map(|(a, b)| {
+            let d = (marks[a][0] - marks[b][0]).hypot(marks[a][1] - marks[b][1]);
+            (a, b, d)
+        })
+        .collect();
+    let s = teach_from_distances(&m, &image, &pairs, 200.0, ORIGIN_ROBOT).unwrap();
+    assert!(s.face_pose.is_none() && s.rotation_deg == 0.0);
+    assert!(s.warnings.iter().any(|w| w.code == "distances_only"));
+    // Mark 0 is where the layout puts it.
+    let mark0 = rig.pixel(&pose, [0.0, 0.0]).unwrap();
+    let got = s.marks[0].pixel;
+    assert!(
+        (got[0] - mark0[0]).hypot(got[1] - mark0[1]) < 0.3,
+        "{got:?} vs {mark0:?}"
+    );
+    m.scale = Some(s);
+    let gauge = PositionGauge::new(
+        &m,
+        PositionRequest {
+            target: TargetChoice::Largest,
+            z_mm: 300.0,
+            template: None,
+        },
+        None,
+    )
+    .unwrap();
+    let mut worst = 0f64;
+    for (k, at) in targets().into_iter().enumerate() {
+        let frame = rig
+            .render(&EndFace::with_target(at, 1.5), &pose, 40 + k as u64)
+            .unwrap();
+        let mut w = Vec::new();
+        let p = gauge.measure(&frame, None, &mut w).unwrap().0.unwrap();
+        assert_eq!(p.path, PositionPath::Scale);
+        let truth = [ORIGIN_ROBOT[0] + at[0], ORIGIN_ROBOT[1] + at[1]];
+        worst = worst.max((p.robot_mm[0] - truth[0]).hypot(p.robot_mm[1] - truth[1]));
+    }
+    eprintln!("distances only (eq. 13 + eq. 19 as printed): worst {worst:.4} mm");
+    assert!(worst < 0.1, "{worst}");
+}
+
+/// The target picked by template, and by nearness to the image centre, among distractors.
+#[test]
+fn the_target_by_template_or_nearest_the_centre() {
+    let rig = EndFaceRig::paper_like();
+    let m = taught(&rig, 200.0, 0.0);
+    let pose = rig.pose([15.0, 15.0], 200.0, 2.0, 0.0);
+    // A small dot near the centre, a big one off it, and a ring-less square-ish target: dots only
+    // differ in size, so "largest" and "nearest_centre" pick different ones.
+    let face = EndFace {
+        centre_mm: [15.0, 15.0],
+        radius_mm: 25.0,
+        dots: vec![([16.0, 14.0], 1.0), ([3.0, 27.0], 2.5)],
+    };
+    let frame = rig.render(&face, &pose, 50).unwrap();
+    let pick = |target: TargetChoice, template: Option<opencv::core::Mat>| {
+        let gauge = PositionGauge::new(
+            &m,
+            PositionRequest {
+                target,
+                z_mm: 300.0,
+                template: None,
+            },
+            template,
+        )
+        .unwrap();
+        let mut w = Vec::new();
+        let p = gauge.measure(&frame, None, &mut w).unwrap().0.unwrap();
+        [
+            p.robot_mm[0] - ORIGIN_ROBOT[0],
+            p.robot_mm[1] - ORIGIN_ROBOT[1],
+        ]
+    };
+    let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.1;
+    assert!(near(pick(TargetChoice::Largest, None), [3.0, 27.0]));
+    assert!(near(pick(TargetChoice::NearestCentre, None), [16.0, 14.0]));
+    // The template: the big dot cut from another rendering of it elsewhere on the face.
+    let elsewhere = rig
+        .render(&EndFace::with_target([15.0, 15.0], 2.5), &pose, 51)
+        .unwrap();
+    let c = rig.pixel(&pose, [15.0, 15.0]).unwrap();
+    let (x, y) = (c[0].round() as i32 - 15, c[1].round() as i32 - 15);
+    let template = opencv::core::Mat::roi(&elsewhere, opencv::core::Rect::new(x, y, 31, 31))
+        .unwrap()
+        .try_clone()
+        .unwrap();
+    let got = pick(TargetChoice::Template, Some(template));
+    eprintln!("template target at {got:?} (truth [3, 27])");
+    assert!(
+        near(got, [3.0, 27.0]) || (got[0] - 3.0).hypot(got[1] - 27.0) < 0.3,
+        "{got:?}"
+    );
 }

@@ -26,6 +26,7 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
         .unwrap());
     let (server, id) = tokio::task::spawn_blocking({
         let marks = marks.clone();
+        let teaching = teaching.clone();
         move || {
             let http = reqwest::blocking::Client::new();
             let model: Value = http
@@ -180,6 +181,84 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
             "/position/robot_mm",
         ],
     );
+
+    // /measure takes the same envelope: one frame, one position.
+    let frame = encode_envelope(
+        &FrameHeader {
+            range_mm: Some(180.0),
+            ..Default::default()
+        },
+        &png(&rig
+            .render(&EndFace::with_target([25.0, 10.0], 1.5), &near, 31)
+            .unwrap()),
+    );
+    let measured: Value = tokio::task::spawn_blocking({
+        let url = server.at(&format!("/v1/models/{id}/measure"));
+        move || {
+            let form = reqwest::blocking::multipart::Form::new()
+                .text(
+                    "request",
+                    r#"{"measure":["position"],"position":{"target":"nearest_centre","z_mm":250}}"#,
+                )
+                .part(
+                    "image",
+                    reqwest::blocking::multipart::Part::bytes(frame).file_name("frame.wvf"),
+                );
+            let res = reqwest::blocking::Client::new()
+                .post(url)
+                .multipart(form)
+                .send()
+                .unwrap();
+            assert_eq!(res.status(), 200);
+            res.json().unwrap()
+        }
+    })
+    .await
+    .unwrap();
+    let p = &measured["position"]["robot_mm"];
+    let err = (p[0].as_f64().unwrap() - origin[0] - 25.0)
+        .hypot(p[1].as_f64().unwrap() - origin[1] - 10.0);
+    assert!(err < 0.2 && p[2] == 250.0, "{measured}");
+
+    // Teaching by distances (the paper's D_mn) gives the same F.
+    let pairs: Vec<(usize, usize, f64)> = (0..marks.len())
+        .flat_map(|a| (a + 1..marks.len()).map(move |b| (a, b)))
+        .map(|(a, b)| {
+            (
+                a,
+                b,
+                (marks[a][0] - marks[b][0]).hypot(marks[a][1] - marks[b][1]),
+            )
+        })
+        .collect();
+    let by_distances: Value = tokio::task::spawn_blocking({
+        let url = server.at(&format!("/v1/models/{id}/scale"));
+        let teaching = teaching.clone();
+        move || {
+            let form = reqwest::blocking::multipart::Form::new()
+                .text("distances", serde_json::to_string(&pairs).unwrap())
+                .text("range_mm", "200")
+                .text("origin", "[512,-140,310]")
+                .part(
+                    "image",
+                    reqwest::blocking::multipart::Part::bytes(teaching).file_name("marks.png"),
+                );
+            let res = reqwest::blocking::Client::new()
+                .post(url)
+                .multipart(form)
+                .send()
+                .unwrap();
+            assert_eq!(res.status(), 200);
+            res.json().unwrap()
+        }
+    })
+    .await
+    .unwrap();
+    assert!(
+        (by_distances["f_px_per_mm"].as_f64().unwrap() - 6.742).abs() < 0.02,
+        "{by_distances}"
+    );
+    assert_eq!(by_distances["warnings"][0]["code"], "distances_only");
 
     // A model without a scale refuses position at start, naming the route.
     let mut ws = connect(&server).await;

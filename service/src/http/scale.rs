@@ -9,7 +9,13 @@ use weldvision_api::{Model, ModelSource, Problem, Scale};
 use super::error::{off_runtime, ApiError, ApiPath};
 use super::AppState;
 use crate::calibration::now_rfc3339;
-use crate::positioning::{teach, PositioningError};
+use crate::positioning::{teach, teach_from_distances, PositioningError};
+
+/// How the marks were given.
+enum Layout {
+    Marks(Vec<[f64; 2]>),
+    Distances(Vec<(usize, usize, f64)>),
+}
 use crate::vision::decode::decode_gray;
 
 impl From<PositioningError> for ApiError {
@@ -31,7 +37,9 @@ impl From<PositioningError> for ApiError {
 /// face at the working distance.
 ///
 /// `marks` gives each mark's world `[x, y]` on the face in mm (mark 0 is the origin; y along the
-/// image's downward direction when the camera is square), `range_mm` the laser's reading, and
+/// image's downward direction when the camera is square), or `distances` the measured distance
+/// of mark pairs `[[m, n, mm], …]` (the paper's D_mn; the image must then show the marks only,
+/// at most 8), `range_mm` the laser's reading, and
 /// `origin` the robot coordinates of mark 0. The image is binarised with Otsu's threshold, each
 /// dark blob's centroid found, the blobs matched to the layout whatever its position, rotation
 /// and scale in the image (extra blobs ignored), and F computed as the mean over mark pairs
@@ -58,6 +66,7 @@ pub async fn scale(
     mut form: Multipart,
 ) -> Result<Json<Scale>, ApiError> {
     let (mut image, mut marks, mut range, mut origin) = (None, None, None, None);
+    let mut distances = None;
     while let Some(field) = form.next_field().await? {
         match field.name().unwrap_or_default() {
             "image" => {
@@ -65,11 +74,12 @@ pub async fn scale(
                 image = Some((file, field.bytes().await?.to_vec()));
             }
             "marks" => marks = Some(field.text().await?),
+            "distances" => distances = Some(field.text().await?),
             "range_mm" => range = Some(field.text().await?),
             "origin" => origin = Some(field.text().await?),
             other => {
                 return Err(ApiError::invalid(format!(
-                    "unknown form field {other:?}; the fields are image, marks, range_mm and origin"
+                    "unknown form field {other:?}; the fields are image, marks (or distances), range_mm and origin"
                 )))
             }
         }
@@ -77,14 +87,31 @@ pub async fn scale(
     let (file, bytes) = image.ok_or_else(|| {
         ApiError::invalid("the image field is missing; add -F image=@marks.png (the marks on the face at the working distance)")
     })?;
-    let marks: Vec<[f64; 2]> = serde_json::from_str(marks.as_deref().ok_or_else(|| {
-        ApiError::invalid("the marks field is missing; add -F 'marks=[[0,0],[30,0],[0,30],[30,30]]' (world x, y of each mark, mm)")
-    })?)
-    .map_err(|e| {
-        ApiError::invalid(format!(
-            "marks is not a JSON array of [x, y] pairs in mm ({e}); send e.g. [[0,0],[30,0],[0,30]]"
-        ))
-    })?;
+    let layout = match (marks.as_deref(), distances.as_deref()) {
+        (Some(text), None) => Layout::Marks(serde_json::from_str(text).map_err(|e| {
+            ApiError::invalid(format!(
+                "marks is not a JSON array of [x, y] pairs in mm ({e}); send e.g. [[0,0],[30,0],[0,30]]"
+            ))
+        })?),
+        (None, Some(text)) => {
+            let rows: Vec<(usize, usize, f64)> = serde_json::from_str(text).map_err(|e| {
+                ApiError::invalid(format!(
+                    "distances is not a JSON array of [m, n, mm] ({e}); send e.g. [[0,1,30],[0,2,20],[1,2,36.06]]"
+                ))
+            })?;
+            Layout::Distances(rows)
+        }
+        (None, None) => {
+            return Err(ApiError::invalid(
+                "the marks field is missing; add -F 'marks=[[0,0],[30,0],[0,30],[30,30]]' (world x, y of each mark, mm) or -F 'distances=[[0,1,30],…]'",
+            ))
+        }
+        (Some(_), Some(_)) => {
+            return Err(ApiError::invalid(
+                "give marks or distances, not both",
+            ))
+        }
+    };
     let range_mm: f64 = range
         .as_deref()
         .ok_or_else(|| {
@@ -116,7 +143,13 @@ pub async fn scale(
                 .map_err(ApiError::from)
                 .and_then(|gray| {
                     check_size(&model, &file, &gray)?;
-                    teach(&model, &gray, &marks, range_mm, origin).map_err(ApiError::from)
+                    match &layout {
+                        Layout::Marks(marks) => teach(&model, &gray, marks, range_mm, origin),
+                        Layout::Distances(pairs) => {
+                            teach_from_distances(&model, &gray, pairs, range_mm, origin)
+                        }
+                    }
+                    .map_err(ApiError::from)
                 });
             (result, bytes)
         })
