@@ -121,6 +121,49 @@ struct StreamArgs {
     /// Record the session to Rerun; its .rrd is then at /v1/sessions/{session_id}/recording.
     #[arg(long)]
     rerun: bool,
+    /// What to measure: width, depth, pose, position (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "width")]
+    measure: Vec<String>,
+    /// With position: the preset robot z, mm.
+    #[arg(long)]
+    z_mm: Option<f64>,
+    /// With position: the target blob, largest or nearest_centre.
+    #[arg(long, default_value = "largest")]
+    target: String,
+}
+
+/// The quantities and position options of `weldvision stream`.
+fn stream_quantities(
+    request: &mut weldvision_api::MeasureRequest,
+    measure: &[String],
+    z_mm: Option<f64>,
+    target: &str,
+) -> anyhow::Result<()> {
+    use weldvision_api::{PositionRequest, Quantity, TargetChoice};
+    request.measure = measure
+        .iter()
+        .map(|m| match m.trim() {
+            "width" => Ok(Quantity::Width),
+            "depth" => Ok(Quantity::Depth),
+            "pose" => Ok(Quantity::Pose),
+            "position" => Ok(Quantity::Position),
+            other => bail!("--measure takes width, depth, pose, position (not {other:?})"),
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if request.measure.contains(&Quantity::Position) {
+        let z_mm = z_mm.context("--measure position needs --z-mm (the preset robot z, mm)")?;
+        let target = match target {
+            "largest" => TargetChoice::Largest,
+            "nearest_centre" => TargetChoice::NearestCentre,
+            other => bail!("--target must be largest or nearest_centre, not {other:?}"),
+        };
+        request.position = Some(PositionRequest {
+            target,
+            z_mm,
+            template: None,
+        });
+    }
+    Ok(())
 }
 
 fn measure_request(
@@ -252,6 +295,7 @@ async fn stream_client(args: StreamArgs) -> anyhow::Result<()> {
         .collect();
     let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
     request.rerun = args.rerun;
+    stream_quantities(&mut request, &args.measure, args.z_mm, &args.target)?;
     let run = weldvision::client::run(&args.url, request, &frames, None).await?;
     println!("{}", serde_json::to_string(&run.started)?);
     for a in run.answers.iter().chain(run.summary.iter()) {
