@@ -38,6 +38,16 @@ bench --streams 1 --mode lossless
 bench --streams 1 --mode lossless --rerun
 bench --streams 1 --mode lossless --rate 300 --rerun
 echo "recordings: $(ls "$WORK/data/recordings" | wc -l) files, $(du -sh "$WORK/data/recordings" | cut -f1)"
+echo "== width and depth together: the torch camera seeing bead and laser line (800×600 PNG), width alone first"
+"$BIN" synth laser "$WORK/laser" >/dev/null 2>&1
+TID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/laser/torch/camera.json" \
+  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+curl -fsS -o /dev/null -F 'offsets=[0,1,2,3]' $(for i in 0 1 2 3; do echo "-F images=@$WORK/laser/torch/plane/raise$i.png"; done) \
+  "http://127.0.0.1:$PORT/v1/models/$TID/laser-plane"
+TSEEDS=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]; print(",".join(str(x) for p in s for x in p))' "$WORK/laser/torch/truth.json")
+tbench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$TID" --seeds "$TSEEDS" --count "$COUNT" "$@" "$WORK/laser/torch/frames"; }
+tbench --streams 1 --mode lossless --measure width
+tbench --streams 1 --mode lossless --measure width,depth
 echo "== server per-stage cost, mean over every frame above (from /metrics)"
 curl -fsS "http://127.0.0.1:$PORT/metrics" | python3 -c '
 import re, sys

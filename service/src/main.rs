@@ -85,6 +85,12 @@ struct BenchArgs {
     /// Ask the service to record every step of every frame to Rerun ("rerun": true).
     #[arg(long)]
     rerun: bool,
+    /// What to measure: width, depth, pose, position (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "width")]
+    measure: Vec<String>,
+    /// With position: the preset robot z, mm.
+    #[arg(long)]
+    z_mm: Option<f64>,
 }
 
 #[derive(Args)]
@@ -218,6 +224,7 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
         .collect();
     let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
     request.rerun = args.rerun;
+    stream_quantities(&mut request, &args.measure, args.z_mm, "largest")?;
     let cpu0 = cpu_seconds();
     let t0 = std::time::Instant::now();
     let runs = futures_util::future::join_all(

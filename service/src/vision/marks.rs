@@ -2,7 +2,7 @@
 //! centroid of each dark blob; the target blob by size, by nearness to the centre, or by template.
 //! Owns these image steps only; matching marks to a layout and any millimetres belong to geometry.
 
-use opencv::core::{Mat, Point, CV_8UC1};
+use opencv::core::{Mat, Point, Rect, Vector, CV_8UC1};
 use opencv::imgproc;
 use opencv::prelude::*;
 
@@ -34,7 +34,7 @@ pub const MIN_AREA_PX: f64 = 12.0;
 pub const MIN_CONTRAST: f64 = 25.0;
 
 /// Dark blobs on a bright face: Otsu's threshold (eqs. 4–10) over the whole frame, the dark
-/// class's connected regions (the marks' contours), each one's pixel centroid (eqs. 11–12).
+/// class's contours, each region's pixel centroid (eqs. 11–12) inside its outline.
 /// Blobs touching the image border (cut, so their centroid is wrong) and specks under
 /// [`MIN_AREA_PX`] are dropped. The face's own outline (the bright class's complement reaching
 /// the border) is thereby dropped too.
@@ -62,16 +62,17 @@ pub fn find_blobs(gray: &Mat) -> Result<Blobs, VisionError> {
             dropped_border: 0,
         });
     }
-    // Connected components of the dark class: each blob's pixels, bounding box and pixel
-    // centroid at once (the same centroid as the moments of its filled contour, holes aside).
-    let (mut labels, mut stats, mut centroids) = (Mat::default(), Mat::default(), Mat::default());
-    let n = imgproc::connected_components_with_stats(
+    // The dark class's regions by their contours (two-level: outer boundaries and holes; a
+    // mark inside the face, itself a hole of the dark background, is still an outer boundary).
+    let mut contours = Vector::<Vector<Point>>::new();
+    let mut hierarchy = Vector::<opencv::core::Vec4i>::new();
+    imgproc::find_contours_with_hierarchy(
         &binary,
-        &mut labels,
-        &mut stats,
-        &mut centroids,
-        8,
-        opencv::core::CV_32S,
+        &mut contours,
+        &mut hierarchy,
+        imgproc::RETR_CCOMP,
+        imgproc::CHAIN_APPROX_SIMPLE,
+        Point::new(0, 0),
     )?;
     let (w, h) = (gray.cols(), gray.rows());
     let mut out = Blobs {
@@ -80,25 +81,43 @@ pub fn find_blobs(gray: &Mat) -> Result<Blobs, VisionError> {
         dropped_small: 0,
         dropped_border: 0,
     };
-    // Label 0 is the bright class.
-    for i in 1..n.max(1) {
-        let stat = |c: i32| stats.at_2d::<i32>(i, c).copied().unwrap_or(0);
-        let (x, y) = (stat(imgproc::CC_STAT_LEFT), stat(imgproc::CC_STAT_TOP));
-        let (bw, bh) = (stat(imgproc::CC_STAT_WIDTH), stat(imgproc::CC_STAT_HEIGHT));
-        let area = stat(imgproc::CC_STAT_AREA) as f64;
-        if x <= 0 || y <= 0 || x + bw >= w || y + bh >= h {
+    for (i, contour) in contours.iter().enumerate() {
+        let outer = hierarchy.get(i).map(|h| h[3] < 0).unwrap_or(false);
+        if !outer {
+            continue;
+        }
+        let r = imgproc::bounding_rect(&contour)?;
+        if r.x <= 0 || r.y <= 0 || r.x + r.width >= w || r.y + r.height >= h {
             out.dropped_border += 1;
             continue;
         }
-        if area < MIN_AREA_PX {
+        // The blob's own pixels (eqs. 11–12): its filled outline, less its holes, in its box.
+        let mut mask = Mat::zeros(r.height, r.width, CV_8UC1)?.to_mat()?;
+        let mut one = Vector::<Vector<Point>>::new();
+        one.push(contour);
+        imgproc::draw_contours(
+            &mut mask,
+            &one,
+            0,
+            opencv::core::Scalar::all(255.0),
+            imgproc::FILLED,
+            imgproc::LINE_8,
+            &opencv::core::no_array(),
+            0,
+            Point::new(-r.x, -r.y),
+        )?;
+        let roi = Mat::roi(&binary, Rect::new(r.x, r.y, r.width, r.height))?;
+        let mut pixels = Mat::default();
+        opencv::core::bitwise_and(&roi, &mask, &mut pixels, &opencv::core::no_array())?;
+        let m = imgproc::moments(&pixels, true)?;
+        if m.m00 < MIN_AREA_PX {
             out.dropped_small += 1;
             continue;
         }
-        let c = |k: i32| centroids.at_2d::<f64>(i, k).copied().unwrap_or(f64::NAN);
         out.blobs.push(Blob {
-            centroid: [c(0), c(1)],
-            area,
-            bbox: [x, y, bw, bh],
+            centroid: [r.x as f64 + m.m10 / m.m00, r.y as f64 + m.m01 / m.m00],
+            area: m.m00,
+            bbox: [r.x, r.y, r.width, r.height],
         });
     }
     Ok(out)
@@ -259,7 +278,7 @@ mod tests {
     #[test]
     fn a_template_is_found_where_it_was_cut_from() {
         let img = face_with_dots(&[([80.0, 70.0], 6.0), ([200.0, 130.0], 10.0)]);
-        let template = Mat::roi(&img, opencv::core::Rect::new(185, 115, 31, 31))
+        let template = Mat::roi(&img, Rect::new(185, 115, 31, 31))
             .unwrap()
             .try_clone()
             .unwrap();
