@@ -52,6 +52,13 @@ pub struct ViewReport {
     /// Angle between the board normal and the optical axis, degrees (used views).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tilt_deg: Option<f64>,
+    /// The detected pattern points, raw pixels (views where the pattern was found).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub corners_px: Vec<[f64; 2]>,
+    /// The same points reprojected through the solved camera and the view's pose (used views):
+    /// `corners_px[i] − reprojected_px[i]` is point i's residual.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reprojected_px: Vec<[f64; 2]>,
 }
 
 /// Standard deviations of the solved intrinsics (OpenCV `calibrateCameraExtended`).

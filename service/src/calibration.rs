@@ -88,6 +88,7 @@ fn to_model(
     options: &CalibrationOptions,
     name: Option<String>,
 ) -> Model {
+    let camera = crate::geometry::CameraModel::new(cal.k, &cal.dist);
     let per_view = cal
         .views
         .iter()
@@ -105,6 +106,20 @@ fn to_model(
             points: v.points,
             detector: v.detector.map(str::to_string),
             tilt_deg: v.pose.map(|p| p.tilt_deg()),
+            corners_px: v.image_points.iter().map(|p| [p.x, p.y]).collect(),
+            reprojected_px: v
+                .pose
+                .map(|pose| {
+                    v.object_points
+                        .iter()
+                        .filter_map(|o| {
+                            camera
+                                .project(&pose.apply(&nalgebra::Vector3::new(o[0], o[1], o[2])))
+                                .map(|q| [q.x, q.y])
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
         })
         .collect();
     let std = (cal.std.len() >= 4).then(|| IntrinsicsStd {

@@ -799,6 +799,38 @@ fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Re
         outdir.join("truth.json"),
         serde_json::to_string_pretty(&truth)?,
     )?;
+    // For setting the pose by hand: the camera without it, the grid seen at the working
+    // position, and the two CNC readings (POST /v1/models/{id}/extrinsics).
+    let intrinsics = serde_json::json!({
+        "name": "virtual torch camera (no pose)",
+        "image_size": {"width": rig.width, "height": rig.height},
+        "K": rows(&k),
+        "dist": &rig.camera.dist[..5],
+    });
+    std::fs::write(
+        outdir.join("intrinsics.json"),
+        serde_json::to_string_pretty(&intrinsics)?,
+    )?;
+    let pose_dir = outdir.join("pose");
+    std::fs::create_dir_all(&pose_dir)?;
+    let grid = weldvision::synth::target::for_pattern(&rig.grid).context("a drawable grid")?;
+    let working = weldvision::synth::Renderer::new(rig.camera.clone(), rig.width, rig.height, 2)
+        .render(
+            grid.as_ref(),
+            &cw,
+            &weldvision::synth::RenderOptions::default(),
+        )?;
+    let mut buf = opencv::core::Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".png", &working, &mut buf, &opencv::core::Vector::new())?;
+    std::fs::write(pose_dir.join("working.png"), buf.as_slice())?;
+    std::fs::write(
+        pose_dir.join("machine.json"),
+        serde_json::to_string_pretty(&rig.machine())?,
+    )?;
+    std::fs::write(
+        pose_dir.join("pattern.json"),
+        serde_json::to_string(&rig.grid)?,
+    )?;
     let seeds = scene
         .edge_midpoints_px(0)
         .context("the bead edges are out of view")?;
@@ -810,7 +842,7 @@ fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Re
         ),
     )?;
     eprintln!(
-        "wrote {frames} frames, truth.json, camera.json and seeds.txt to {}",
+        "wrote {frames} frames, truth.json, camera.json, seeds.txt, intrinsics.json and pose/ to {}",
         outdir.display()
     );
     Ok(())

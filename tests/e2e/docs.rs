@@ -28,6 +28,7 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/models/{id}/laser-plane", &["post"]),
         ("/v1/models/{id}/crosshair", &["post"]),
         ("/v1/models/{id}/scale", &["post"]),
+        ("/v1/images/{sha256}", &["get"]),
         ("/healthz", &["get"]),
         ("/readyz", &["get"]),
     ] {
@@ -84,4 +85,39 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         200,
         "the UI's script is served by the service itself"
     );
+}
+
+#[test]
+fn the_dashboard_and_its_scripts_are_served_from_the_binary() {
+    let server = Server::start();
+    let http = client();
+    let page = http.get(server.at("/")).send().unwrap();
+    assert!(page.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/html"));
+    let html = page.text().unwrap();
+    // Nothing is loaded from another host: every script and style is the service's own.
+    for asset in [
+        "/app.js",
+        "/app.css",
+        "/vendor/uplot.js",
+        "/vendor/uplot.css",
+    ] {
+        assert!(html.contains(asset), "{asset} is linked");
+        let res = http.get(server.at(asset)).send().unwrap();
+        assert_eq!(res.status(), 200, "{asset}");
+        assert!(res.text().unwrap().len() > 1000, "{asset} has content");
+    }
+    assert!(
+        !html.contains("https://") && !html.contains("http://"),
+        "no CDN"
+    );
+    assert!(http
+        .get(server.at("/vendor/uplot.js"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap()
+        .contains("uPlot"));
 }

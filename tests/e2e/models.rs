@@ -51,6 +51,35 @@ fn calibrate_read_export_and_delete_a_model() {
             .join(format!("{sha}.bin"))
             .exists());
     }
+    // ... and served back by it, with the corners and their reprojections in the report, so a
+    // client can draw the residuals over the image.
+    let v0 = &model["per_view"][0];
+    let res = http
+        .get(server.at(&format!("/v1/images/{}", v0["sha256"].as_str().unwrap())))
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    assert_eq!(res.headers()["content-type"], "image/png");
+    assert!(res.bytes().unwrap().starts_with(b"\x89PNG"));
+    let corners = v0["corners_px"].as_array().unwrap();
+    let reprojected = v0["reprojected_px"].as_array().unwrap();
+    assert_eq!(corners.len(), 54);
+    assert_eq!(reprojected.len(), 54);
+    let worst = corners
+        .iter()
+        .zip(reprojected)
+        .map(|(c, r)| {
+            (c[0].as_f64().unwrap() - r[0].as_f64().unwrap())
+                .hypot(c[1].as_f64().unwrap() - r[1].as_f64().unwrap())
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 1.0, "residuals are sub-pixel: {worst}");
+    let res = http
+        .get(server.at(&format!("/v1/images/{}", "0".repeat(64))))
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 404);
+    assert_eq!(res.json::<Value>().unwrap()["code"], "image_not_found");
 
     let got: Value = http
         .get(server.at(&format!("/v1/models/{id}")))

@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod export;
+pub mod images;
 pub mod laser;
 pub mod measure;
 pub mod models;
@@ -108,6 +109,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(measure::stream_route))
         .routes(routes!(measure::measure_one))
         .routes(routes!(sessions::recording))
+        .routes(routes!(images::image))
         .routes(routes!(web::index))
 }
 
@@ -117,6 +119,7 @@ pub fn router(state: AppState) -> Router {
     let (router, api) = api_router().split_for_parts();
     router
         .route_layer(axum::middleware::from_fn(ops::track))
+        .merge(web::assets())
         .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
         .fallback(error::not_found)
         .method_not_allowed_fallback(error::method_not_allowed)

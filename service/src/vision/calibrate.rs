@@ -31,6 +31,8 @@ pub struct ViewOutcome {
     pub pose: Option<Rigid>,
     /// Detected points (canonical order), for coverage and drawing.
     pub image_points: Vec<Point2<f64>>,
+    /// The grid points (mm) they image, same order.
+    pub object_points: Vec<[f64; 3]>,
 }
 
 /// A note on the result, with a stable code.
@@ -120,12 +122,14 @@ pub fn calibrate(
             detector: None,
             pose: None,
             image_points: vec![],
+            object_points: vec![],
         };
         match det {
             Ok(Some(d)) => {
                 v.points = d.image_points.len();
                 v.detector = Some(d.detector);
                 v.image_points = d.image_points.clone();
+                v.object_points = d.object_points.clone();
                 found.push((i, d));
             }
             Ok(None) => v.reason = Some(not_found_reason(pattern)),

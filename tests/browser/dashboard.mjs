@@ -1,0 +1,166 @@
+// The dashboard in headless Chromium (Debian's, driven by playwright-core): the real binary
+// serves it; the test calibrates through the page, sets a pose, streams bead frames, and finds
+// every control by its role and accessible name. Screenshots go to $WELDVISION_TEST_OUT.
+//
+// Usage: WELDVISION_BIN=target/debug/weldvision node tests/browser/dashboard.mjs
+import { chromium } from "playwright-core";
+import { spawn, execFileSync } from "node:child_process";
+import { mkdtempSync, mkdirSync, readdirSync, readFileSync, rmSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join, resolve } from "node:path";
+import assert from "node:assert/strict";
+
+const BIN = resolve(process.env.WELDVISION_BIN || "target/debug/weldvision");
+const OUT = resolve(process.env.WELDVISION_TEST_OUT || "out/browser");
+const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
+mkdirSync(OUT, { recursive: true });
+const work = mkdtempSync(join(tmpdir(), "weldvision-browser-"));
+const step = (what) => console.log(`-- ${what}`);
+
+// Synthetic data with known truth: 12 chessboard views, 12 bead frames with their torch camera.
+const VIEWS = 12, FRAMES = 12;
+execFileSync(BIN, ["synth", "calib", join(work, "calib"), "--views", String(VIEWS)], { stdio: "inherit" });
+execFileSync(BIN, ["synth", "bead", join(work, "bead"), "--frames", String(FRAMES)], { stdio: "inherit" });
+
+const port = 21000 + Math.floor(Math.random() * 20000);
+const base = `http://127.0.0.1:${port}`;
+const server = spawn(BIN, ["serve", "--addr", `127.0.0.1:${port}`, "--data", join(work, "data")], {
+  stdio: ["ignore", "inherit", "inherit"],
+  env: { ...process.env, RUST_LOG: "warn" },
+});
+let browser;
+const cleanup = async () => {
+  if (browser) await browser.close().catch(() => {});
+  server.kill();
+  rmSync(work, { recursive: true, force: true });
+};
+
+try {
+  for (let i = 0; ; i++) {
+    try { if ((await fetch(`${base}/readyz`)).ok) break; } catch { /* not up yet */ }
+    if (i > 200) throw new Error("the service did not become ready");
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  // The torch camera's intrinsics (its pose is set through the page below).
+  const intrinsics = readFileSync(join(work, "bead", "intrinsics.json"), "utf8");
+  const torch = await (await fetch(`${base}/v1/models`, { method: "POST", headers: { "content-type": "application/json" }, body: intrinsics })).json();
+  assert.ok(torch.id, JSON.stringify(torch));
+
+  browser = await chromium.launch({
+    executablePath: CHROMIUM,
+    headless: true,
+    args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"],
+  });
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  const consoleErrors = [];
+  page.on("pageerror", (e) => consoleErrors.push(e.message));
+  page.on("console", (m) => m.type() === "error" && consoleErrors.push(m.text()));
+  await page.goto(base + "/");
+  await page.getByRole("heading", { name: "Camera models" }).waitFor();
+
+  step("an API refusal is shown as its problem detail");
+  await page.getByRole("tab", { name: "Calibrate" }).click();
+  const calib = page.getByRole("tabpanel", { name: "Calibrate" });
+  const images = readdirSync(join(work, "calib")).filter((f) => f.endsWith(".png")).sort().map((f) => join(work, "calib", f));
+  assert.equal(images.length, VIEWS);
+  await calib.getByLabel("Calibration images").setInputFiles(images.slice(0, 1));
+  await calib.getByRole("button", { name: "Calibrate" }).click();
+  const alert = page.getByRole("alert");
+  await alert.waitFor({ state: "visible" });
+  const refusal = await alert.textContent();
+  assert.match(refusal, /view|image/i, refusal);
+  assert.doesNotMatch(refusal, /at .*\.js|TypeError|undefined/, refusal);
+
+  step("calibrate through the page");
+  await calib.getByLabel("Calibration images").setInputFiles(images);
+  await calib.getByLabel("Inner corners across").fill("9");
+  await calib.getByLabel("Inner corners down").fill("6");
+  await calib.getByLabel("Square size (mm)").fill("20");
+  await calib.getByLabel("Model name").fill("synthetic wide-angle");
+  await calib.getByRole("button", { name: "Calibrate" }).click();
+  await calib.getByRole("status").filter({ hasText: "calibrated" }).waitFor({ timeout: 120000 });
+  assert.equal(await alert.isVisible(), false, "no error after a good calibration");
+  const chart = calib.getByRole("img", { name: /Reprojection error per view/ });
+  await chart.locator("canvas").first().waitFor();
+  assert.equal(await chart.getAttribute("data-views"), String(VIEWS), "one bar per view");
+  const coverage = calib.getByRole("img", { name: /Corner coverage map: \d+ %/ });
+  await coverage.waitFor();
+  assert.equal(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").count(), VIEWS);
+  await calib.getByRole("button", { name: "view 1", exact: true }).click();
+  await calib.getByRole("img", { name: "View 1 with its detected corners and residuals" }).waitFor();
+  await page.screenshot({ path: join(OUT, "calibrate.png"), fullPage: true });
+
+  step("set the pose of the torch camera through the page");
+  await page.getByRole("tab", { name: "Pose" }).click();
+  const pose = page.getByRole("tabpanel", { name: "Pose" });
+  await pose.getByLabel("Model", { exact: true }).selectOption(torch.id);
+  await pose.getByLabel("Working-position image").setInputFiles(join(work, "bead", "pose", "working.png"));
+  const machine = JSON.parse(readFileSync(join(work, "bead", "pose", "machine.json"), "utf8"));
+  const pattern = JSON.parse(readFileSync(join(work, "bead", "pose", "pattern.json"), "utf8"));
+  await pose.getByLabel("CNC at grid origin, x y z (mm)").fill(machine.cnc_origin.join(" "));
+  await pose.getByLabel("CNC at capture, x y z (mm)").fill(machine.cnc_capture.join(" "));
+  await pose.getByLabel("Grid to machine axes").fill(machine.grid_to_machine || "");
+  await pose.getByLabel("Pattern", { exact: true }).selectOption(pattern.kind);
+  await pose.getByLabel("Inner corners across").fill(String(pattern.cols));
+  await pose.getByLabel("Inner corners down").fill(String(pattern.rows));
+  await pose.getByLabel("Square size (mm)").fill(String(pattern.square_mm));
+  await pose.getByRole("button", { name: "Set pose" }).click();
+  await pose.getByRole("status").filter({ hasText: "pose set" }).waitFor({ timeout: 60000 });
+  const poseText = await pose.getByRole("table", { name: "Pose" }).textContent();
+  assert.match(poseText, /Euler/);
+  await pose.getByRole("img", { name: /Grid origin and axes over working\.png/ }).waitFor();
+  await page.screenshot({ path: join(OUT, "pose.png"), fullPage: true });
+
+  step("stream the bead frames and watch the width plot fill");
+  await page.getByRole("tab", { name: "Live" }).click();
+  const live = page.getByRole("tabpanel", { name: "Live" });
+  await live.getByLabel("Model", { exact: true }).selectOption(torch.id);
+  const frames = readdirSync(join(work, "bead")).filter((f) => f.endsWith(".jpg")).sort().map((f) => join(work, "bead", f));
+  assert.equal(frames.length, FRAMES);
+  await live.getByLabel("Frames", { exact: true }).setInputFiles(join(work, "bead"));
+  await live.getByLabel("Seeds u1,v1,u2,v2 (px)").fill(readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim());
+  await live.getByRole("button", { name: "Start" }).click();
+  await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
+  const plot = live.getByRole("img", { name: "Width and confidence over frames" });
+  await page.waitForFunction(() => Number(document.querySelector("#width-plot").dataset.points) > 0);
+  const points = Number(await plot.getAttribute("data-points"));
+  assert.equal(points, FRAMES, `every frame gave a width point (${points})`);
+  const width = Number(await live.locator("#stat-width").textContent());
+  const truth = JSON.parse(readFileSync(join(work, "bead", "truth.json"), "utf8"));
+  assert.ok(Math.abs(width - truth[FRAMES - 1].width_mm) < 0.05, `last width ${width} vs ${truth[FRAMES - 1].width_mm}`);
+  await page.screenshot({ path: join(OUT, "live.png"), fullPage: true });
+
+  step("the same page on a 1024×768 tablet");
+  await page.setViewportSize({ width: 1024, height: 768 });
+  await page.screenshot({ path: join(OUT, "live-tablet.png"), fullPage: true });
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  assert.ok(overflow <= 0, `no sideways scrolling at 1024 px (${overflow} px too wide)`);
+
+  step("models: detail with the pose, exports, delete with confirmation");
+  await page.setViewportSize({ width: 1280, height: 800 });
+  await page.getByRole("tab", { name: "Models" }).click();
+  const models = page.getByRole("tabpanel", { name: "Models" });
+  await models.getByRole("button", { name: "virtual torch camera (no pose)" }).click();
+  await models.getByRole("table", { name: /Model virtual torch/ }).filter({ hasText: "camera at" }).waitFor();
+  for (const name of ["Export JSON", "Export OpenCV YAML", "Export ROS YAML"]) {
+    const href = await models.getByRole("button", { name }).getAttribute("href");
+    assert.equal((await fetch(base + href)).status, 200, name);
+  }
+  await models.getByRole("button", { name: "synthetic wide-angle" }).click();
+  await models.getByRole("heading", { name: /synthetic wide-angle/ }).waitFor();
+  page.once("dialog", (d) => d.dismiss());
+  await models.getByRole("button", { name: "Delete model" }).click();
+  assert.equal(await models.getByRole("table", { name: "Camera models" }).locator("tbody tr").count(), 2, "dismissed: kept");
+  page.once("dialog", (d) => d.accept());
+  await models.getByRole("button", { name: "Delete model" }).click();
+  await page.waitForFunction(() => document.querySelectorAll("#model-rows tr").length === 1);
+  await page.screenshot({ path: join(OUT, "models.png"), fullPage: true });
+
+  assert.deepEqual(consoleErrors.filter((e) => !/400|422|Bad Request|Unprocessable/.test(e)), [], "no script errors");
+  console.log(`browser test passed; screenshots in ${OUT}`);
+  await cleanup();
+} catch (e) {
+  console.error(e);
+  await cleanup();
+  process.exit(1);
+}

@@ -1,0 +1,481 @@
+// The dashboard's behaviour: tabs, models, calibration diagnostics, the pose, the live stream.
+// Talks only to the public API (fetch + the /v1/stream WebSocket); charts by uPlot, no CDN.
+"use strict";
+
+const $ = (sel) => document.querySelector(sel);
+const fmt = (v, d = 3) => (v == null || !Number.isFinite(Number(v)) ? "–" : Number(v).toFixed(d));
+const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
+const BLUE = "#3b7ddd", RED = "#d9534f", GREEN = "#2ecc71", YELLOW = "#f1c40f";
+
+// ---- API access: problem+json details are shown as they are, never a stack trace.
+async function api(path, options) {
+  let r;
+  try {
+    r = await fetch(path, options);
+  } catch (e) {
+    throw new Error(`the service cannot be reached (${e.message})`);
+  }
+  const type = r.headers.get("content-type") || "";
+  const body = type.includes("json") ? await r.json() : await r.text();
+  if (!r.ok) {
+    const detail = body && body.detail ? body.detail : `${r.status} ${r.statusText}`;
+    throw new Error(body && body.code ? `${detail} (${body.code})` : detail);
+  }
+  return body;
+}
+function showError(e) {
+  const box = $("#error");
+  box.textContent = e ? e.message || String(e) : "";
+  box.hidden = !e;
+}
+async function guarded(work) {
+  try {
+    showError(null);
+    return await work();
+  } catch (e) {
+    showError(e);
+  }
+}
+
+// ---- Tabs.
+const tabs = ["models", "calibrate", "pose", "live"];
+function selectTab(name) {
+  for (const t of tabs) {
+    $(`#tab-${t}`).setAttribute("aria-selected", String(t === name));
+    $(`#panel-${t}`).hidden = t !== name;
+  }
+  if (name === "pose" || name === "live") refreshModelChoices();
+}
+for (const t of tabs) $(`#tab-${t}`).addEventListener("click", () => selectTab(t));
+
+// ---- Camera geometry in the page: OpenCV's projection with distortion (k1 k2 p1 p2 k3 [k4 k5 k6]).
+function project(K, dist, p) {
+  if (p[2] <= 0) return null;
+  const x = p[0] / p[2], y = p[1] / p[2];
+  const [k1 = 0, k2 = 0, p1 = 0, p2 = 0, k3 = 0, k4 = 0, k5 = 0, k6 = 0] = dist || [];
+  const r2 = x * x + y * y;
+  const radial = (1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2) / (1 + k4 * r2 + k5 * r2 * r2 + k6 * r2 * r2 * r2);
+  const xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x);
+  const yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y;
+  return [K[0][0] * xd + K[0][1] * yd + K[0][2], K[1][1] * yd + K[1][2]];
+}
+const apply = (R, t, p) => [0, 1, 2].map((i) => R[i][0] * p[0] + R[i][1] * p[1] + R[i][2] * p[2] + t[i]);
+// Nozzle frame → camera frame: x_C = R_ncᵀ (x_N − t_nc).
+function nozzleToCamera(pose, p) {
+  const d = [p[0] - pose.t_nc[0], p[1] - pose.t_nc[1], p[2] - pose.t_nc[2]];
+  const R = pose.R_nc;
+  return [0, 1, 2].map((i) => R[0][i] * d[0] + R[1][i] * d[1] + R[2][i] * d[2]);
+}
+
+// ---- Models.
+let models = [];
+async function loadModels(select) {
+  models = await api("/v1/models");
+  $("#no-models").hidden = models.length > 0;
+  const rows = $("#model-rows");
+  rows.innerHTML = models
+    .map((m) => `<tr data-id="${esc(m.id)}"><td><button class="link" type="button">${esc(m.name)}</button></td><td class="num">${m.revision}</td><td class="num">${fmt(m.rms_px)}</td></tr>`)
+    .join("");
+  rows.querySelectorAll("tr").forEach((tr) =>
+    tr.querySelector("button").addEventListener("click", () => guarded(() => showModel(tr.dataset.id))),
+  );
+  const pick = select || (models[0] && models[0].id);
+  if (pick) await showModel(pick);
+  else $("#model-detail").innerHTML = "<p>Pick a model to see its calibration.</p>";
+}
+function refreshModelChoices() {
+  for (const id of ["#pose-model", "#live-model"]) {
+    const sel = $(id), keep = sel.value;
+    sel.innerHTML = models.map((m) => `<option value="${esc(m.id)}">${esc(m.name)} (rev ${m.revision})</option>`).join("");
+    if (keep && models.some((m) => m.id === keep)) sel.value = keep;
+  }
+}
+const vec = (v, d = 3) => `(${v.map((x) => fmt(x, d)).join(", ")})`;
+async function showModel(id) {
+  document.querySelectorAll("#model-rows tr").forEach((tr) => tr.classList.toggle("sel", tr.dataset.id === id));
+  const m = await api(`/v1/models/${encodeURIComponent(id)}`);
+  const revs = await api(`/v1/models/${encodeURIComponent(id)}/revisions`);
+  const p = m.pose, lp = m.laser_plane, sc = m.scale;
+  const url = `/v1/models/${encodeURIComponent(m.id)}`;
+  $("#model-detail").innerHTML = `
+    <h2>${esc(m.name)} <small>revision ${m.revision}, ${esc(m.source)}, ${esc(m.created_at)}</small></h2>
+    ${(m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code)}</b>: ${esc(w.message)}</div>`).join("")}
+    <table aria-label="Model ${esc(m.name)}">
+      <tr><th>image</th><td>${m.image_size.width} × ${m.image_size.height} px</td></tr>
+      <tr><th>f<sub>x</sub>, f<sub>y</sub></th><td>${fmt(m.K[0][0], 2)}${m.std ? " ± " + fmt(m.std.fx, 2) : ""} px, ${fmt(m.K[1][1], 2)}${m.std ? " ± " + fmt(m.std.fy, 2) : ""} px</td></tr>
+      <tr><th>c<sub>x</sub>, c<sub>y</sub></th><td>${fmt(m.K[0][2], 2)} px, ${fmt(m.K[1][2], 2)} px</td></tr>
+      <tr><th>distortion</th><td><code>${m.dist.map((d) => fmt(d, 5)).join(", ")}</code></td></tr>
+      <tr><th>RMS error</th><td>${fmt(m.rms_px)} px</td></tr>
+      <tr><th>pose</th><td>${p ? `camera at t<sub>NC</sub> = ${vec(p.t_nc, 2)} mm; Euler ψθφ ${vec(p.euler_deg[0], 2)}° or ${vec(p.euler_deg[1], 2)}°` : "not set (Pose tab)"}</td></tr>
+      <tr><th>light plane</th><td>${lp ? `n = ${vec(lp.n, 4)}, d = ${fmt(lp.d, 3)} mm, RMS ${fmt(lp.rms_mm, 4)} mm over ${lp.points} points` : "not calibrated"}</td></tr>
+      <tr><th>scale</th><td>${sc ? `F = ${fmt(sc.f_px_per_mm, 4)} px/mm at ${fmt(sc.range_mm, 1)} mm, RMS ${fmt(sc.rms_mm, 3)} mm` : "not taught"}</td></tr>
+    </table>
+    <p>
+      <a href="${url}" download="${esc(m.id)}.json" role="button">Export JSON</a> ·
+      <a href="${url}?format=opencv-yaml" download="${esc(m.id)}.yaml" role="button">Export OpenCV YAML</a> ·
+      <a href="${url}?format=ros-yaml" download="${esc(m.id)}-ros.yaml" role="button">Export ROS YAML</a>
+    </p>
+    <h3>Revisions</h3>
+    <table aria-label="Revisions"><thead><tr><th class="num">revision</th><th>source</th><th>created</th><th class="num">RMS (px)</th></tr></thead><tbody>
+      ${revs.map((r) => `<tr><td class="num">${r.revision}</td><td>${esc(r.source)}</td><td>${esc(r.created_at)}</td><td class="num">${fmt(r.rms_px)}</td></tr>`).join("")}
+    </tbody></table>
+    <p><button type="button" class="danger" id="delete-model">Delete model</button></p>`;
+  $("#delete-model").addEventListener("click", () =>
+    guarded(async () => {
+      if (!confirm(`Delete model "${m.name}" and all its revisions? This cannot be undone.`)) return;
+      await api(url, { method: "DELETE" });
+      await loadModels();
+    }),
+  );
+  if (m.per_view && m.per_view.length) showCalibration(m);
+}
+
+// ---- Calibrate.
+const drop = $("#drop");
+let dropped = null;
+drop.addEventListener("dragover", (e) => { e.preventDefault(); drop.classList.add("over"); });
+drop.addEventListener("dragleave", () => drop.classList.remove("over"));
+drop.addEventListener("drop", (e) => {
+  e.preventDefault();
+  drop.classList.remove("over");
+  dropped = [...e.dataTransfer.files];
+  $("#calib-count").textContent = `${dropped.length} images dropped`;
+  $("#calib-images").required = false;
+});
+$("#calib-images").addEventListener("change", (e) => {
+  dropped = null;
+  $("#calib-count").textContent = `${e.target.files.length} images chosen`;
+});
+$("#calibrate-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  guarded(async () => {
+    const files = dropped || [...$("#calib-images").files];
+    if (!files.length) throw new Error("choose or drop the calibration images first");
+    const form = new FormData();
+    for (const f of files) form.append("images", f, f.name);
+    form.append("pattern", JSON.stringify({
+      kind: $("#calib-kind").value,
+      cols: Number($("#calib-cols").value),
+      rows: Number($("#calib-rows").value),
+      square_mm: Number($("#calib-square").value),
+    }));
+    form.append("options", JSON.stringify({
+      fix_k3: $("#opt-k3").checked,
+      zero_tangential: $("#opt-tangential").checked,
+      fix_aspect_ratio: $("#opt-aspect").checked,
+      rational_model: $("#opt-rational").checked,
+      reject_outliers: $("#opt-outliers").checked,
+    }));
+    if ($("#calib-name").value.trim()) form.append("name", $("#calib-name").value.trim());
+    $("#calib-status").textContent = `calibrating from ${files.length} images…`;
+    try {
+      const m = await api("/v1/models/calibrate", { method: "POST", body: form });
+      $("#calib-status").textContent = `calibrated: RMS ${fmt(m.rms_px)} px, model ${m.id}`;
+      showCalibration(m);
+      await loadModels(m.id);
+      selectTab("calibrate");
+    } catch (err) {
+      $("#calib-status").textContent = "calibration refused";
+      throw err;
+    }
+  });
+});
+
+let errorChart = null;
+function showCalibration(m) {
+  const views = m.per_view || [];
+  $("#calib-result").hidden = false;
+  $("#calib-title").textContent = `${m.name}: RMS ${fmt(m.rms_px)} px over ${views.filter((v) => v.status === "used").length} of ${views.length} views`;
+  $("#calib-warnings").innerHTML = (m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code.replace(/_/g, " "))}</b>: ${esc(w.message)}</div>`).join("");
+  // Bar chart: used views blue, rejected red (a view without a found pattern has no bar).
+  const xs = views.map((_, i) => i + 1);
+  const used = views.map((v) => (v.status === "used" ? v.error_px : null));
+  const rejected = views.map((v) => (v.status === "used" ? null : v.error_px == null ? null : v.error_px));
+  const el = $("#error-chart");
+  el.dataset.views = String(views.length);
+  el.setAttribute("aria-label", `Reprojection error per view: ${views.length} views, ${views.filter((v) => v.status !== "used").length} rejected`);
+  if (errorChart) errorChart.destroy();
+  const bars = uPlot.paths.bars({ size: [0.7, 40] });
+  errorChart = new uPlot({
+    width: Math.min(560, el.clientWidth || 560), height: 220,
+    scales: { x: { time: false, range: [0.4, views.length + 0.6] }, y: { range: (u, lo, hi) => [0, Math.max(hi || 0, 0.01) * 1.15] } },
+    axes: [{ label: "view", incrs: [1, 2, 5, 10] }, { label: "RMS px", size: 60 }],
+    series: [{ label: "view" },
+      { label: "used", fill: BLUE, stroke: BLUE, paths: bars, points: { show: false } },
+      { label: "rejected", fill: RED, stroke: RED, paths: bars, points: { show: false } }],
+    legend: { show: false },
+    cursor: { drag: { x: false, y: false } },
+    hooks: { ready: [(u) => u.over.addEventListener("click", () => { const i = u.cursor.idx; if (i != null) showView(m, i); })] },
+  }, [xs, used, rejected], el);
+  drawCoverage(m);
+  const s = m.std;
+  $("#calib-std").innerHTML = `<tr><th>f<sub>x</sub></th><td class="num">${fmt(m.K[0][0], 2)} px</td><td>± ${fmt(s && s.fx, 3)} px</td></tr>
+    <tr><th>f<sub>y</sub></th><td class="num">${fmt(m.K[1][1], 2)} px</td><td>± ${fmt(s && s.fy, 3)} px</td></tr>
+    <tr><th>c<sub>x</sub></th><td class="num">${fmt(m.K[0][2], 2)} px</td><td>± ${fmt(s && s.cx, 3)} px</td></tr>
+    <tr><th>c<sub>y</sub></th><td class="num">${fmt(m.K[1][2], 2)} px</td><td>± ${fmt(s && s.cy, 3)} px</td></tr>
+    ${m.dist.map((d, i) => `<tr><th>${["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"][i] || "d" + i}</th><td class="num">${fmt(d, 5)}</td><td>± ${fmt(s && s.dist[i], 5)}</td></tr>`).join("")}`;
+  $("#view-rows").innerHTML = views.map((v, i) => `<tr class="${v.status}"><td><button type="button" class="link" data-view="${i}">view ${i + 1}</button></td>
+    <td>${esc(v.file)}</td><td class="num">${fmt(v.error_px)}</td><td class="num">${fmt(v.tilt_deg, 0)}</td>
+    <td>${v.status === "used" ? "used" : "rejected: " + esc(v.reason || "")}</td></tr>`).join("");
+  $("#view-rows").querySelectorAll("button").forEach((b) => b.addEventListener("click", () => guarded(() => showView(m, Number(b.dataset.view)))));
+  $("#view-figure").hidden = true;
+}
+
+function drawCoverage(m) {
+  const c = $("#coverage-map"), ctx = c.getContext("2d");
+  const W = m.image_size.width, H = m.image_size.height;
+  c.width = 400; c.height = Math.round(400 * H / W);
+  ctx.clearRect(0, 0, c.width, c.height);
+  const cov = m.coverage;
+  if (cov) {
+    const peak = Math.max(1, ...cov.counts.flat());
+    const cw = c.width / cov.cols, ch = c.height / cov.rows;
+    cov.counts.forEach((row, r) => row.forEach((n, k) => {
+      ctx.fillStyle = n ? `rgba(59,125,221,${0.15 + 0.6 * n / peak})` : "#f1f1f1";
+      ctx.fillRect(k * cw + 1, r * ch + 1, cw - 2, ch - 2);
+    }));
+    $("#coverage-title").textContent = `Where the corners fell: ${fmt(100 * cov.fraction, 0)} % of the image`;
+    c.setAttribute("aria-label", `Corner coverage map: ${fmt(100 * cov.fraction, 0)} % of the image`);
+  }
+  ctx.fillStyle = "#1d2330";
+  for (const v of m.per_view || []) {
+    if (v.status !== "used") continue;
+    for (const p of v.corners_px || []) ctx.fillRect(p[0] * c.width / W - 1, p[1] * c.height / H - 1, 2, 2);
+  }
+}
+
+async function showView(m, i) {
+  const v = m.per_view[i];
+  const fig = $("#view-figure"), c = $("#view-canvas"), ctx = c.getContext("2d");
+  const img = new Image();
+  img.src = `/v1/images/${v.sha256}`;
+  await img.decode().catch(() => { throw new Error(`the image of view ${i + 1} is not stored (or not displayable by the browser)`); });
+  c.width = img.naturalWidth; c.height = img.naturalHeight;
+  ctx.drawImage(img, 0, 0);
+  const gain = 20;
+  const lw = Math.max(1, c.width / 600);
+  ctx.lineWidth = lw;
+  (v.corners_px || []).forEach((p, k) => {
+    ctx.strokeStyle = GREEN;
+    ctx.beginPath(); ctx.arc(p[0], p[1], 3 * lw, 0, 2 * Math.PI); ctx.stroke();
+    const q = (v.reprojected_px || [])[k];
+    if (q) {
+      ctx.strokeStyle = RED;
+      ctx.beginPath(); ctx.moveTo(p[0], p[1]); ctx.lineTo(p[0] + gain * (p[0] - q[0]), p[1] + gain * (p[1] - q[1])); ctx.stroke();
+    }
+  });
+  $("#view-caption").textContent = `View ${i + 1} (${v.file}): ${(v.corners_px || []).length} corners in green, residuals in red ×${gain}; ${v.status === "used" ? `RMS ${fmt(v.error_px)} px` : "rejected: " + (v.reason || "")}`;
+  c.setAttribute("aria-label", `View ${i + 1} with its detected corners and residuals`);
+  fig.hidden = false;
+}
+
+// ---- Pose.
+const xyz = (text, what) => {
+  const v = text.trim().split(/[\s,;]+/).map(Number);
+  if (v.length !== 3 || v.some((x) => !Number.isFinite(x))) throw new Error(`${what} needs three numbers x y z in mm`);
+  return v;
+};
+$("#pose-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  guarded(async () => {
+    const id = $("#pose-model").value;
+    const file = $("#pose-image").files[0];
+    if (!id) throw new Error("pick a model first");
+    if (!file) throw new Error("choose the working-position image");
+    const machine = { cnc_origin: xyz($("#pose-origin").value, "CNC at grid origin"), cnc_capture: xyz($("#pose-capture").value, "CNC at capture") };
+    if ($("#pose-axes").value.trim()) machine.grid_to_machine = $("#pose-axes").value.trim();
+    const form = new FormData();
+    form.append("image", file, file.name);
+    form.append("machine", JSON.stringify(machine));
+    if ($("#pose-kind").value) {
+      form.append("pattern", JSON.stringify({ kind: $("#pose-kind").value, cols: Number($("#pose-cols").value), rows: Number($("#pose-rows").value), square_mm: Number($("#pose-square").value) }));
+    }
+    $("#pose-status").textContent = "solving the pose…";
+    try {
+      const pose = await api(`/v1/models/${encodeURIComponent(id)}/extrinsics`, { method: "POST", body: form });
+      $("#pose-status").textContent = `pose set: reprojection ${fmt(pose.rms_px)} px`;
+      const m = await api(`/v1/models/${encodeURIComponent(id)}`);
+      await showPose(m, pose, file);
+      await loadModels(id);
+      selectTab("pose");
+    } catch (err) {
+      $("#pose-status").textContent = "pose refused";
+      throw err;
+    }
+  });
+});
+async function showPose(m, pose, file) {
+  $("#pose-result").hidden = false;
+  $("#pose-table").innerHTML = `
+    <tr><th>camera in the nozzle frame, t<sub>NC</sub></th><td>${vec(pose.t_nc, 3)} mm</td></tr>
+    <tr><th>Euler ψ, θ, φ (solution 1)</th><td>${vec(pose.euler_deg[0], 3)}°</td></tr>
+    <tr><th>Euler ψ, θ, φ (solution 2)</th><td>${vec(pose.euler_deg[1], 3)}°</td></tr>
+    <tr><th>grid origin to nozzle, t<sub>WN</sub></th><td>${vec(pose.t_wn, 3)} mm</td></tr>
+    <tr><th>reprojection RMS</th><td>${fmt(pose.rms_px)} px</td></tr>
+    ${(pose.warnings || []).map((w) => `<tr><th>${esc(w.code)}</th><td>${esc(w.message)}</td></tr>`).join("")}`;
+  const bitmap = await createImageBitmap(file);
+  const c = $("#pose-canvas"), ctx = c.getContext("2d");
+  c.width = bitmap.width; c.height = bitmap.height;
+  ctx.drawImage(bitmap, 0, 0);
+  const pattern = m.pattern || (pose && pose.pattern);
+  const L = 3 * ((pattern && pattern.square_mm) || Number($("#pose-square").value) || 10);
+  const o = project(m.K, m.dist, apply(pose.R_cw, pose.t_cw, [0, 0, 0]));
+  const lw = Math.max(2, c.width / 300);
+  [[L, 0, 0, RED, "X"], [0, L, 0, GREEN, "Y"], [0, 0, L, BLUE, "Z"]].forEach(([x, y, z, color, name]) => {
+    const q = project(m.K, m.dist, apply(pose.R_cw, pose.t_cw, [x, y, z]));
+    if (!o || !q) return;
+    ctx.strokeStyle = color; ctx.fillStyle = color; ctx.lineWidth = lw;
+    ctx.beginPath(); ctx.moveTo(o[0], o[1]); ctx.lineTo(q[0], q[1]); ctx.stroke();
+    ctx.font = `${6 * lw}px system-ui`; ctx.fillText(name, q[0] + lw, q[1] - lw);
+  });
+  if (o) { ctx.fillStyle = YELLOW; ctx.beginPath(); ctx.arc(o[0], o[1], 2.5 * lw, 0, 2 * Math.PI); ctx.fill(); }
+  c.setAttribute("aria-label", `Grid origin and axes over ${file.name}`);
+}
+
+// ---- Live: the page sends the frames of a folder and plots what comes back.
+let socket = null, widthPlot = null, depthPlot = null;
+const series = { seq: [], width: [], confidence: [], depth: [] };
+function makePlots() {
+  const w = Math.max(320, ($("#width-plot").clientWidth || 520) - 10);
+  widthPlot && widthPlot.destroy();
+  depthPlot && depthPlot.destroy();
+  series.seq = []; series.width = []; series.confidence = []; series.depth = [];
+  widthPlot = new uPlot({
+    width: w, height: 200,
+    scales: { x: { time: false }, c: { range: [0, 1] } },
+    axes: [{ label: "frame" }, { label: "width (mm)", size: 60 }, { side: 1, scale: "c", label: "confidence", grid: { show: false } }],
+    series: [{ label: "frame" }, { label: "width (mm)", stroke: BLUE, width: 2 }, { label: "confidence", stroke: "#999", scale: "c" }],
+  }, [[], [], []], $("#width-plot"));
+  depthPlot = new uPlot({
+    width: w, height: 160,
+    scales: { x: { time: false } },
+    axes: [{ label: "frame" }, { label: "depth (mm)", size: 60 }],
+    series: [{ label: "frame" }, { label: "max depth (mm)", stroke: YELLOW, width: 2 }],
+  }, [[], []], $("#depth-plot"));
+}
+let redraw = false;
+function schedulePlots() {
+  if (redraw) return;
+  redraw = true;
+  requestAnimationFrame(() => {
+    redraw = false;
+    widthPlot.setData([series.seq, series.width, series.confidence]);
+    depthPlot.setData([series.seq, series.depth]);
+    $("#width-plot").dataset.points = String(series.width.filter((v) => v != null).length);
+    $("#depth-plot").dataset.points = String(series.depth.filter((v) => v != null).length);
+  });
+}
+async function drawFrame(file, m, model) {
+  const bitmap = await createImageBitmap(file);
+  const c = $("#live-canvas"), ctx = c.getContext("2d");
+  if (c.width !== bitmap.width) { c.width = bitmap.width; c.height = bitmap.height; }
+  ctx.drawImage(bitmap, 0, 0);
+  const lw = Math.max(1.5, c.width / 400);
+  const w = m.width;
+  if (w && w.edges_px) {
+    ctx.fillStyle = RED;
+    for (const p of w.edges_px) { ctx.beginPath(); ctx.arc(p[0], p[1], 3 * lw, 0, 2 * Math.PI); ctx.fill(); }
+    ctx.strokeStyle = RED; ctx.lineWidth = lw;
+    ctx.beginPath(); ctx.moveTo(...w.edges_px[0]); ctx.lineTo(...w.edges_px[1]); ctx.stroke();
+  }
+  const d = m.depth;
+  if (d && model.pose) {
+    ctx.fillStyle = YELLOW;
+    for (const p of d.profile_nozzle_mm) {
+      const q = project(model.K, model.dist, nozzleToCamera(model.pose, p));
+      if (q) ctx.fillRect(q[0] - lw / 2, q[1] - lw / 2, lw, lw);
+    }
+  }
+}
+$("#live-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  guarded(async () => {
+    const id = $("#live-model").value;
+    // The picked folder's own images, in name order (not those of its subfolders).
+    const files = [...$("#live-frames").files]
+      .filter((f) => /\.(png|jpe?g|bmp|tiff?)$/i.test(f.name) && (f.webkitRelativePath || f.name).split("/").length <= 2)
+      .sort((a, b) => a.name.localeCompare(b.name));
+    if (!id) throw new Error("pick a model first");
+    if (!files.length) throw new Error("choose a folder of frames (PNG, JPEG, BMP or TIFF)");
+    const model = await api(`/v1/models/${encodeURIComponent(id)}`);
+    const measure = ["width", "depth", "pose"].filter((q) => $(`#live-${q}`).checked);
+    if (!measure.length) throw new Error("tick at least one quantity to measure");
+    const start = { type: "start", model_id: id, measure, mode: $("#live-mode").value };
+    const seeds = $("#live-seeds").value.trim();
+    if (seeds) {
+      const s = seeds.split(/[\s,;]+/).map(Number);
+      if (s.length !== 4 || s.some((x) => !Number.isFinite(x))) throw new Error("seeds need four numbers u1,v1,u2,v2 (px)");
+      start.width = { seeds: [[s[0], s[1]], [s[2], s[3]]] };
+    }
+    makePlots();
+    runStream(start, files, model);
+  });
+});
+$("#live-stop").addEventListener("click", () => socket && socket.readyState === 1 && socket.send(JSON.stringify({ type: "stop" })));
+
+function runStream(start, files, model) {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  socket = new WebSocket(`${proto}//${location.host}/v1/stream`);
+  socket.binaryType = "arraybuffer";
+  const sentAt = new Map(), latencies = [];
+  let next = 0, measured = 0, errors = 0, t0 = 0, stopped = false;
+  const status = $("#live-status");
+  $("#live-start").disabled = true; $("#live-stop").disabled = false;
+  $("#stat-measured").textContent = "0"; $("#stat-errors").textContent = "0"; $("#stat-skipped").textContent = "0";
+  $("#live-warnings").textContent = "";
+  const sendNext = async () => {
+    if (next >= files.length) {
+      if (!stopped) { stopped = true; socket.send(JSON.stringify({ type: "stop" })); }
+      return;
+    }
+    const i = next++;
+    sentAt.set(i, performance.now());
+    socket.send(await files[i].arrayBuffer());
+  };
+  socket.onopen = () => { status.textContent = "connected"; socket.send(JSON.stringify(start)); };
+  socket.onmessage = async (ev) => {
+    const m = JSON.parse(ev.data);
+    if (m.type === "started") {
+      status.textContent = `streaming ${files.length} frames (session ${m.session_id}, model revision ${m.model_revision})`;
+      t0 = performance.now();
+      await sendNext(); await sendNext(); // two in flight
+    } else if (m.type === "measurement" || m.type === "error") {
+      const seq = m.seq == null ? measured + errors : m.seq;
+      if (sentAt.has(seq)) { latencies.push(performance.now() - sentAt.get(seq)); sentAt.delete(seq); }
+      if (m.type === "error") {
+        errors++;
+        $("#stat-errors").textContent = String(errors);
+        $("#live-warnings").innerHTML = `<div class="warn"><b>frame ${seq}</b>: ${esc(m.message)} (${esc(m.code)})</div>`;
+      } else {
+        measured++;
+        series.seq.push(seq);
+        series.width.push(m.width && m.width.mm != null ? m.width.mm : null);
+        series.confidence.push(m.width ? m.width.confidence : null);
+        series.depth.push(m.depth ? m.depth.max_depth_mm : null);
+        schedulePlots();
+        $("#stat-measured").textContent = String(measured);
+        $("#stat-width").textContent = fmt(m.width && m.width.mm, 3);
+        $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3);
+        $("#live-warnings").innerHTML = (m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code)}</b>: ${esc(w.message)}</div>`).join("");
+        if (files[seq]) drawFrame(files[seq], m, model).catch(() => {});
+      }
+      const s = (performance.now() - t0) / 1000;
+      $("#stat-fps").textContent = fmt((measured + errors) / Math.max(s, 1e-3), 1);
+      const sorted = [...latencies].sort((a, b) => a - b);
+      $("#stat-latency").textContent = fmt(sorted[Math.floor(sorted.length / 2)], 1);
+      await sendNext();
+    } else if (m.type === "summary") {
+      $("#stat-skipped").textContent = String(m.skipped);
+      status.textContent = `done: ${m.measured} of ${m.frames} frames measured, ${m.skipped} skipped, ${m.errors} errors`;
+    }
+  };
+  socket.onclose = (ev) => {
+    $("#live-start").disabled = false; $("#live-stop").disabled = true;
+    if (ev.code === 1008) showError(new Error(`the stream was refused: ${ev.reason}`));
+    else if (!status.textContent.startsWith("done")) status.textContent = `closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`;
+  };
+  socket.onerror = () => showError(new Error("the stream's connection failed"));
+}
+
+// ---- Start.
+guarded(() => loadModels());
