@@ -45,6 +45,7 @@ function selectTab(name) {
     $(`#panel-${t}`).hidden = t !== name;
   }
   if (name === "pose" || name === "live") refreshModelChoices();
+  if (name === "live") guarded(refreshSessions);
 }
 for (const t of tabs) $(`#tab-${t}`).addEventListener("click", () => selectTab(t));
 
@@ -413,6 +414,20 @@ $("#live-form").addEventListener("submit", (e) => {
 });
 $("#live-stop").addEventListener("click", () => socket && socket.readyState === 1 && socket.send(JSON.stringify({ type: "stop" })));
 
+/// One measurement into the plots, the figures and the frame view.
+function showMeasurement(seq, m, image, model) {
+  series.seq.push(seq);
+  series.width.push(m.width && m.width.mm != null ? m.width.mm : null);
+  series.confidence.push(m.width ? m.width.confidence : null);
+  series.depth.push(m.depth ? m.depth.max_depth_mm : null);
+  schedulePlots();
+  $("#stat-measured").textContent = String(series.seq.length);
+  $("#stat-width").textContent = fmt(m.width && m.width.mm, 3);
+  $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3);
+  $("#live-warnings").innerHTML = (m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code)}</b>: ${esc(w.message)}</div>`).join("");
+  if (image) drawFrame(image, m, model).catch(() => {});
+}
+
 function runStream(start, files, model) {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   socket = new WebSocket(`${proto}//${location.host}/v1/stream`);
@@ -448,16 +463,7 @@ function runStream(start, files, model) {
         $("#live-warnings").innerHTML = `<div class="warn"><b>frame ${seq}</b>: ${esc(m.message)} (${esc(m.code)})</div>`;
       } else {
         measured++;
-        series.seq.push(seq);
-        series.width.push(m.width && m.width.mm != null ? m.width.mm : null);
-        series.confidence.push(m.width ? m.width.confidence : null);
-        series.depth.push(m.depth ? m.depth.max_depth_mm : null);
-        schedulePlots();
-        $("#stat-measured").textContent = String(measured);
-        $("#stat-width").textContent = fmt(m.width && m.width.mm, 3);
-        $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3);
-        $("#live-warnings").innerHTML = (m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code)}</b>: ${esc(w.message)}</div>`).join("");
-        if (files[seq]) drawFrame(files[seq], m, model).catch(() => {});
+        showMeasurement(seq, m, files[seq], model);
       }
       const s = (performance.now() - t0) / 1000;
       $("#stat-fps").textContent = fmt((measured + errors) / Math.max(s, 1e-3), 1);
@@ -476,6 +482,54 @@ function runStream(start, files, model) {
   };
   socket.onerror = () => showError(new Error("the stream's connection failed"));
 }
+
+// ---- Watch: a session another client feeds, read-only.
+async function refreshSessions() {
+  const list = await api("/v1/sessions");
+  const sel = $("#watch-session");
+  sel.innerHTML = list.length
+    ? list.map((x) => `<option value="${esc(x.session_id)}" data-model="${esc(x.model_id)}">${esc(x.session_id.slice(0, 8))}… model ${esc(x.model_id.slice(0, 8))}… since ${esc(x.started_at)} (${x.frames} frames)</option>`).join("")
+    : `<option value="">no session is running</option>`;
+}
+$("#watch-refresh").addEventListener("click", () => guarded(refreshSessions));
+$("#watch-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  guarded(async () => {
+    const opt = $("#watch-session").selectedOptions[0];
+    if (!opt || !opt.value) throw new Error("no session is running; refresh once a client has started one");
+    const model = await api(`/v1/models/${encodeURIComponent(opt.dataset.model)}`);
+    makePlots();
+    if (socket && socket.readyState <= 1) socket.close();
+    const proto = location.protocol === "https:" ? "wss:" : "ws:";
+    socket = new WebSocket(`${proto}//${location.host}/v1/sessions/${encodeURIComponent(opt.value)}/watch`);
+    socket.binaryType = "arraybuffer";
+    const images = new Map();
+    let announced = null, t0 = performance.now(), errors = 0;
+    const status = $("#live-status");
+    socket.onmessage = (ev) => {
+      if (typeof ev.data !== "string") {
+        if (announced != null) images.set(announced, new Blob([ev.data]));
+        for (const k of images.keys()) if (k < announced - 4) images.delete(k);
+        announced = null;
+        return;
+      }
+      const m = JSON.parse(ev.data);
+      if (m.type === "watching") { status.textContent = `watching session ${m.session.session_id}`; t0 = performance.now(); }
+      else if (m.type === "frame") announced = m.seq;
+      else if (m.type === "measurement") {
+        showMeasurement(m.seq, m, images.get(m.seq), model);
+        $("#stat-fps").textContent = fmt(series.seq.length / Math.max((performance.now() - t0) / 1000, 1e-3), 1);
+        $("#stat-latency").textContent = fmt(m.latency_ms, 1);
+      } else if (m.type === "error") { errors++; $("#stat-errors").textContent = String(errors); }
+      else if (m.type === "lagged") status.textContent = `watching (missed ${m.missed} messages: this page fell behind)`;
+      else if (m.type === "summary") {
+        $("#stat-skipped").textContent = String(m.skipped);
+        status.textContent = `session done: ${m.measured} of ${m.frames} frames measured, ${m.skipped} skipped, ${m.errors} errors`;
+      }
+    };
+    socket.onclose = (ev) => { if (!status.textContent.startsWith("session done")) status.textContent = `watch closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`; };
+  });
+});
 
 // ---- Start.
 guarded(() => loadModels());

@@ -40,6 +40,18 @@ pub struct WidthRequest {
     pub seeds: Option<[[f64; 2]; 2]>,
 }
 
+/// A running stream session, as `GET /v1/sessions` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionInfo {
+    pub session_id: String,
+    pub model_id: String,
+    pub model_revision: u32,
+    /// RFC 3339 UTC.
+    pub started_at: String,
+    /// Frames received so far.
+    pub frames: u64,
+}
+
 /// Options of the `depth` quantity.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]

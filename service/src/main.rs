@@ -506,6 +506,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         images,
         limits,
         rerun,
+        watchers: Default::default(),
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
         .await

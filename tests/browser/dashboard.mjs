@@ -130,6 +130,26 @@ try {
   assert.ok(Math.abs(width - truth[FRAMES - 1].width_mm) < 0.05, `last width ${width} vs ${truth[FRAMES - 1].width_mm}`);
   await page.screenshot({ path: join(OUT, "live.png"), fullPage: true });
 
+  step("watch a session another client feeds");
+  const feeder = spawn(BIN, ["bench-stream", "--url", `ws://127.0.0.1:${port}/v1/stream`, "--model", torch.id,
+    "--seeds", readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim(), "--count", "200", "--rate", "20", join(work, "bead")],
+    { stdio: ["ignore", "ignore", "inherit"] });
+  try {
+    for (let i = 0; ; i++) {
+      if ((await (await fetch(`${base}/v1/sessions`)).json()).length) break;
+      if (i > 100) throw new Error("the feeding client did not start a session");
+      await new Promise((r) => setTimeout(r, 100));
+    }
+    await live.getByRole("button", { name: "Refresh sessions" }).click();
+    await live.getByLabel("Running session").selectOption({ index: 0 });
+    await live.getByRole("button", { name: "Watch" }).click();
+    await live.getByRole("status").filter({ hasText: "watching" }).waitFor();
+    await page.waitForFunction(() => Number(document.querySelector("#width-plot").dataset.points) >= 10, null, { timeout: 30000 });
+    await page.screenshot({ path: join(OUT, "watch.png"), fullPage: true });
+  } finally {
+    feeder.kill();
+  }
+
   step("the same page on a 1024×768 tablet");
   await page.setViewportSize({ width: 1024, height: 768 });
   await page.screenshot({ path: join(OUT, "live-tablet.png"), fullPage: true });

@@ -12,3 +12,4 @@ mod pose;
 mod position;
 mod recording;
 mod stream;
+mod watch;

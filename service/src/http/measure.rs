@@ -34,6 +34,7 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
         store: state.store.clone(),
         decode: state.limits.decode,
         rerun: state.rerun.clone(),
+        watchers: state.watchers.clone(),
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)

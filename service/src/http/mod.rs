@@ -57,6 +57,8 @@ pub struct AppState {
     pub images: ImageStore,
     pub limits: Limits,
     pub rerun: Rerun,
+    /// The running stream sessions, for watchers.
+    pub watchers: crate::stream::watch::Watchers,
 }
 
 const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
@@ -109,6 +111,8 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(measure::stream_route))
         .routes(routes!(measure::measure_one))
         .routes(routes!(sessions::recording))
+        .routes(routes!(sessions::list))
+        .routes(routes!(sessions::watch))
         .routes(routes!(images::image))
         .routes(routes!(web::index))
 }

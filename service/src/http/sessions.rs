@@ -1,12 +1,18 @@
-//! Session routes: a finished stream's or calibration's Rerun recording, as an `.rrd` download.
-//! Owns the HTTP side only; where recordings live and when they are finished is debug/'s.
+//! Session routes: the running streams and a read-only watch of one, and a finished stream's or
+//! calibration's Rerun recording. Owns the HTTP side only; sessions are stream/'s, recordings debug/'s.
 
 use axum::body::Body;
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
+use axum::http::StatusCode;
 use axum::http::{header, HeaderValue};
 use axum::response::{IntoResponse, Response};
+use axum::Json;
+use tokio::sync::broadcast::error::RecvError;
 use tokio_util::io::ReaderStream;
-use weldvision_api::Problem;
+use weldvision_api::{Problem, ServerMessage, SessionInfo};
+
+use crate::stream::watch::WatchEvent;
 
 use super::error::{ApiError, ApiPath};
 use super::AppState;
@@ -49,4 +55,99 @@ pub async fn recording(
         headers.insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(response)
+}
+
+/// The stream sessions running now (for choosing one to watch).
+#[utoipa::path(
+    get, path = "/v1/sessions", tag = "measure",
+    responses((status = 200, description = "Running sessions, oldest first", body = Vec<SessionInfo>))
+)]
+pub async fn list(State(state): State<AppState>) -> Json<Vec<SessionInfo>> {
+    Json(state.watchers.list())
+}
+
+/// Watch a running stream session, read-only (WebSocket), e.g. from a dashboard while another
+/// client feeds the frames.
+///
+/// The watcher first gets `{"type":"watching","session":{…}}`, then, as the session goes: for
+/// each frame that is an image file, a text `{"type":"frame","seq":N}` followed by one binary
+/// message with the image as the feeding client sent it; and a copy of every message the
+/// session sends its client (`measurement`, `error`, `summary`). Raw gray8 frames are not
+/// forwarded. A watcher never slows the session: one that falls more than 64 messages behind
+/// is told `{"type":"lagged","missed":N}` and goes on from the newest. Anything the watcher
+/// sends is ignored; the socket closes (1000) when the session ends.
+#[utoipa::path(
+    get, path = "/v1/sessions/{id}/watch", tag = "measure",
+    params(("id" = String, Path, description = "Session id (from `started`, or GET /v1/sessions)")),
+    responses(
+        (status = 101, description = "Switching to the WebSocket protocol"),
+        (status = 404, description = "`session_not_found`: no such session is running", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn watch(
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<String>,
+    ws: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let Some((info, rx)) = state.watchers.subscribe(&id) else {
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            "session_not_found",
+            format!("no stream session {id:?} is running; GET /v1/sessions lists the running ones"),
+        ));
+    };
+    Ok(ws.on_upgrade(move |socket| watching(socket, info, rx)))
+}
+
+async fn watching(
+    mut socket: WebSocket,
+    info: SessionInfo,
+    mut rx: tokio::sync::broadcast::Receiver<WatchEvent>,
+) {
+    let hello = serde_json::json!({"type": "watching", "session": info}).to_string();
+    if socket
+        .send(Message::Text(Utf8Bytes::from(hello)))
+        .await
+        .is_err()
+    {
+        return;
+    }
+    loop {
+        let event = tokio::select! {
+            e = rx.recv() => e,
+            incoming = socket.recv() => match incoming {
+                Some(Ok(_)) => continue,
+                _ => return,
+            },
+        };
+        let sent = match event {
+            Ok(WatchEvent::Frame { seq, image }) => {
+                let head = serde_json::json!({"type": "frame", "seq": seq}).to_string();
+                match socket.send(Message::Text(Utf8Bytes::from(head))).await {
+                    Ok(()) => socket.send(Message::Binary(image)).await,
+                    Err(e) => Err(e),
+                }
+            }
+            Ok(WatchEvent::Message(msg)) => {
+                let text = serde_json::to_string::<ServerMessage>(&msg).unwrap_or_default();
+                socket.send(Message::Text(Utf8Bytes::from(text))).await
+            }
+            Err(RecvError::Lagged(missed)) => {
+                let text = serde_json::json!({"type": "lagged", "missed": missed}).to_string();
+                socket.send(Message::Text(Utf8Bytes::from(text))).await
+            }
+            Err(RecvError::Closed) => {
+                let _ = socket
+                    .send(Message::Close(Some(axum::extract::ws::CloseFrame {
+                        code: 1000,
+                        reason: Utf8Bytes::from_static("the session ended"),
+                    })))
+                    .await;
+                return;
+            }
+        };
+        if sent.is_err() {
+            return;
+        }
+    }
 }

@@ -3,6 +3,7 @@
 
 pub mod frame;
 mod pipeline;
+pub mod watch;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -29,6 +30,7 @@ pub struct StreamContext {
     pub store: Arc<dyn ModelStore>,
     pub decode: DecodeLimits,
     pub rerun: Rerun,
+    pub watchers: watch::Watchers,
 }
 
 /// Counts a session reports in its summary.
@@ -116,6 +118,14 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
         session_id: session_id.clone(),
         model_revision: measurer.model.revision,
     };
+    // Listed (and watchable) before the client hears `started`.
+    let feed = ctx.watchers.register(weldvision_api::SessionInfo {
+        session_id: session_id.clone(),
+        model_id: measurer.model.id.clone(),
+        model_revision: measurer.model.revision,
+        started_at: crate::calibration::now_rfc3339(),
+        frames: 0,
+    });
     if socket.send(text(&started)).await.is_err() {
         if let Some(r) = recording {
             let _ = tokio::task::spawn_blocking(move || r.finish()).await;
@@ -129,9 +139,14 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
     let counts = Arc::new(Counts::default());
     let (out_tx, mut out_rx) = mpsc::channel::<ServerMessage>(32);
     let (mut sink, mut source) = socket.split();
+    let watchers = feed.messages();
     let writer = tokio::spawn(async move {
         while let Some(msg) = out_rx.recv().await {
-            if sink.send(text(&msg)).await.is_err() {
+            let sent = sink.send(text(&msg)).await;
+            if watchers.receiver_count() > 0 {
+                let _ = watchers.send(watch::WatchEvent::Message(Arc::new(msg)));
+            }
+            if sent.is_err() {
                 return None;
             }
         }
@@ -160,6 +175,12 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
                     _ => seq,
                 };
                 seq = this + 1;
+                if let Ok((header, offset)) = &parsed {
+                    // Watchers get image files only (raw gray8 is not something a viewer shows).
+                    if header.as_ref().and_then(|h| h.raw.as_ref()).is_none() {
+                        feed.frame(this, bytes.slice(*offset..));
+                    }
+                }
                 if !input
                     .push(Incoming {
                         seq: this,
@@ -216,6 +237,7 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
                 .await;
         }
     }
+    drop(feed);
     METRICS.sessions_active.dec();
     tracing::info!(%session_id, frames = counts.frames.load(Ordering::Relaxed), measured = counts.measured.load(Ordering::Relaxed), stopped, "stream ended");
 }
