@@ -35,14 +35,20 @@ fn stage_packages(dockerfile: &str) -> Vec<BTreeSet<String>> {
 #[test]
 fn the_dockerfile_installs_what_the_install_script_installs() {
     let script = root("scripts/install-deps");
-    let line = script
-        .lines()
-        .find(|l| l.starts_with("PACKAGES=("))
-        .expect("PACKAGES=( in install-deps");
-    let wanted: BTreeSet<String> = line["PACKAGES=(".len()..]
-        .trim_end_matches(')')
-        .split_whitespace()
-        .map(str::to_string)
+    let list = |name: &str| -> Vec<String> {
+        let line = script
+            .lines()
+            .find(|l| l.starts_with(&format!("{name}=(")))
+            .unwrap_or_else(|| panic!("{name}=( in install-deps"));
+        line[name.len() + 2..]
+            .trim_end_matches(')')
+            .split_whitespace()
+            .map(str::to_string)
+            .collect()
+    };
+    let wanted: BTreeSet<String> = list("PACKAGES")
+        .into_iter()
+        .chain(list("NODE_PACKAGES"))
         .collect();
     let stages = stage_packages(&root("docker/Dockerfile"));
     assert_eq!(stages.len(), 2, "a build stage and a runtime stage");
