@@ -8,10 +8,29 @@ const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&l
 const BLUE = "#3b7ddd", RED = "#d9534f", GREEN = "#2ecc71", YELLOW = "#f1c40f";
 
 // ---- API access: problem+json details are shown as they are, never a stack trace.
+// The token (when the service needs one) is kept in this browser only.
+const tokenInput = $("#api-token");
+tokenInput.value = localStorage.getItem("weldvision-token") || "";
+tokenInput.addEventListener("change", () => {
+  localStorage.setItem("weldvision-token", tokenInput.value.trim());
+  guarded(() => loadModels());
+});
+const token = () => tokenInput.value.trim();
+const withAuth = (options = {}) =>
+  token() ? { ...options, headers: { ...(options.headers || {}), Authorization: `Bearer ${token()}` } } : options;
+const wsUrl = (path) => {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  return `${proto}//${location.host}${path}${token() ? "?token=" + encodeURIComponent(token()) : ""}`;
+};
+async function blob(path) {
+  const r = await fetch(path, withAuth());
+  if (!r.ok) throw new Error(`${path}: ${r.status} ${r.statusText}`);
+  return r.blob();
+}
 async function api(path, options) {
   let r;
   try {
-    r = await fetch(path, options);
+    r = await fetch(path, withAuth(options));
   } catch (e) {
     throw new Error(`the service cannot be reached (${e.message})`);
   }
@@ -121,6 +140,19 @@ async function showModel(id) {
       ${revs.map((r) => `<tr><td class="num">${r.revision}</td><td>${esc(r.source)}</td><td>${esc(r.created_at)}</td><td class="num">${fmt(r.rms_px)}</td></tr>`).join("")}
     </tbody></table>
     <p><button type="button" class="danger" id="delete-model">Delete model</button></p>`;
+  // Exports are plain links; with a token they are fetched with it and saved from memory.
+  $("#model-detail").querySelectorAll("a[download]").forEach((a) =>
+    a.addEventListener("click", (ev) => {
+      if (!token()) return;
+      ev.preventDefault();
+      guarded(async () => {
+        const link = document.createElement("a");
+        link.href = URL.createObjectURL(await blob(a.getAttribute("href")));
+        link.download = a.getAttribute("download");
+        link.click();
+      });
+    }),
+  );
   $("#delete-model").addEventListener("click", () =>
     guarded(async () => {
       if (!confirm(`Delete model "${m.name}" and all its revisions? This cannot be undone.`)) return;
@@ -249,7 +281,7 @@ async function showView(m, i) {
   const v = m.per_view[i];
   const fig = $("#view-figure"), c = $("#view-canvas"), ctx = c.getContext("2d");
   const img = new Image();
-  img.src = `/v1/images/${v.sha256}`;
+  img.src = URL.createObjectURL(await blob(`/v1/images/${v.sha256}`));
   await img.decode().catch(() => { throw new Error(`the image of view ${i + 1} is not stored (or not displayable by the browser)`); });
   c.width = img.naturalWidth; c.height = img.naturalHeight;
   ctx.drawImage(img, 0, 0);
@@ -429,8 +461,7 @@ function showMeasurement(seq, m, image, model) {
 }
 
 function runStream(start, files, model) {
-  const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  socket = new WebSocket(`${proto}//${location.host}/v1/stream`);
+  socket = new WebSocket(wsUrl("/v1/stream"));
   socket.binaryType = "arraybuffer";
   const sentAt = new Map(), latencies = [];
   let next = 0, measured = 0, errors = 0, t0 = 0, stopped = false;
@@ -500,8 +531,7 @@ $("#watch-form").addEventListener("submit", (e) => {
     const model = await api(`/v1/models/${encodeURIComponent(opt.dataset.model)}`);
     makePlots();
     if (socket && socket.readyState <= 1) socket.close();
-    const proto = location.protocol === "https:" ? "wss:" : "ws:";
-    socket = new WebSocket(`${proto}//${location.host}/v1/sessions/${encodeURIComponent(opt.value)}/watch`);
+    socket = new WebSocket(wsUrl(`/v1/sessions/${encodeURIComponent(opt.value)}/watch`));
     socket.binaryType = "arraybuffer";
     const images = new Map();
     let announced = null, t0 = performance.now(), errors = 0;

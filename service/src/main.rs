@@ -91,6 +91,9 @@ struct BenchArgs {
     /// With position: the preset robot z, mm.
     #[arg(long)]
     z_mm: Option<f64>,
+    /// API token (read role is enough), sent as `?token=`.
+    #[arg(long, env = "WELDVISION_TOKEN", hide_env_values = true)]
+    token: Option<String>,
 }
 
 #[derive(Args)]
@@ -136,6 +139,30 @@ struct StreamArgs {
     /// With position: the target blob, largest or nearest_centre.
     #[arg(long, default_value = "largest")]
     target: String,
+    /// API token (read role is enough), sent as `?token=`.
+    #[arg(long, env = "WELDVISION_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+}
+
+/// The stream URL with the token as `?token=` (the WebSocket way of API.md).
+fn with_token(url: &str, token: Option<&str>) -> String {
+    match token {
+        None => url.to_string(),
+        Some(t) => {
+            let sep = if url.contains('?') { '&' } else { '?' };
+            let enc: String = t
+                .bytes()
+                .map(|b| {
+                    if b.is_ascii_alphanumeric() || b"-_.~".contains(&b) {
+                        (b as char).to_string()
+                    } else {
+                        format!("%{b:02X}")
+                    }
+                })
+                .collect();
+            format!("{url}{sep}token={enc}")
+        }
+    }
 }
 
 /// The quantities and position options of `weldvision stream`.
@@ -225,11 +252,12 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
     request.rerun = args.rerun;
     stream_quantities(&mut request, &args.measure, args.z_mm, "largest")?;
+    let url = with_token(&args.url, args.token.as_deref());
     let cpu0 = cpu_seconds();
     let t0 = std::time::Instant::now();
     let runs = futures_util::future::join_all(
         (0..args.streams)
-            .map(|_| weldvision::client::run(&args.url, request.clone(), &frames, args.rate)),
+            .map(|_| weldvision::client::run(&url, request.clone(), &frames, args.rate)),
     )
     .await;
     let wall = t0.elapsed().as_secs_f64();
@@ -303,7 +331,13 @@ async fn stream_client(args: StreamArgs) -> anyhow::Result<()> {
     let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
     request.rerun = args.rerun;
     stream_quantities(&mut request, &args.measure, args.z_mm, &args.target)?;
-    let run = weldvision::client::run(&args.url, request, &frames, None).await?;
+    let run = weldvision::client::run(
+        &with_token(&args.url, args.token.as_deref()),
+        request,
+        &frames,
+        None,
+    )
+    .await?;
     println!("{}", serde_json::to_string(&run.started)?);
     for a in run.answers.iter().chain(run.summary.iter()) {
         println!("{}", serde_json::to_string(a)?);
@@ -360,6 +394,48 @@ struct ServeArgs {
     /// Finished recordings kept under DATA/recordings; older ones are deleted.
     #[arg(long, env = "WELDVISION_RERUN_KEEP", default_value_t = 50)]
     rerun_keep: usize,
+    /// API tokens, `role:token[:name]` entries (role `read` or `admin`) separated by commas or
+    /// newlines. With tokens every /v1 route needs `Authorization: Bearer <token>`.
+    #[arg(long, env = "WELDVISION_TOKENS", hide_env_values = true)]
+    tokens: Option<String>,
+    /// A file of tokens, one `role:token[:name]` per line (`#` comments).
+    #[arg(long, env = "WELDVISION_TOKENS_FILE")]
+    tokens_file: Option<PathBuf>,
+    /// Serve without tokens on an address other than loopback (anyone who reaches the port can
+    /// change and delete models).
+    #[arg(long, env = "WELDVISION_INSECURE_NO_AUTH")]
+    insecure_no_auth: bool,
+}
+
+/// The configured tokens; refuses to expose an unauthenticated service beyond loopback.
+fn tokens_for(args: &ServeArgs) -> anyhow::Result<weldvision::http::auth::Tokens> {
+    use weldvision::http::auth::Tokens;
+    let mut text = args.tokens.clone().unwrap_or_default();
+    if let Some(path) = &args.tokens_file {
+        let file = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the tokens file {}", path.display()))?;
+        text.push('\n');
+        text.push_str(&file);
+    }
+    let tokens = Tokens::parse(&text).map_err(|e| anyhow::anyhow!("tokens: {e}"))?;
+    let loopback = args
+        .addr
+        .parse::<std::net::SocketAddr>()
+        .map(|a| a.ip().is_loopback())
+        .unwrap_or(args.addr.starts_with("localhost:"));
+    if tokens.is_empty() && !loopback {
+        if !args.insecure_no_auth {
+            bail!(
+                "refusing to listen on {} without API tokens: set WELDVISION_TOKENS (e.g. admin:$(openssl rand -hex 24)) or --tokens-file, or pass --insecure-no-auth to serve an open API on purpose",
+                args.addr
+            );
+        }
+        tracing::warn!(addr = %args.addr, "INSECURE: serving without API tokens beyond loopback; anyone who reaches this port can change and delete models");
+    }
+    if !tokens.is_empty() {
+        tracing::info!(tokens = tokens.len(), "API tokens required on /v1 routes");
+    }
+    Ok(tokens)
 }
 
 #[derive(Args)]
@@ -480,6 +556,7 @@ async fn open_store(args: &ServeArgs) -> anyhow::Result<SqliteStore> {
 }
 
 async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
+    let tokens = tokens_for(&args)?;
     let store = open_store(&args).await.context("opening the model store")?;
     let images = ImageStore::new(&args.data);
     if demo && store.list().await?.is_empty() {
@@ -507,6 +584,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         limits,
         rerun,
         watchers: Default::default(),
+        tokens,
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
         .await

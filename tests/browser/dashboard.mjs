@@ -176,7 +176,30 @@ try {
   await page.waitForFunction(() => document.querySelectorAll("#model-rows tr").length === 1);
   await page.screenshot({ path: join(OUT, "models.png"), fullPage: true });
 
-  assert.deepEqual(consoleErrors.filter((e) => !/400|422|Bad Request|Unprocessable/.test(e)), [], "no script errors");
+  step("a service with tokens: the page asks for one, then works with it");
+  const port2 = port + 1;
+  const TOKEN = "admin-browser-0123456789abcdef";
+  const guarded = spawn(BIN, ["serve", "--addr", `127.0.0.1:${port2}`, "--data", join(work, "data2"), `--tokens=admin:${TOKEN}`],
+    { stdio: ["ignore", "inherit", "inherit"], env: { ...process.env, RUST_LOG: "warn" } });
+  try {
+    for (let i = 0; ; i++) {
+      try { if ((await fetch(`http://127.0.0.1:${port2}/readyz`)).ok) break; } catch { /* not up yet */ }
+      if (i > 200) throw new Error("the second service did not become ready");
+      await new Promise((r) => setTimeout(r, 100));
+    }
+    await page.evaluate(() => localStorage.removeItem("weldvision-token"));
+    await page.goto(`http://127.0.0.1:${port2}/`);
+    await page.getByRole("alert").filter({ hasText: "needs a token" }).waitFor();
+    await page.getByLabel("API token").fill(TOKEN);
+    await page.getByLabel("API token").press("Enter");
+    await page.getByLabel("API token").blur();
+    await page.getByText("No models yet").waitFor();
+    assert.equal(await page.getByRole("alert").isVisible(), false, "the token was accepted");
+  } finally {
+    guarded.kill();
+  }
+
+  assert.deepEqual(consoleErrors.filter((e) => !/400|401|422|Bad Request|Unauthorized|Unprocessable/.test(e)), [], "no script errors");
   console.log(`browser test passed; screenshots in ${OUT}`);
   await cleanup();
 } catch (e) {

@@ -1,6 +1,7 @@
 //! End-to-end tests: the real `weldvision` binary on a free port with a temporary data dir,
 //! driven over HTTP the way a client does. Owns no product code; only what a client can see.
 
+mod auth;
 mod bad_input;
 mod docs;
 mod harness;

@@ -1,6 +1,7 @@
 //! The HTTP face of the service: axum router, shared state, and the OpenAPI document it serves.
 //! Owns routing and request plumbing; calibration, storage and maths are called, never done here.
 
+pub mod auth;
 pub mod error;
 pub mod export;
 pub mod images;
@@ -59,20 +60,45 @@ pub struct AppState {
     pub rerun: Rerun,
     /// The running stream sessions, for watchers.
     pub watchers: crate::stream::watch::Watchers,
+    /// API tokens; empty: auth is off (the service then binds to loopback only).
+    pub tokens: auth::Tokens,
 }
 
 const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
 Units: millimetres for lengths, pixels for image coordinates (OpenCV's: origin at the centre of the \
 top-left pixel, u right, v down). Matrices are row-major arrays of rows. Ids are opaque strings; \
 timestamps RFC 3339 UTC.\n\n\
+Auth: when the service is started with API tokens (`WELDVISION_TOKENS` or `--tokens-file`, each \
+`read` or `admin`), every `/v1` route needs `Authorization: Bearer <token>` (WebSockets may send \
+`?token=<token>` instead); `read` may GET, stream and POST the routes that store nothing (`/measure`, \
+`/project`, `/crosshair`), `admin` may also create, change and delete. Missing or unknown token: 401 \
+`unauthorized`; a read token on an admin route: 403 `forbidden`. `/healthz`, `/readyz`, `/metrics`, \
+`/openapi.json`, `/docs` and the dashboard stay open. Without tokens the service listens on loopback \
+only unless started with `--insecure-no-auth`.\n\n\
 Errors are `application/problem+json` (RFC 9457) with a stable `code`. Every model change makes a new \
 immutable revision; `GET` returns the latest unless `?revision=N`.\n\n\
 Limits (configurable at start, see `weldvision serve --help`): request body 256 MiB, 200 images per \
 calibration, images at most 16384 pixels a side and 64 megapixels (checked from the header before \
 decoding). Over a limit: 413 with the limit named.";
 
+/// The bearer scheme of the auth paragraph above (applied per route by the service, so not
+/// declared as a global requirement: the operations routes are open).
+struct BearerScheme;
+
+impl utoipa::Modify for BearerScheme {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+}
+
 #[derive(OpenApi)]
 #[openapi(
+    modifiers(&BearerScheme),
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
@@ -128,6 +154,15 @@ pub fn router(state: AppState) -> Router {
         .fallback(error::not_found)
         .method_not_allowed_fallback(error::method_not_allowed)
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
-        .layer(TraceLayer::new_for_http())
+        .layer(axum::middleware::from_fn_with_state(
+            state.tokens.clone(),
+            auth::require,
+        ))
+        // The path only: a WebSocket's `?token=` must never reach the logs.
+        .layer(
+            TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<_>| {
+                tracing::info_span!("request", method = %req.method(), path = %req.uri().path())
+            }),
+        )
         .with_state(state)
 }

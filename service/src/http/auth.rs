@@ -1,0 +1,269 @@
+//! Bearer-token auth of API.md "Conventions": tokens with a role (`read`, `admin`) from
+//! `WELDVISION_TOKENS` or a file, checked in constant time on every `/v1` route. Owns who may
+//! call what; never logs a token, never touches the store.
+
+use std::sync::Arc;
+
+use axum::extract::{Request, State};
+use axum::http::{header, HeaderValue, Method, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use sha2::{Digest, Sha256};
+
+use super::error::ApiError;
+
+/// What a token may do: `read` GETs and streams (and POSTs that store nothing: measuring one
+/// frame, projecting pixels, the cross-hair geometry); `admin` also creates, changes and deletes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Role {
+    Read,
+    Admin,
+}
+
+/// The configured tokens, kept only as SHA-256 digests. Empty: auth is off.
+#[derive(Clone, Default)]
+pub struct Tokens(Arc<Vec<([u8; 32], Role, String)>>);
+
+/// Names and roles only: a token (or its digest) is never printed.
+impl std::fmt::Debug for Tokens {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.0.iter().map(|(_, role, name)| (role, name)))
+            .finish()
+    }
+}
+
+impl Tokens {
+    /// Parses `role:token` entries separated by commas, newlines or spaces (`#` starts a comment
+    /// line; an optional third field `role:token:name` names the token in logs).
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let mut out = Vec::new();
+        for (i, entry) in text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('#'))
+            .flat_map(|l| l.split([',', ' ', '\t']))
+            .map(str::trim)
+            .filter(|e| !e.is_empty())
+            .enumerate()
+        {
+            let mut parts = entry.splitn(3, ':');
+            let role = match parts.next() {
+                Some("read") => Role::Read,
+                Some("admin") => Role::Admin,
+                _ => {
+                    return Err(format!(
+                        "token entry {} does not start with read: or admin: (entries are role:token[:name])",
+                        i + 1
+                    ))
+                }
+            };
+            let token = parts.next().unwrap_or_default();
+            if token.len() < 16 {
+                return Err(format!(
+                    "token entry {} is shorter than 16 characters; use long random tokens (e.g. openssl rand -hex 24)",
+                    i + 1
+                ));
+            }
+            let name = parts
+                .next()
+                .map(str::to_string)
+                .unwrap_or_else(|| format!("token {}", i + 1));
+            out.push((digest(token), role, name));
+        }
+        Ok(Self(Arc::new(out)))
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// The role and name of a presented token. Every configured digest is compared, each in
+    /// constant time, so neither the match nor its position shows in the timing.
+    fn check(&self, presented: &str) -> Option<(Role, &str)> {
+        let d = digest(presented);
+        let mut found = None;
+        for (want, role, name) in self.0.iter() {
+            let diff = want
+                .iter()
+                .zip(d.iter())
+                .fold(0u8, |acc, (a, b)| acc | (a ^ b));
+            if diff == 0 {
+                found = Some((*role, name.as_str()));
+            }
+        }
+        found
+    }
+}
+
+fn digest(token: &str) -> [u8; 32] {
+    Sha256::digest(token.as_bytes()).into()
+}
+
+/// The role a request needs: `None` for open routes.
+fn needed(method: &Method, path: &str) -> Option<Role> {
+    if !path.starts_with("/v1/") {
+        return None; // /healthz, /readyz, /metrics, /openapi.json, /docs, the dashboard
+    }
+    if method == Method::GET || method == Method::HEAD {
+        return Some(Role::Read);
+    }
+    let stores_nothing = method == Method::POST
+        && (path.ends_with("/measure")
+            || path.ends_with("/project")
+            || path.ends_with("/crosshair"));
+    Some(if stores_nothing {
+        Role::Read
+    } else {
+        Role::Admin
+    })
+}
+
+/// The token of a request: `Authorization: Bearer …`, or `?token=` on a WebSocket upgrade.
+fn presented(req: &Request) -> Option<String> {
+    if let Some(v) = req.headers().get(header::AUTHORIZATION) {
+        let v = v.to_str().ok()?;
+        let (scheme, token) = v.split_once(' ')?;
+        return scheme
+            .eq_ignore_ascii_case("bearer")
+            .then(|| token.trim().to_string());
+    }
+    let upgrade = req
+        .headers()
+        .get(header::UPGRADE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
+    if !upgrade {
+        return None;
+    }
+    req.uri().query()?.split('&').find_map(|kv| {
+        let (k, v) = kv.split_once('=')?;
+        (k == "token").then(|| percent_decode(v))
+    })
+}
+
+fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = b
+                .get(i + 1..i + 3)
+                .and_then(|h| std::str::from_utf8(h).ok())
+                .and_then(|h| u8::from_str_radix(h, 16).ok());
+            if let Some(v) = hex {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// The middleware: open routes pass, the others need a token of the role they need.
+pub async fn require(State(tokens): State<Tokens>, req: Request, next: Next) -> Response {
+    if tokens.is_empty() {
+        return next.run(req).await;
+    }
+    let Some(need) = needed(req.method(), req.uri().path()) else {
+        return next.run(req).await;
+    };
+    let Some(token) = presented(&req) else {
+        return challenge(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "this route needs a token: send Authorization: Bearer <token> (WebSockets may use ?token=<token>)",
+        ));
+    };
+    match tokens.check(&token) {
+        None => challenge(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "the token is not one this service knows; check it against WELDVISION_TOKENS or the tokens file",
+        )),
+        Some((role, name)) if role < need => {
+            tracing::info!(token = name, path = req.uri().path(), "refused: read token on an admin route");
+            ApiError::new(
+                StatusCode::FORBIDDEN,
+                "forbidden",
+                format!(
+                    "{} {} changes stored data and needs an admin token; this one may only read",
+                    req.method(),
+                    req.uri().path()
+                ),
+            )
+            .into_response()
+        }
+        Some(_) => next.run(req).await,
+    }
+}
+
+fn challenge(e: ApiError) -> Response {
+    let mut r = e.into_response();
+    r.headers_mut().insert(
+        header::WWW_AUTHENTICATE,
+        HeaderValue::from_static("Bearer realm=\"weldvision\""),
+    );
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_parse_with_roles_and_refuse_short_or_roleless_entries() {
+        let t =
+            Tokens::parse("# cell tokens\nread:0123456789abcdef:mes, admin:fedcba9876543210fedc\n")
+                .unwrap();
+        assert_eq!(t.len(), 2);
+        assert_eq!(t.check("0123456789abcdef"), Some((Role::Read, "mes")));
+        assert_eq!(
+            t.check("fedcba9876543210fedc").map(|r| r.0),
+            Some(Role::Admin)
+        );
+        assert_eq!(t.check("0123456789abcdeF"), None);
+        assert_eq!(t.check(""), None);
+        assert!(Tokens::parse("read:short").unwrap_err().contains("16"));
+        assert!(Tokens::parse("writer:0123456789abcdef")
+            .unwrap_err()
+            .contains("read: or admin:"));
+        assert!(Tokens::parse("").unwrap().is_empty());
+    }
+
+    #[test]
+    fn each_route_class_needs_its_role() {
+        assert_eq!(needed(&Method::GET, "/healthz"), None);
+        assert_eq!(needed(&Method::GET, "/metrics"), None);
+        assert_eq!(needed(&Method::GET, "/openapi.json"), None);
+        assert_eq!(needed(&Method::GET, "/"), None);
+        assert_eq!(needed(&Method::GET, "/v1/models"), Some(Role::Read));
+        assert_eq!(needed(&Method::GET, "/v1/stream"), Some(Role::Read));
+        assert_eq!(
+            needed(&Method::POST, "/v1/models/x/measure"),
+            Some(Role::Read)
+        );
+        assert_eq!(
+            needed(&Method::POST, "/v1/models/calibrate"),
+            Some(Role::Admin)
+        );
+        assert_eq!(needed(&Method::DELETE, "/v1/models/x"), Some(Role::Admin));
+        assert_eq!(
+            needed(&Method::PUT, "/v1/models/x/extrinsics"),
+            Some(Role::Admin)
+        );
+    }
+
+    #[test]
+    fn query_tokens_are_percent_decoded() {
+        assert_eq!(percent_decode("a%2Bb%3D"), "a+b=");
+        assert_eq!(percent_decode("%zz%4"), "%zz%4");
+    }
+}
