@@ -705,16 +705,42 @@ fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow:
     Ok(())
 }
 
+/// Writes an 8-bit image as PNG.
+fn write_png(path: &Path, image: &opencv::core::Mat) -> anyhow::Result<()> {
+    let mut buf = opencv::core::Vector::<u8>::new();
+    opencv::imgcodecs::imencode(".png", image, &mut buf, &opencv::core::Vector::new())?;
+    std::fs::write(path, buf.as_slice())?;
+    Ok(())
+}
+
+/// Writes a laser rig's camera with its pose as `camera.json`, ready for `POST /v1/models`.
+fn write_rig_camera(
+    outdir: &Path,
+    name: &str,
+    rig: &weldvision::synth::laser::LaserRig,
+) -> anyhow::Result<()> {
+    let model = rig.posed_model()?;
+    let pose = model.pose.as_ref().context("the rig has a pose")?;
+    let camera = serde_json::json!({
+        "name": name,
+        "image_size": model.image_size,
+        "K": model.k,
+        "dist": model.dist,
+        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
+    });
+    std::fs::write(
+        outdir.join("camera.json"),
+        serde_json::to_string_pretty(&camera)?,
+    )?;
+    Ok(())
+}
+
 fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
     use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
     let rig = LaserRig::paper_like();
     std::fs::create_dir_all(outdir.join("plane"))?;
     let write = |path: PathBuf, field: &HeightField, s: u64| -> anyhow::Result<()> {
-        let frame = render(&rig, field, &LaserLook::default(), s)?;
-        let mut buf = opencv::core::Vector::<u8>::new();
-        opencv::imgcodecs::imencode(".png", &frame.image, &mut buf, &opencv::core::Vector::new())?;
-        std::fs::write(path, buf.as_slice())?;
-        Ok(())
+        write_png(&path, &render(&rig, field, &LaserLook::default(), s)?.image)
     };
     let offsets = [0.0, 2.0, 4.0, 6.0];
     for (i, h) in offsets.iter().enumerate() {
@@ -742,19 +768,7 @@ fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
         depth: 0.38,
     };
     write(outdir.join("pool.png"), &pool, seed + 11)?;
-    let model = rig.posed_model()?;
-    let pose = model.pose.as_ref().context("the rig has a pose")?;
-    let camera = serde_json::json!({
-        "name": "virtual laser sensor",
-        "image_size": model.image_size,
-        "K": model.k,
-        "dist": model.dist,
-        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
-    });
-    std::fs::write(
-        outdir.join("camera.json"),
-        serde_json::to_string_pretty(&camera)?,
-    )?;
+    write_rig_camera(outdir, "virtual laser sensor", &rig)?;
     let plane = rig.light_plane_nozzle();
     let truth = serde_json::json!({
         "light_plane_nozzle": {"n": [plane.n.x, plane.n.y, plane.n.z], "d": plane.d},
@@ -782,12 +796,7 @@ fn synth_bead_line(outdir: &Path, seed: u64) -> anyhow::Result<()> {
     use weldvision::synth::laser::{overlay, render, HeightField, LaserLook, LaserRig};
     std::fs::create_dir_all(outdir.join("plane"))?;
     std::fs::create_dir_all(outdir.join("frames"))?;
-    let png = |path: PathBuf, image: &opencv::core::Mat| -> anyhow::Result<()> {
-        let mut buf = opencv::core::Vector::<u8>::new();
-        opencv::imgcodecs::imencode(".png", image, &mut buf, &opencv::core::Vector::new())?;
-        std::fs::write(path, buf.as_slice())?;
-        Ok(())
-    };
+    let png = |path: PathBuf, image: &opencv::core::Mat| write_png(&path, image);
     let scene = BeadScene::generate(10, seed, 0.0, &BeadOptions::default())?;
     let rig = LaserRig::on_torch(&scene, -4.0);
     let offsets = [0.0, 1.0, 2.0, 3.0];
@@ -818,19 +827,7 @@ fn synth_bead_line(outdir: &Path, seed: u64) -> anyhow::Result<()> {
         png(outdir.join(format!("frames/{k:03}.png")), &frame.image)?;
         widths.push(f.width_mm);
     }
-    let model = rig.posed_model()?;
-    let pose = model.pose.as_ref().context("the rig has a pose")?;
-    let camera = serde_json::json!({
-        "name": "virtual torch camera with laser",
-        "image_size": model.image_size,
-        "K": model.k,
-        "dist": model.dist,
-        "pose": {"R_cw": pose.R_cw, "t_cw": pose.t_cw, "machine": pose.machine},
-    });
-    std::fs::write(
-        outdir.join("camera.json"),
-        serde_json::to_string_pretty(&camera)?,
-    )?;
+    write_rig_camera(outdir, "virtual torch camera with laser", &rig)?;
     let plane = rig.light_plane_nozzle();
     let truth = serde_json::json!({
         "light_plane_nozzle": {"n": [plane.n.x, plane.n.y, plane.n.z], "d": plane.d},
@@ -899,9 +896,7 @@ fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Re
             &cw,
             &weldvision::synth::RenderOptions::default(),
         )?;
-    let mut buf = opencv::core::Vector::<u8>::new();
-    opencv::imgcodecs::imencode(".png", &working, &mut buf, &opencv::core::Vector::new())?;
-    std::fs::write(pose_dir.join("working.png"), buf.as_slice())?;
+    write_png(&pose_dir.join("working.png"), &working)?;
     std::fs::write(
         pose_dir.join("machine.json"),
         serde_json::to_string_pretty(&rig.machine())?,

@@ -21,11 +21,16 @@ pub struct StripeFound {
     pub warnings: Vec<(&'static str, String)>,
 }
 
-/// The laser cross-hair's centre and arm ends in an 8-bit grey frame (raw pixels).
-pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
+/// Runs `f` over a checked view of an 8-bit grey frame (`what` names the frame in errors); a
+/// non-continuous Mat (a ROI) is copied once, a continuous one is borrowed.
+fn with_view<T>(
+    gray: &Mat,
+    what: &str,
+    f: impl FnOnce(&GreyView<'_>) -> T,
+) -> Result<T, VisionError> {
     if gray.typ() != CV_8UC1 || gray.empty() {
         return Err(VisionError::InvalidParameter(format!(
-            "the cross-hair image must be 8-bit grey (OpenCV type {} given)",
+            "the {what} must be 8-bit grey (OpenCV type {} given)",
             gray.typ()
         )));
     }
@@ -39,7 +44,15 @@ pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, Vision
     let (w, h) = (m.cols() as usize, m.rows() as usize);
     let view = GreyView::new(w, h, w, m.data_bytes()?)
         .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
-    crosshair::find_crosshair(&view, &crosshair::FindOptions::default()).map_err(|e| {
+    Ok(f(&view))
+}
+
+/// The laser cross-hair's centre and arm ends in an 8-bit grey frame (raw pixels).
+pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
+    with_view(gray, "cross-hair image", |view| {
+        crosshair::find_crosshair(view, &crosshair::FindOptions::default())
+    })?
+    .map_err(|e| {
         VisionError::CrosshairNotFound(format!(
             "the laser cross-hair was not found: {e}; send an image of the cross-hair alone on the dark plate, upright, or its five points"
         ))
@@ -57,23 +70,9 @@ pub fn stripe_pixels_with(
     along: Option<Along>,
     options: &StripeOptions,
 ) -> Result<StripeFound, VisionError> {
-    if gray.typ() != CV_8UC1 || gray.empty() {
-        return Err(VisionError::InvalidParameter(format!(
-            "the laser frame must be 8-bit grey (OpenCV type {} given)",
-            gray.typ()
-        )));
-    }
-    let owned;
-    let m = if gray.is_continuous() {
-        gray
-    } else {
-        owned = gray.try_clone()?;
-        &owned
-    };
-    let (w, h) = (m.cols() as usize, m.rows() as usize);
-    let view = stripe::GreyView::new(w, h, w, m.data_bytes()?)
-        .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
-    let result = stripe::extract(&view, along, options);
+    let result = with_view(gray, "laser frame", |view| {
+        stripe::extract(view, along, options)
+    })?;
     Ok(StripeFound {
         points: result.points.iter().map(|p| [p.u, p.v]).collect(),
         warnings: result.warnings.clone(),
