@@ -218,6 +218,7 @@ fn tokens_never_reach_the_logs_and_open_service_stays_on_loopback() {
     let _ = child.wait();
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(text.contains("/v1/models"), "requests are logged");
+    assert!(text.contains("request_id"), "with their request id");
     assert!(
         !text.contains(READ) && !text.contains(ADMIN),
         "a token was logged:\n{text}"

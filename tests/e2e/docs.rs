@@ -121,3 +121,33 @@ fn the_dashboard_and_its_scripts_are_served_from_the_binary() {
         .unwrap()
         .contains("uPlot"));
 }
+
+#[test]
+fn every_answer_carries_a_request_id_the_client_may_choose() {
+    let server = Server::start();
+    let http = client();
+    let res = http
+        .get(server.at("/v1/models"))
+        .header("x-request-id", "mes-4711.a_b")
+        .send()
+        .unwrap();
+    assert_eq!(res.headers()["x-request-id"], "mes-4711.a_b");
+    // None, or one that is not a sane token: a fresh id (also on errors).
+    for sent in [
+        None,
+        Some("has spaces and \u{7f}"),
+        Some(&"x".repeat(65)[..]),
+    ] {
+        let mut r = http.get(server.at("/v1/models/nope"));
+        if let Some(v) = sent {
+            if let Ok(h) = reqwest::header::HeaderValue::from_str(v) {
+                r = r.header("x-request-id", h);
+            }
+        }
+        let res = r.send().unwrap();
+        assert_eq!(res.status(), 404);
+        let id = res.headers()["x-request-id"].to_str().unwrap().to_string();
+        assert_eq!(id.len(), 32, "{id}");
+        assert!(id.bytes().all(|c| c.is_ascii_hexdigit()));
+    }
+}

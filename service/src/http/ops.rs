@@ -72,3 +72,30 @@ pub async fn track(
         .observe(t.elapsed().as_secs_f64());
     res
 }
+
+/// The request's id: the client's `X-Request-Id` when it is a sane token (at most 64 of
+/// `[A-Za-z0-9._-]`), else a new one; set on the request for the log span and echoed on the
+/// response, so a client's log line and the service's can be matched.
+pub async fn request_id(
+    mut req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::http::HeaderValue;
+    const NAME: &str = "x-request-id";
+    let sane = |v: &HeaderValue| {
+        let b = v.as_bytes();
+        !b.is_empty()
+            && b.len() <= 64
+            && b.iter()
+                .all(|c| c.is_ascii_alphanumeric() || b"._-".contains(c))
+    };
+    let id = match req.headers().get(NAME) {
+        Some(v) if sane(v) => v.clone(),
+        _ => HeaderValue::from_str(&uuid::Uuid::new_v4().simple().to_string())
+            .unwrap_or_else(|_| HeaderValue::from_static("unknown")),
+    };
+    req.headers_mut().insert(NAME, id.clone());
+    let mut res = next.run(req).await;
+    res.headers_mut().insert(NAME, id);
+    res
+}
