@@ -401,6 +401,16 @@ struct ServeArgs {
     /// A file of tokens, one `role:token[:name]` per line (`#` comments).
     #[arg(long, env = "WELDVISION_TOKENS_FILE")]
     tokens_file: Option<PathBuf>,
+    /// Requests per second allowed from one client IP (0: no limit); the operations routes are
+    /// not limited. Over it: 429 `rate_limited` with Retry-After.
+    #[arg(long, env = "WELDVISION_RATE_LIMIT", default_value_t = 50.0)]
+    rate_limit: f64,
+    /// Requests one client IP may send at once above the rate.
+    #[arg(long, env = "WELDVISION_RATE_BURST", default_value_t = 100.0)]
+    rate_burst: f64,
+    /// Stream sessions running at once; more: 429 `too_many_streams` at the upgrade.
+    #[arg(long, env = "WELDVISION_MAX_STREAMS", default_value_t = 16)]
+    max_streams: usize,
     /// Serve without tokens on an address other than loopback (anyone who reaches the port can
     /// change and delete models).
     #[arg(long, env = "WELDVISION_INSECURE_NO_AUTH")]
@@ -585,14 +595,19 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         rerun,
         watchers: Default::default(),
         tokens,
+        rate: weldvision::http::limits::RateLimit::new(args.rate_limit, args.rate_burst),
+        streams: weldvision::http::limits::StreamSlots::new(args.max_streams),
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
         .await
         .with_context(|| format!("cannot listen on {}", args.addr))?;
     tracing::info!(addr = %listener.local_addr()?, data = %args.data.display(), "weldvision listening; API docs at /docs");
-    axum::serve(listener, http::router(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await?;
+    axum::serve(
+        listener,
+        http::router(state).into_make_service_with_connect_info::<std::net::SocketAddr>(),
+    )
+    .with_graceful_shutdown(shutdown_signal())
+    .await?;
     Ok(())
 }
 

@@ -6,6 +6,7 @@ mod bad_input;
 mod docs;
 mod harness;
 mod laser;
+mod limits;
 mod models;
 mod offline;
 mod packaging;

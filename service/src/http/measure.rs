@@ -28,8 +28,13 @@ use crate::stream::{self, frame, StreamContext};
 #[utoipa::path(get, path = "/v1/stream", tag = "measure", responses(
     (status = 101, description = "Switching to the WebSocket protocol"),
     (status = 400, description = "Not a WebSocket upgrade request", body = Problem, content_type = "application/problem+json"),
+    (status = 429, description = "`too_many_streams`: the service runs as many sessions as it takes (`--max-streams`)", body = Problem, content_type = "application/problem+json"),
 ))]
 pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
+    let slot = match state.streams.acquire() {
+        Ok(s) => s,
+        Err(e) => return e.into_response(),
+    };
     let ctx = StreamContext {
         store: state.store.clone(),
         decode: state.limits.decode,
@@ -38,7 +43,10 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)
-        .on_upgrade(move |socket| stream::session(socket, ctx))
+        .on_upgrade(move |socket| async move {
+            stream::session(socket, ctx).await;
+            drop(slot);
+        })
 }
 
 /// Measure one frame: the same result as a stream `measurement` (seq 0).

@@ -6,6 +6,7 @@ pub mod error;
 pub mod export;
 pub mod images;
 pub mod laser;
+pub mod limits;
 pub mod measure;
 pub mod models;
 pub mod ops;
@@ -62,6 +63,10 @@ pub struct AppState {
     pub watchers: crate::stream::watch::Watchers,
     /// API tokens; empty: auth is off (the service then binds to loopback only).
     pub tokens: auth::Tokens,
+    /// Requests per client IP.
+    pub rate: limits::RateLimit,
+    /// Concurrent stream sessions.
+    pub streams: limits::StreamSlots,
 }
 
 const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
@@ -157,6 +162,11 @@ pub fn router(state: AppState) -> Router {
         .layer(axum::middleware::from_fn_with_state(
             state.tokens.clone(),
             auth::require,
+        ))
+        // Outside auth, so guessing tokens is throttled too.
+        .layer(axum::middleware::from_fn_with_state(
+            state.rate.clone(),
+            limits::rate,
         ))
         // The path only: a WebSocket's `?token=` must never reach the logs.
         .layer(
