@@ -3,7 +3,6 @@
 
 use std::process::Command;
 
-use futures_util::StreamExt;
 use serde_json::{json, Value};
 
 use crate::harness::{client, Server};
@@ -135,12 +134,7 @@ async fn the_websocket_takes_the_token_in_its_query() {
         ))
         .await
         .unwrap();
-    match socket.next().await.unwrap().unwrap() {
-        tokio_tungstenite::tungstenite::Message::Close(Some(f)) => {
-            assert_eq!(u16::from(f.code), 1008)
-        }
-        other => panic!("expected the start refused, got {other:?}"),
-    }
+    crate::stream::refusal(&mut socket).await;
 }
 
 #[test]

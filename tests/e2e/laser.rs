@@ -158,22 +158,17 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
     send(&mut ws, json!({"type":"stop"})).await;
     assert_eq!(recv(&mut ws).await.unwrap()["measured"], 3);
     // The recording shows the stripe, the profile, the light plane and the depth series.
-    let dir = tempfile::tempdir().unwrap();
-    let file = crate::recording::download(
+    crate::recording::assert_session_entities(
         &server,
-        &format!("/v1/sessions/{session}/recording"),
-        dir.path(),
-    )
-    .await;
-    crate::recording::assert_entities(
-        &crate::recording::print_rrd(&file),
+        &session,
         &[
             "/world/camera/image/stripe",
             "/world/profile",
             "/world/light_plane",
             "/depth/max_depth_mm",
         ],
-    );
+    )
+    .await;
 
     // A model without a light plane refuses depth at start, naming the route to fix it.
     let other = tokio::task::spawn_blocking({
@@ -200,18 +195,11 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         json!({"type":"start","model_id":other,"measure":["depth"]}),
     )
     .await;
-    use futures_util::StreamExt;
-    match ws.next().await.unwrap().unwrap() {
-        tokio_tungstenite::tungstenite::Message::Close(Some(f)) => {
-            assert_eq!(u16::from(f.code), 1008);
-            assert!(
-                f.reason.contains("pose") || f.reason.contains("laser"),
-                "{}",
-                f.reason
-            );
-        }
-        other => panic!("expected a close, got {other:?}"),
-    }
+    let reason = crate::stream::refusal(&mut ws).await;
+    assert!(
+        reason.contains("pose") || reason.contains("laser"),
+        "{reason}"
+    );
 }
 
 /// The torch camera sees the bead and the line across it: one stream measures width and depth
@@ -296,25 +284,37 @@ async fn width_and_depth_both_measured_on_frames_that_show_bead_and_line() {
     assert_eq!(recv(&mut ws).await.unwrap()["measured"], 4);
 }
 
+/// The structured-light paper's set-up: camera 74.46 mm from the cross-hair at 26.7°, laser
+/// 50 mm at 25°.
+fn paper_crosshair_setup() -> (
+    weldvision::geometry::crosshair::CameraGeometry,
+    weldvision::geometry::crosshair::LaserGeometry,
+) {
+    use weldvision::geometry::crosshair::{CameraGeometry, LaserGeometry};
+    let (e, range) = (26.7f64.to_radians(), 74.46);
+    let a = 25f64.to_radians();
+    (
+        CameraGeometry {
+            distance_mm: range * e.cos(),
+            height_mm: range * e.sin(),
+            tilt_deg: 26.7,
+        },
+        LaserGeometry {
+            distance_mm: 50.0 * a.cos(),
+            height_mm: 50.0 * a.sin(),
+            tilt_deg: 25.0,
+            range_mm: 50.0,
+        },
+    )
+}
+
 #[test]
 fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
-    use weldvision::geometry::crosshair::{render_points, CameraGeometry, LaserGeometry};
+    use weldvision::geometry::crosshair::render_points;
     let server = Server::start();
     let id = import(&server, &LaserRig::paper_like());
     // The paper's set-up: camera 74.46 mm at 26.7°, x′ 27.42 mm, 7 µm pixels; laser 50 mm at 25°, fan 10°.
-    let (e, h) = (26.7f64.to_radians(), 74.46);
-    let camera = CameraGeometry {
-        distance_mm: h * e.cos(),
-        height_mm: h * e.sin(),
-        tilt_deg: 26.7,
-    };
-    let a = 25f64.to_radians();
-    let laser = LaserGeometry {
-        distance_mm: 50.0 * a.cos(),
-        height_mm: 50.0 * a.sin(),
-        tilt_deg: 25.0,
-        range_mm: 50.0,
-    };
+    let (camera, laser) = paper_crosshair_setup();
     let principal = [763.5, 599.5];
     let (pts, l) = render_points(&camera, &laser, 10.0, 27.42, 0.007, principal);
     let body = json!({
@@ -475,7 +475,7 @@ fn the_board_method_over_http_on_the_real_photos() {
 #[test]
 fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
     use base64::Engine;
-    use weldvision::geometry::crosshair::{render_points, CameraGeometry, LaserGeometry};
+    use weldvision::geometry::crosshair::render_points;
     use weldvision::synth::crosshair::{render_image, CrosshairLook};
     let server = Server::start();
     let http = reqwest::blocking::Client::new();
@@ -496,19 +496,8 @@ fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
         "/v1/models/{}/crosshair",
         model["id"].as_str().unwrap()
     ));
-    let (e, range) = (26.7f64.to_radians(), 74.46);
-    let camera = CameraGeometry {
-        distance_mm: range * e.cos(),
-        height_mm: range * e.sin(),
-        tilt_deg: 26.7,
-    };
-    let a = 25f64.to_radians();
-    let laser = LaserGeometry {
-        distance_mm: 50.0 * a.cos(),
-        height_mm: 50.0 * a.sin(),
-        tilt_deg: 25.0,
-        range_mm: 50.0,
-    };
+    let (camera, laser) = paper_crosshair_setup();
+    let range = 74.46;
     let (pts, l) = render_points(&camera, &laser, 10.0, 27.42, 0.007, principal);
     let image = render_image(1528, 1200, pts, 200.0, &CrosshairLook::default(), 3).unwrap();
     let b64 = |m: &opencv::core::Mat| base64::engine::general_purpose::STANDARD.encode(png(m));

@@ -166,21 +166,16 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
     assert_eq!(m["warnings"][0]["code"], "invalid_range");
     send(&mut ws, json!({"type":"stop"})).await;
     assert_eq!(recv(&mut ws).await.unwrap()["measured"], 4);
-    let dir = tempfile::tempdir().unwrap();
-    let file = crate::recording::download(
+    crate::recording::assert_session_entities(
         &server,
-        &format!("/v1/sessions/{session}/recording"),
-        dir.path(),
-    )
-    .await;
-    crate::recording::assert_entities(
-        &crate::recording::print_rrd(&file),
+        &session,
         &[
             "/world/camera/image/marks",
             "/world/camera/image/target",
             "/position/robot_mm",
         ],
-    );
+    )
+    .await;
 
     // /measure takes the same envelope: one frame, one position.
     let frame = encode_envelope(
@@ -284,12 +279,6 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
         json!({"type":"start","model_id":bare,"measure":["position"],"position":{"z_mm":300.0}}),
     )
     .await;
-    use futures_util::StreamExt;
-    match ws.next().await.unwrap().unwrap() {
-        tokio_tungstenite::tungstenite::Message::Close(Some(f)) => {
-            assert_eq!(u16::from(f.code), 1008);
-            assert!(f.reason.contains("/scale"), "{}", f.reason);
-        }
-        other => panic!("expected a close, got {other:?}"),
-    }
+    let reason = crate::stream::refusal(&mut ws).await;
+    assert!(reason.contains("/scale"), "{reason}");
 }

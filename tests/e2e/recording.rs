@@ -285,3 +285,15 @@ async fn a_service_with_a_rerun_url_streams_every_session_to_the_viewer() {
         &["/world/camera/image", "/width/mm", "/world/edge_points"],
     );
 }
+
+/// Downloads a finished stream session's recording and checks it holds `entities`.
+pub(crate) async fn assert_session_entities(server: &Server, session: &str, entities: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = download(
+        server,
+        &format!("/v1/sessions/{session}/recording"),
+        dir.path(),
+    )
+    .await;
+    assert_entities(&print_rrd(&file), entities);
+}

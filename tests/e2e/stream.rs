@@ -105,6 +105,17 @@ pub(crate) async fn recv(ws: &mut Ws) -> Option<Value> {
     }
 }
 
+/// The reason of a refused start: the socket closes with 1008 (policy), nothing else first.
+pub(crate) async fn refusal(ws: &mut Ws) -> String {
+    match ws.next().await.unwrap().unwrap() {
+        Message::Close(Some(f)) => {
+            assert_eq!(u16::from(f.code), 1008, "{}", f.reason);
+            f.reason.to_string()
+        }
+        other => panic!("expected the start refused with 1008, got {other:?}"),
+    }
+}
+
 /// Seeds: the true edges' midpoints at frame 0, in pixels (where a user would click).
 pub(crate) fn seeds(scene: &BeadScene) -> Value {
     json!(scene.edge_midpoints_px(0).expect("the edges are in view"))
