@@ -5,7 +5,9 @@ use std::path::Path;
 use std::process::Command;
 
 fn main() {
-    let web = Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
+    // At run time, not `env!`: the compiled build script is reused by clones at other paths.
+    let manifest = std::env::var("CARGO_MANIFEST_DIR").unwrap_or_else(|_| ".".into());
+    let web = Path::new(&manifest).join("../web");
     println!(
         "cargo:rerun-if-changed={}",
         web.join("package-lock.json").display()

@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use weldvision::calibration::{calibrate_model, Upload};
 use weldvision::debug::{Rerun, RerunConfig};
 use weldvision::http::{self, AppState, Limits};
-use weldvision::store::{ImageStore, ModelStore, SqliteStore};
+use weldvision::store::{ImageStore, ModelStore, SqlStore};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, Pattern, PatternKind};
@@ -234,7 +234,7 @@ async fn load_model(spec: &str, data: &Path) -> anyhow::Result<weldvision_api::M
         return serde_json::from_str(&text)
             .with_context(|| format!("{spec} is not a model JSON file"));
     }
-    let store = SqliteStore::open_dir(data).await?;
+    let store = SqlStore::open_dir(data).await?;
     Ok(store.get(spec, None).await?)
 }
 
@@ -361,9 +361,14 @@ struct ServeArgs {
     /// Data directory: the SQLite database and the stored calibration images.
     #[arg(long, env = "WELDVISION_DATA", default_value = "./data")]
     data: PathBuf,
-    /// Database URL (`sqlite:PATH`); default: SQLite in the data directory.
-    #[arg(long, env = "DATABASE_URL")]
+    /// Database URL: `postgres://USER:PASSWORD@HOST:PORT/DB` or `sqlite:PATH`; default: SQLite
+    /// in the data directory. Several instances may share one PostgreSQL.
+    #[arg(long, env = "DATABASE_URL", hide_env_values = true)]
     database_url: Option<String>,
+    /// Keep calibration images in the database instead of DATA/images, so that replicas
+    /// sharing one PostgreSQL serve each other's images.
+    #[arg(long, env = "WELDVISION_IMAGES_IN_DB")]
+    images_in_db: bool,
     /// Largest request body, MiB.
     #[arg(long, env = "WELDVISION_MAX_BODY_MB", default_value_t = 256)]
     max_body_mb: usize,
@@ -383,6 +388,10 @@ struct ServeArgs {
     /// Largest stream frame message, MiB.
     #[arg(long, env = "WELDVISION_MAX_FRAME_MB", default_value_t = 64)]
     max_frame_mb: usize,
+    /// Frames per second one stream may send (0: no limit). A faster sender is not refused: the
+    /// service reads its frames at this rate, so TCP backpressure slows it and nothing is lost.
+    #[arg(long, env = "WELDVISION_MAX_STREAM_FPS", default_value_t = 1000.0)]
+    max_stream_fps: f64,
     /// A running Rerun viewer every stream and calibration is logged to, e.g.
     /// rerun+http://127.0.0.1:9876/proxy (start one with `rerun`).
     #[arg(long, env = "WELDVISION_RERUN_URL")]
@@ -557,20 +566,30 @@ async fn shutdown_signal() {
     tracing::info!("shutting down: finishing requests in flight");
 }
 
-async fn open_store(args: &ServeArgs) -> anyhow::Result<SqliteStore> {
-    Ok(match &args.database_url {
-        Some(url) if url.starts_with("sqlite:") => SqliteStore::open_url(url).await?,
-        Some(url) => bail!("DATABASE_URL {url:?} is not supported yet; use sqlite:PATH or leave it unset for SQLite under --data"),
-        None => SqliteStore::open_dir(&args.data).await?,
-    })
+async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
+    let store = match &args.database_url {
+        Some(url) => SqlStore::open_url(url).await?,
+        None => SqlStore::open_dir(&args.data).await?,
+    };
+    tracing::info!(
+        backend = store.backend().name(),
+        images_in_db = args.images_in_db,
+        "model store open"
+    );
+    Ok(store)
 }
 
 async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     let tokens = tokens_for(&args)?;
-    let store = open_store(&args).await.context("opening the model store")?;
-    let images = ImageStore::new(&args.data);
+    let store: Arc<dyn ModelStore> =
+        Arc::new(open_store(&args).await.context("opening the model store")?);
+    let images = if args.images_in_db {
+        ImageStore::in_database(store.clone())
+    } else {
+        ImageStore::new(&args.data)
+    };
     if demo && store.list().await?.is_empty() {
-        seed_demo(&store, &images).await?;
+        seed_demo(store.as_ref(), &images).await?;
     }
     let limits = Limits {
         max_body_bytes: args.max_body_mb * 1024 * 1024,
@@ -580,6 +599,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
             max_pixels: args.max_image_pixels,
         },
         max_frame_bytes: args.max_frame_mb * 1024 * 1024,
+        max_stream_fps: args.max_stream_fps,
     };
     let rerun = Rerun::new(RerunConfig {
         dir: args.data.join("recordings"),
@@ -589,7 +609,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     })
     .context("setting up the Rerun sink")?;
     let state = AppState {
-        store: Arc::new(store),
+        store,
         images,
         limits,
         rerun,
@@ -614,7 +634,7 @@ async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
 const DEMO_PATTERN: &str = "chessboard:9x6:20";
 
 /// Calibrates a synthetic set so a new user has a model to look at.
-async fn seed_demo(store: &SqliteStore, images: &ImageStore) -> anyhow::Result<()> {
+async fn seed_demo(store: &dyn ModelStore, images: &ImageStore) -> anyhow::Result<()> {
     tracing::info!("rendering and calibrating a synthetic demo camera (a few seconds)");
     let (uploads, model) = tokio::task::spawn_blocking(|| -> anyhow::Result<_> {
         let uploads = render_calib_set(12, 7, DEMO_PATTERN)?;

@@ -20,6 +20,10 @@ pub struct Metrics {
     pub stage_seconds: HistogramVec,
     pub recordings: IntCounter,
     pub rerun_dropped: IntCounter,
+    pub paced_frames: IntCounter,
+    pub frames_in_flight: IntGauge,
+    pub stream_outbox: IntGauge,
+    pub store_errors: IntCounterVec,
 }
 
 fn build() -> Result<Metrics, prometheus::Error> {
@@ -79,6 +83,25 @@ fn build() -> Result<Metrics, prometheus::Error> {
             "weldvision_rerun_dropped_total",
             "Frames not logged to Rerun because the recording thread was behind",
         )?,
+        paced_frames: IntCounter::new(
+            "weldvision_stream_paced_frames_total",
+            "Frames after which a stream waited, being over --max-stream-fps",
+        )?,
+        frames_in_flight: IntGauge::new(
+            "weldvision_stream_frames_in_flight",
+            "Frames received on streams and not yet answered (the decode and measure queues)",
+        )?,
+        stream_outbox: IntGauge::new(
+            "weldvision_stream_outbox_messages",
+            "Answers waiting to be written to stream clients (slow readers)",
+        )?,
+        store_errors: IntCounterVec::new(
+            Opts::new(
+                "weldvision_store_errors_total",
+                "Model store failures (database or storage I/O) answered with 503, by kind",
+            ),
+            &["kind"],
+        )?,
         registry,
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
@@ -91,6 +114,10 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.stage_seconds.clone()))?;
     m.registry.register(Box::new(m.recordings.clone()))?;
     m.registry.register(Box::new(m.rerun_dropped.clone()))?;
+    m.registry.register(Box::new(m.paced_frames.clone()))?;
+    m.registry.register(Box::new(m.frames_in_flight.clone()))?;
+    m.registry.register(Box::new(m.stream_outbox.clone()))?;
+    m.registry.register(Box::new(m.store_errors.clone()))?;
     Ok(m)
 }
 

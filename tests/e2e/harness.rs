@@ -31,6 +31,22 @@ impl Server {
 
     /// Starts on a data dir the caller keeps (to restart on the same store).
     pub fn start_in(data: &Path, args: &[&str]) -> Self {
+        let database = database_for(data);
+        Self::launch(data, database.as_deref(), args)
+    }
+
+    /// A second instance on its own data dir sharing `other`'s database (PostgreSQL when the
+    /// suite runs on it, else `other`'s SQLite file): a replica behind a load balancer.
+    pub fn start_sharing(other: &Server, args: &[&str]) -> Self {
+        let database = database_for(&other.data)
+            .unwrap_or_else(|| format!("sqlite:{}", other.data.join("weldvision.db").display()));
+        let temp = tempfile::tempdir().expect("temp dir");
+        let mut server = Self::launch(temp.path(), Some(&database), args);
+        server._temp = Some(temp);
+        server
+    }
+
+    fn launch(data: &Path, database: Option<&str>, args: &[&str]) -> Self {
         let port = TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
@@ -43,6 +59,7 @@ impl Server {
             .arg(format!("127.0.0.1:{port}"))
             .arg("--data")
             .arg(data)
+            .args(database.map(|url| format!("--database-url={url}")))
             .args(args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -81,6 +98,40 @@ impl Drop for Server {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// When the suite runs on PostgreSQL (`WELDVISION_TEST_POSTGRES`, an admin URL; scripts/test sets
+/// it for its second pass), the database of the data dir `data`: created on first use and named
+/// in the data dir, so a restart on the same data dir finds the same store.
+pub fn database_for(data: &Path) -> Option<String> {
+    let admin = std::env::var("WELDVISION_TEST_POSTGRES").ok()?;
+    let marker = data.join(".test-database-url");
+    if let Ok(url) = std::fs::read_to_string(&marker) {
+        return Some(url);
+    }
+    let name = format!("wv_e2e_{}", uuid::Uuid::new_v4().simple());
+    let out = Command::new("psql")
+        .arg(&admin)
+        .args([
+            "-v",
+            "ON_ERROR_STOP=1",
+            "-qc",
+            &format!("CREATE DATABASE {name}"),
+        ])
+        .output()
+        .expect("psql (PostgreSQL's client) runs");
+    assert!(
+        out.status.success(),
+        "creating a test database on {admin}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let url = format!(
+        "{}/{name}",
+        admin.rsplit_once('/').expect("a URL with a path").0
+    );
+    std::fs::create_dir_all(data).expect("data dir");
+    std::fs::write(&marker, &url).expect("write the database marker");
+    Some(url)
 }
 
 pub fn client() -> reqwest::blocking::Client {

@@ -82,3 +82,78 @@ async fn streams_beyond_the_limit_are_refused_until_one_ends() {
     }
     assert!(ok, "the slot came back when the first session ended");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_over_its_frame_rate_is_slowed_and_loses_nothing() {
+    use crate::stream::{beads, connect, png, recv, seeds, send};
+    use futures_util::SinkExt;
+    use tokio_tungstenite::tungstenite::Message;
+
+    let server = tokio::task::spawn_blocking(|| Server::start_with(&["--max-stream-fps", "20"]))
+        .await
+        .unwrap();
+    let scene = beads(2, 5);
+    let (w, h) = (scene.rig.width, scene.rig.height);
+    let http = reqwest::Client::new();
+    let model: Value = http
+        .post(server.at("/v1/models"))
+        .json(&serde_json::json!({
+            "name": "bead camera, no pose",
+            "image_size": {"width": w, "height": h},
+            "K": [[1000.0, 0, w as f64 / 2.0], [0, 1000.0, h as f64 / 2.0], [0, 0, 1]],
+            "dist": [0, 0, 0, 0, 0]
+        }))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let frames: Vec<Vec<u8>> = scene.frames.iter().map(|f| png(&f.image)).collect();
+    let mut ws = connect(&server).await;
+    send(&mut ws, serde_json::json!({"type":"start","model_id":model["id"],"measure":["width"],"width":{"seeds":seeds(&scene)},"mode":"lossless"})).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    let t0 = std::time::Instant::now();
+    let n = 40;
+    for i in 0..n {
+        ws.send(Message::Binary(frames[i % frames.len()].clone().into()))
+            .await
+            .unwrap();
+    }
+    send(&mut ws, serde_json::json!({"type":"stop"})).await;
+    let mut answered = 0;
+    let summary = loop {
+        let m = recv(&mut ws).await.unwrap();
+        if m["type"] == "summary" {
+            break m;
+        }
+        assert_eq!(m["type"], "measurement", "{m}");
+        answered += 1;
+    };
+    // 20 frames/s with a burst of one second's worth: the 40th frame is read after about 1 s.
+    let took = t0.elapsed();
+    assert!(took >= Duration::from_millis(900), "paced: {took:?}");
+    assert_eq!(answered, n, "every frame measured: {summary}");
+    assert_eq!(summary["measured"], n as u64);
+    assert_eq!(summary["errors"], 0);
+    let metrics = http
+        .get(server.at("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let paced: u64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("weldvision_stream_paced_frames_total "))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("the paced-frames counter is exposed");
+    assert!(paced >= 15, "{paced}");
+    for name in [
+        "weldvision_stream_frames_in_flight 0",
+        "weldvision_stream_outbox_messages 0",
+    ] {
+        assert!(metrics.contains(name), "{name} once the stream ended");
+    }
+}

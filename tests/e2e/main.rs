@@ -13,5 +13,6 @@ mod packaging;
 mod pose;
 mod position;
 mod recording;
+mod replicas;
 mod stream;
 mod watch;

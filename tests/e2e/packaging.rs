@@ -84,3 +84,28 @@ fn the_runtime_image_has_every_opencv_library_the_binary_links() {
         );
     }
 }
+
+#[test]
+fn the_compose_file_sets_only_settings_the_service_knows() {
+    let compose = root("docker/compose.yaml");
+    let help = Command::new(env!("CARGO_BIN_EXE_weldvision"))
+        .args(["serve", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8(help.stdout).unwrap();
+    let mut names: Vec<&str> = compose
+        .lines()
+        .filter_map(|l| l.trim().split_once(':').map(|(k, _)| k))
+        .filter(|k| k.starts_with("WELDVISION_") || *k == "DATABASE_URL")
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    assert!(names.len() >= 6, "{names:?}");
+    for name in names {
+        assert!(
+            help.contains(&format!("env: {name}")),
+            "compose sets {name}, which `weldvision serve` does not read"
+        );
+    }
+    assert!(compose.contains("rerun --serve-web") && compose.contains("rerun+http://rerun:9876"));
+}

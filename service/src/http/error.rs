@@ -96,6 +96,15 @@ impl From<StoreError> for ApiError {
             StoreError::Conflict { .. } => (S::CONFLICT, "revision_conflict"),
             StoreError::ImageMissing(_) => (S::NOT_FOUND, "image_not_found"),
             StoreError::Database(_) | StoreError::Io(_) | StoreError::Corrupt(_) => {
+                let kind = match &e {
+                    StoreError::Database(_) => "database",
+                    StoreError::Io(_) => "io",
+                    _ => "corrupt",
+                };
+                crate::telemetry::METRICS
+                    .store_errors
+                    .with_label_values(&[kind])
+                    .inc();
                 (S::SERVICE_UNAVAILABLE, "store_unavailable")
             }
         };

@@ -11,8 +11,8 @@ use weldvision_api::{
 };
 
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
+use super::revise::revise;
 use super::AppState;
-use crate::calibration::now_rfc3339;
 use crate::geometry::crosshair::{self, CrosshairInput};
 use crate::laser_plane::{plane_from_offsets, LaserError, LaserImage};
 use crate::store::images::digest;
@@ -189,14 +189,10 @@ async fn store_plane(
     for (_, bytes) in uploads {
         state.images.put(bytes).await?;
     }
-    let next = Model {
-        revision: model.revision + 1,
-        created_at: now_rfc3339(),
-        source: ModelSource::LaserPlane,
-        laser_plane: Some(plane.clone()),
-        ..model
-    };
-    state.store.add_revision(&next).await?;
+    let next = revise(state, model, ModelSource::LaserPlane, |m| {
+        m.laser_plane = Some(plane.clone())
+    })
+    .await?;
     tracing::info!(id = %next.id, revision = next.revision, n = ?plane.n, d = plane.d, rms_mm = plane.rms_mm, "light plane set");
     Ok(Json(plane))
 }

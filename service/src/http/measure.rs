@@ -40,6 +40,7 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
         decode: state.limits.decode,
         rerun: state.rerun.clone(),
         watchers: state.watchers.clone(),
+        max_fps: state.limits.max_stream_fps,
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)

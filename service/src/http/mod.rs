@@ -11,6 +11,7 @@ pub mod measure;
 pub mod models;
 pub mod ops;
 pub mod pose;
+pub mod revise;
 pub mod scale;
 pub mod sessions;
 pub mod web;
@@ -40,6 +41,8 @@ pub struct Limits {
     pub decode: DecodeLimits,
     /// Largest stream message (one frame), bytes.
     pub max_frame_bytes: usize,
+    /// Frames per second one stream may send; faster senders are slowed (0: no limit).
+    pub max_stream_fps: f64,
 }
 
 impl Default for Limits {
@@ -49,6 +52,7 @@ impl Default for Limits {
             max_images: 200,
             decode: DecodeLimits::default(),
             max_frame_bytes: 64 * 1024 * 1024,
+            max_stream_fps: 1000.0,
         }
     }
 }

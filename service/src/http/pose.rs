@@ -9,21 +9,17 @@ use weldvision_api::{
 };
 
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
+use super::revise::revise;
 use super::AppState;
-use crate::calibration::now_rfc3339;
 use crate::store::images::digest;
 use crate::tool_pose::{self, PoseError};
 
 /// Stores `pose` as the next revision of `model` and returns it.
 async fn store_pose(state: &AppState, model: Model, pose: Pose) -> Result<Json<Pose>, ApiError> {
-    let next = Model {
-        revision: model.revision + 1,
-        created_at: now_rfc3339(),
-        source: ModelSource::Pose,
-        pose: Some(pose.clone()),
-        ..model
-    };
-    state.store.add_revision(&next).await?;
+    let next = revise(state, model, ModelSource::Pose, |m| {
+        m.pose = Some(pose.clone())
+    })
+    .await?;
     tracing::info!(id = %next.id, revision = next.revision, t_nc = ?pose.t_nc, "pose set");
     Ok(Json(pose))
 }

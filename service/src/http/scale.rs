@@ -7,8 +7,8 @@ use axum::Json;
 use weldvision_api::{Model, ModelSource, Problem, Scale};
 
 use super::error::{off_runtime, ApiError, ApiPath};
+use super::revise::revise;
 use super::AppState;
-use crate::calibration::now_rfc3339;
 use crate::positioning::{teach, teach_from_distances, PositioningError};
 
 /// How the marks were given.
@@ -157,14 +157,10 @@ pub async fn scale(
     };
     let scale = result?;
     state.images.put(&bytes).await?;
-    let next = Model {
-        revision: model.revision + 1,
-        created_at: now_rfc3339(),
-        source: ModelSource::Scale,
-        scale: Some(scale.clone()),
-        ..model
-    };
-    state.store.add_revision(&next).await?;
+    let next = revise(&state, model, ModelSource::Scale, |m| {
+        m.scale = Some(scale.clone())
+    })
+    .await?;
     tracing::info!(id = %next.id, revision = next.revision, f = scale.f_px_per_mm, rms_mm = scale.rms_mm, "scale taught");
     Ok(Json(scale))
 }

@@ -1,15 +1,19 @@
-//! Calibration input images kept by content: `<data>/images/ab/abcdef….bin`, named by SHA-256.
-//! Owns the files under images/ only; written once (temp file + rename), never changed.
+//! Calibration input images kept by content, named by SHA-256: as files `<data>/images/ab/ab….bin`
+//! (written once: temp file + rename) or, with `--images-in-db`, in the model store's database.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use sha2::{Digest, Sha256};
 
-use super::StoreError;
+use super::{ModelStore, StoreError};
 
-#[derive(Debug, Clone)]
-pub struct ImageStore {
-    root: PathBuf,
+#[derive(Clone)]
+pub enum ImageStore {
+    /// Files under the data directory (one machine's disk).
+    Files { root: PathBuf },
+    /// Rows of the database every replica shares.
+    Database(Arc<dyn ModelStore>),
 }
 
 /// Hex SHA-256 of some bytes: the key an image is stored under.
@@ -18,28 +22,25 @@ pub fn digest(bytes: &[u8]) -> String {
 }
 
 impl ImageStore {
+    /// Files under `<data_dir>/images`.
     pub fn new(data_dir: &Path) -> Self {
-        Self {
+        Self::Files {
             root: data_dir.join("images"),
         }
     }
 
-    fn path(&self, sha: &str) -> PathBuf {
-        self.root.join(&sha[..2]).join(format!("{sha}.bin"))
+    /// Images kept in the database of `store`.
+    pub fn in_database(store: Arc<dyn ModelStore>) -> Self {
+        Self::Database(store)
     }
 
     /// Stores the bytes (a no-op when already stored) and returns their key.
     pub async fn put(&self, bytes: &[u8]) -> Result<String, StoreError> {
         let sha = digest(bytes);
-        let path = self.path(&sha);
-        if tokio::fs::try_exists(&path).await? {
-            return Ok(sha);
+        match self {
+            Self::Files { root } => put_file(root, &sha, bytes).await?,
+            Self::Database(store) => store.put_image(&sha, bytes).await?,
         }
-        let dir = path.parent().expect("image paths have a parent");
-        tokio::fs::create_dir_all(dir).await?;
-        let tmp = dir.join(format!(".{sha}.{}.tmp", uuid::Uuid::new_v4().simple()));
-        tokio::fs::write(&tmp, bytes).await?;
-        tokio::fs::rename(&tmp, &path).await?;
         Ok(sha)
     }
 
@@ -47,13 +48,36 @@ impl ImageStore {
         if sha.len() != 64 || !sha.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(StoreError::ImageMissing(sha.to_string()));
         }
-        match tokio::fs::read(self.path(sha)).await {
-            Ok(b) => Ok(b),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                Err(StoreError::ImageMissing(sha.to_string()))
-            }
-            Err(e) => Err(e.into()),
-        }
+        let found = match self {
+            Self::Files { root } => get_file(root, sha).await?,
+            Self::Database(store) => store.get_image(sha).await?,
+        };
+        found.ok_or_else(|| StoreError::ImageMissing(sha.to_string()))
+    }
+}
+
+fn file_path(root: &Path, sha: &str) -> PathBuf {
+    root.join(&sha[..2]).join(format!("{sha}.bin"))
+}
+
+async fn put_file(root: &Path, sha: &str, bytes: &[u8]) -> Result<(), StoreError> {
+    let dir = root.join(&sha[..2]);
+    let path = file_path(root, sha);
+    if tokio::fs::try_exists(&path).await? {
+        return Ok(());
+    }
+    tokio::fs::create_dir_all(&dir).await?;
+    let tmp = dir.join(format!(".{sha}.{}.tmp", uuid::Uuid::new_v4().simple()));
+    tokio::fs::write(&tmp, bytes).await?;
+    tokio::fs::rename(&tmp, &path).await?;
+    Ok(())
+}
+
+async fn get_file(root: &Path, sha: &str) -> Result<Option<Vec<u8>>, StoreError> {
+    match tokio::fs::read(file_path(root, sha)).await {
+        Ok(b) => Ok(Some(b)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e.into()),
     }
 }
 

@@ -1,8 +1,8 @@
-//! Persistence of camera models behind one trait, and the content-addressed image store.
-//! Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
+//! Persistence of camera models behind one trait (SQLite or PostgreSQL), and the content-addressed
+//! image store. Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
 
 pub mod images;
-pub mod sqlite;
+pub mod sql;
 
 use std::future::Future;
 use std::pin::Pin;
@@ -10,7 +10,7 @@ use std::pin::Pin;
 use weldvision_api::{Model, ModelSummary, RevisionInfo};
 
 pub use images::ImageStore;
-pub use sqlite::SqliteStore;
+pub use sql::{Backend, SqlStore};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -59,4 +59,8 @@ pub trait ModelStore: Send + Sync {
     fn revisions<'a>(&'a self, id: &'a str) -> StoreFuture<'a, Vec<RevisionInfo>>;
     /// Removes a model and all its revisions.
     fn delete<'a>(&'a self, id: &'a str) -> StoreFuture<'a, ()>;
+    /// Keeps an image's bytes under their SHA-256 (a no-op when already kept), for
+    /// `--images-in-db`.
+    fn put_image<'a>(&'a self, sha: &'a str, bytes: &'a [u8]) -> StoreFuture<'a, ()>;
+    fn get_image<'a>(&'a self, sha: &'a str) -> StoreFuture<'a, Option<Vec<u8>>>;
 }

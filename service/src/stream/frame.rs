@@ -17,6 +17,30 @@ pub struct Incoming {
     /// The envelope header and where the payload starts, or why the envelope is bad.
     pub parsed: Result<(Option<FrameHeader>, usize), FrameError>,
     pub arrived: Instant,
+    /// Counts the frame in `weldvision_stream_frames_in_flight` until it is answered or dropped.
+    pub in_flight: InFlight,
+}
+
+/// One frame received and not yet answered (or skipped): the gauge goes down when it drops.
+pub struct InFlight(());
+
+impl InFlight {
+    pub fn new() -> Self {
+        crate::telemetry::METRICS.frames_in_flight.inc();
+        Self(())
+    }
+}
+
+impl Default for InFlight {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        crate::telemetry::METRICS.frames_in_flight.dec();
+    }
 }
 
 /// A frame the stream could not use: answered with an `error` message, the stream goes on.

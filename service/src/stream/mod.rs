@@ -2,6 +2,7 @@
 //! started, frames in, measurements out, stop / summary. Owns the session protocol and pacing.
 
 pub mod frame;
+mod pace;
 mod pipeline;
 pub mod watch;
 
@@ -31,6 +32,8 @@ pub struct StreamContext {
     pub decode: DecodeLimits,
     pub rerun: Rerun,
     pub watchers: watch::Watchers,
+    /// Frames per second one session may send (`--max-stream-fps`; 0: no limit).
+    pub max_fps: f64,
 }
 
 /// Counts a session reports in its summary.
@@ -141,15 +144,22 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
     let (mut sink, mut source) = socket.split();
     let watchers = feed.messages();
     let writer = tokio::spawn(async move {
+        // Answers waiting for a slow client, summed over sessions in `stream_outbox`.
+        let mut queued = 0i64;
         while let Some(msg) = out_rx.recv().await {
+            let now = out_rx.len() as i64;
+            METRICS.stream_outbox.add(now - queued);
+            queued = now;
             let sent = sink.send(text(&msg)).await;
             if watchers.receiver_count() > 0 {
                 let _ = watchers.send(watch::WatchEvent::Message(Arc::new(msg)));
             }
             if sent.is_err() {
+                METRICS.stream_outbox.sub(queued);
                 return None;
             }
         }
+        METRICS.stream_outbox.sub(queued);
         Some(sink)
     });
     let input = pipeline::start(
@@ -163,12 +173,17 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
 
     let mut seq: u64 = 0;
     let mut stopped = false;
+    let mut pacer = pace::Pacer::new(ctx.max_fps, Instant::now());
     while let Some(msg) = source.next().await {
         match msg {
             Ok(Message::Binary(bytes)) => {
                 counts.frames.fetch_add(1, Ordering::Relaxed);
                 METRICS.frames.inc();
                 let arrived = Instant::now();
+                if let Some(wait) = pacer.take(arrived) {
+                    METRICS.paced_frames.inc();
+                    tokio::time::sleep(wait).await;
+                }
                 let parsed = frame::split(&bytes);
                 let this = match &parsed {
                     Ok((Some(h), _)) => h.seq.unwrap_or(seq),
@@ -187,6 +202,7 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
                         bytes,
                         parsed,
                         arrived,
+                        in_flight: frame::InFlight::new(),
                     })
                     .await
                 {

@@ -1,0 +1,18 @@
+-- Camera models and their immutable revisions. A revision's body is the model JSON of API.md.
+-- The same tables as migrations/sqlite/0001, in PostgreSQL's types.
+CREATE TABLE models (
+    id         TEXT PRIMARY KEY,
+    name       TEXT NOT NULL,
+    created_at TEXT NOT NULL,
+    latest     BIGINT NOT NULL
+);
+
+CREATE TABLE revisions (
+    model_id   TEXT NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    revision   BIGINT NOT NULL,
+    created_at TEXT NOT NULL,
+    source     TEXT NOT NULL,
+    rms_px     DOUBLE PRECISION,
+    body       TEXT NOT NULL,
+    PRIMARY KEY (model_id, revision)
+);
