@@ -22,13 +22,15 @@ pub struct MachineReadings {
 
 impl MachineReadings {
     pub fn validate(&self) -> Result<(), String> {
+        /// A kilometre: no machine axis reads more; beyond it sums overflow to infinity.
+        const MAX_MACHINE_MM: f64 = 1e6;
         for (name, v) in [
             ("cnc_origin", self.cnc_origin),
             ("cnc_capture", self.cnc_capture),
         ] {
-            if v.iter().any(|x| !x.is_finite()) {
+            if v.iter().any(|x| !x.is_finite() || x.abs() > MAX_MACHINE_MM) {
                 return Err(format!(
-                    "machine.{name} must be three finite numbers in mm (got {v:?})"
+                    "machine.{name} must be three finite numbers in mm within ±{MAX_MACHINE_MM} (got {v:?})"
                 ));
             }
         }

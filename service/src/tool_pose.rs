@@ -98,9 +98,9 @@ pub fn pose_from_external(body: ExternalPose) -> Result<Pose, PoseError> {
     let map = axis_map(&body.machine)?;
     let r = Matrix3::from_fn(|i, j| body.R_cw[i][j]);
     let t = Vector3::from(body.t_cw);
-    if r.iter().chain(t.iter()).any(|v| !v.is_finite()) {
+    if r.iter().chain(t.iter()).any(|v| !v.is_finite()) || t.amax() > 1e6 {
         return Err(PoseError::Invalid(
-            "R_cw and t_cw must hold finite numbers".into(),
+            "R_cw and t_cw must hold finite numbers, t_cw in mm within ±1e6".into(),
         ));
     }
     let off = (r.transpose() * r - Matrix3::identity()).norm();

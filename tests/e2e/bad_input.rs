@@ -286,3 +286,25 @@ fn every_bad_request_is_a_clear_4xx_and_nothing_stored_changes() {
         "no failed request stored anything"
     );
 }
+
+#[test]
+fn rejections_before_a_handler_are_problem_json_too() {
+    let server = Server::start();
+    let http = client();
+    // A multipart route given no multipart body: axum's extractor refuses it before the handler.
+    let res = http
+        .post(server.at("/v1/models/calibrate"))
+        .header("content-type", "application/json")
+        .body("{}")
+        .send()
+        .unwrap();
+    let detail = problem(res, 400, "bad_request");
+    assert!(detail.contains("multipart/form-data"), "{detail}");
+    // A WebSocket route called as plain HTTP.
+    let detail = problem(
+        http.get(server.at("/v1/stream")).send().unwrap(),
+        400,
+        "bad_request",
+    );
+    assert!(detail.contains("WebSocket"), "{detail}");
+}

@@ -95,6 +95,7 @@ impl From<StoreError> for ApiError {
             StoreError::RevisionNotFound { .. } => (S::NOT_FOUND, "revision_not_found"),
             StoreError::Conflict { .. } => (S::CONFLICT, "revision_conflict"),
             StoreError::ImageMissing(_) => (S::NOT_FOUND, "image_not_found"),
+            StoreError::NotRepresentable(_) => (S::UNPROCESSABLE_ENTITY, "not_finite"),
             StoreError::Database(_) | StoreError::Io(_) | StoreError::Corrupt(_) => {
                 let kind = match &e {
                     StoreError::Database(_) => "database",
@@ -245,4 +246,52 @@ pub async fn off_runtime<T: Send + 'static>(
             format!("the {what} task failed: {e}"),
         )
     })
+}
+
+/// Rejections axum's extractors answer in plain text (a multipart request without a boundary, a
+/// WebSocket route called without the upgrade) become problem+json like every other error.
+pub async fn problem_for_rejections(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let res = next.run(req).await;
+    let status = res.status();
+    let plain = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_none_or(|t| t.starts_with("text/plain"));
+    if !(status.is_client_error() || status.is_server_error()) || !plain {
+        return res;
+    }
+    let (parts, body) = res.into_parts();
+    let text = axum::body::to_bytes(body, 16 * 1024)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).into_owned())
+        .unwrap_or_default();
+    let code = match status {
+        StatusCode::BAD_REQUEST => "bad_request",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
+        StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
+        StatusCode::UPGRADE_REQUIRED => "upgrade_required",
+        StatusCode::METHOD_NOT_ALLOWED => "method_not_allowed",
+        StatusCode::NOT_FOUND => "not_found",
+        _ if status.is_server_error() => "internal",
+        _ => "invalid_request",
+    };
+    let hint = if text.contains("boundary") {
+        "; send the form as multipart/form-data (curl -F name=@file)"
+    } else if text.to_ascii_lowercase().contains("upgrade") {
+        "; this route is a WebSocket: connect with a WebSocket client (weldvision stream)"
+    } else {
+        ""
+    };
+    let mut out = ApiError::new(status, code, format!("{}{hint}", text.trim())).into_response();
+    // Keep what the rejection set besides its body (Allow, Sec-WebSocket-Version, …).
+    for (name, value) in parts.headers.iter() {
+        if name != header::CONTENT_TYPE && name != header::CONTENT_LENGTH {
+            out.headers_mut().insert(name.clone(), value.clone());
+        }
+    }
+    out
 }

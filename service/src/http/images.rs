@@ -16,7 +16,10 @@ use crate::vision::decode::ImageFormat;
     get, path = "/v1/images/{sha256}", tag = "models",
     params(("sha256" = String, Path, description = "The image's SHA-256, as the model's reports give it")),
     responses(
-        (status = 200, description = "The image file as uploaded", content_type = "image/png"),
+        (status = 200, description = "The image file as uploaded, in its own format", content(
+            (super::FileBytes = "image/png"), (super::FileBytes = "image/jpeg"),
+            (super::FileBytes = "image/bmp"), (super::FileBytes = "image/tiff"),
+        )),
         (status = 404, description = "`image_not_found`", body = Problem, content_type = "application/problem+json"),
     )
 )]

@@ -64,6 +64,7 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
         )),
         (status = 400, description = "`invalid_parameter`", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "`model_not_found`", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "`payload_too_large`, `image_too_large`", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "`unsupported_image`", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "`corrupt_image`, `frame_size_mismatch`", body = Problem, content_type = "application/problem+json"),
     )

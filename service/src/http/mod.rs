@@ -90,6 +90,11 @@ Limits (configurable at start, see `weldvision serve --help`): request body 256 
 calibration, images at most 16384 pixels a side and 64 megapixels (checked from the header before \
 decoding). Over a limit: 413 with the limit named.";
 
+/// A file's bytes in a response (an image, a recording): a binary string in the document.
+#[derive(utoipa::ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct FileBytes(#[allow(dead_code)] Vec<u8>);
+
 /// The bearer scheme of the auth paragraph above (applied per route by the service, so not
 /// declared as a global requirement: the operations routes are open).
 struct BearerScheme;
@@ -102,6 +107,74 @@ impl utoipa::Modify for BearerScheme {
             "bearer",
             SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
         );
+    }
+}
+
+/// What the layers add to every route, written once rather than on each handler: the bearer
+/// requirement and 401/403 on /v1 (403 on the admin routes: those that change the store), and
+/// 415 for the routes that take a JSON body.
+fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
+    use utoipa::openapi::security::SecurityRequirement;
+    use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
+    let problem = |description: &str| {
+        RefOr::T(
+            ResponseBuilder::new()
+                .description(description)
+                .content(
+                    "application/problem+json",
+                    ContentBuilder::new()
+                        .schema(Some(Ref::from_schema_name("Problem")))
+                        .build(),
+                )
+                .build(),
+        )
+    };
+    for (path, item) in api.paths.paths.iter_mut() {
+        let v1 = path.starts_with("/v1/");
+        let ops = [
+            (&mut item.get, false),
+            (&mut item.post, true),
+            (&mut item.put, true),
+            (&mut item.delete, true),
+        ];
+        for (op, admin) in ops {
+            let Some(op) = op.as_mut() else { continue };
+            let responses = &mut op.responses.responses;
+            if v1 {
+                op.security = Some(vec![SecurityRequirement::new(
+                    "bearer",
+                    Vec::<String>::new(),
+                )]);
+                responses.entry("401".into()).or_insert_with(|| {
+                    problem("`unauthorized`: the service requires a token (`Authorization: Bearer …`, or `?token=` on a WebSocket) and none or an unknown one came")
+                });
+                if admin {
+                    responses.entry("403".into()).or_insert_with(|| {
+                        problem("`forbidden`: a `read` token on a route that changes the store; it needs an `admin` token")
+                    });
+                }
+            }
+            let stores = admin
+                && (path == "/v1/models"
+                    || path == "/v1/models/calibrate"
+                    || ["/extrinsics", "/laser-plane", "/scale"]
+                        .iter()
+                        .any(|tail| path.ends_with(tail)));
+            if stores {
+                responses.entry("422".into()).or_insert_with(|| {
+                    problem("`not_finite`: the result holds a number that is not finite (inputs too large); nothing was stored")
+                });
+            }
+            let json_body = op
+                .request_body
+                .as_ref()
+                .is_some_and(|b| b.content.contains_key("application/json"));
+            if json_body {
+                responses.entry("415".into()).or_insert_with(|| {
+                    problem("`invalid_parameter`: the body is not sent as `Content-Type: application/json`")
+                });
+            }
+        }
     }
 }
 
@@ -122,7 +195,9 @@ struct ApiDoc;
 
 /// The OpenAPI document of every route the router serves.
 pub fn openapi() -> utoipa::openapi::OpenApi {
-    api_router().split_for_parts().1
+    let mut api = api_router().split_for_parts().1;
+    document_what_every_route_shares(&mut api);
+    api
 }
 
 fn api_router() -> OpenApiRouter<AppState> {
@@ -155,7 +230,8 @@ fn api_router() -> OpenApiRouter<AppState> {
 /// The whole service: API routes, `/openapi.json`, `/docs`, problem+json fallbacks.
 pub fn router(state: AppState) -> Router {
     let _ = error::BODY_LIMIT.set(state.limits.max_body_bytes);
-    let (router, api) = api_router().split_for_parts();
+    let (router, mut api) = api_router().split_for_parts();
+    document_what_every_route_shares(&mut api);
     router
         .route_layer(axum::middleware::from_fn(ops::track))
         .merge(web::assets())
@@ -163,6 +239,7 @@ pub fn router(state: AppState) -> Router {
         .fallback(error::not_found)
         .method_not_allowed_fallback(error::method_not_allowed)
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(axum::middleware::from_fn(error::problem_for_rejections))
         .layer(axum::middleware::from_fn_with_state(
             state.tokens.clone(),
             auth::require,

@@ -210,7 +210,7 @@ pub async fn import(
 }
 
 /// List the models, each at its latest revision.
-#[utoipa::path(get, path = "/v1/models", tag = "models", responses((status = 200, body = Vec<ModelSummary>)))]
+#[utoipa::path(get, path = "/v1/models", tag = "models", operation_id = "list_models", responses((status = 200, body = Vec<ModelSummary>)))]
 pub async fn list(State(state): State<AppState>) -> Result<Json<Vec<ModelSummary>>, ApiError> {
     Ok(Json(state.store.list().await?))
 }

@@ -28,7 +28,7 @@ use super::AppState;
     get, path = "/v1/sessions/{id}/recording", tag = "measure",
     params(("id" = String, Path, description = "Session id (from `started`, or the calibration's `Rerun-Recording` header)")),
     responses(
-        (status = 200, description = "The recording, Rerun's `.rrd` format", content_type = "application/vnd.rerun.rrd", body = Vec<u8>),
+        (status = 200, description = "The recording, Rerun's `.rrd` format", content_type = "application/vnd.rerun.rrd", body = super::FileBytes),
         (status = 404, description = "`recording_not_found`: no such session recorded, or pruned", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "`recording_in_progress`: the session is still running", body = Problem, content_type = "application/problem+json"),
     )
@@ -59,7 +59,7 @@ pub async fn recording(
 
 /// The stream sessions running now (for choosing one to watch).
 #[utoipa::path(
-    get, path = "/v1/sessions", tag = "measure",
+    get, path = "/v1/sessions", tag = "measure", operation_id = "list_sessions",
     responses((status = 200, description = "Running sessions, oldest first", body = Vec<SessionInfo>))
 )]
 pub async fn list(State(state): State<AppState>) -> Json<Vec<SessionInfo>> {
@@ -81,6 +81,7 @@ pub async fn list(State(state): State<AppState>) -> Json<Vec<SessionInfo>> {
     params(("id" = String, Path, description = "Session id (from `started`, or GET /v1/sessions)")),
     responses(
         (status = 101, description = "Switching to the WebSocket protocol"),
+        (status = 400, description = "`bad_request`: not a WebSocket upgrade request", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "`session_not_found`: no such session is running", body = Problem, content_type = "application/problem+json"),
     )
 )]

@@ -20,6 +20,8 @@ pub enum StoreError {
     RevisionNotFound { id: String, revision: u32 },
     #[error("revision {revision} of model {id:?} was written by another request first; read the model again and retry")]
     Conflict { id: String, revision: u32 },
+    #[error("the new revision of model {0:?} holds a number that is not finite (an input so large that the result overflowed, or a degenerate computation); nothing was stored: send inputs of a sane size")]
+    NotRepresentable(String),
     #[error("stored image {0} is missing")]
     ImageMissing(String),
     #[error("database error: {0}")]

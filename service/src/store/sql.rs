@@ -137,6 +137,11 @@ impl SqlStore {
         model: &Model,
     ) -> Result<(), StoreError> {
         let body = serde_json::to_string(model).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        // JSON has no infinity or NaN (serde writes null): what is stored must read back as
+        // the same model, or it would make the model unreadable from then on.
+        if serde_json::from_str::<Model>(&body).ok().as_ref() != Some(model) {
+            return Err(StoreError::NotRepresentable(model.id.clone()));
+        }
         let res = sqlx::query(
             "INSERT INTO revisions (model_id, revision, created_at, source, rms_px, body) VALUES ($1, $2, $3, $4, $5, $6)",
         )
@@ -543,6 +548,26 @@ mod tests {
             .collect();
         assert_eq!(revs, (1..=51).collect::<Vec<_>>());
         assert_eq!(s.get("a", None).await.unwrap().revision, 51);
+    }
+
+    #[tokio::test]
+    async fn a_model_that_would_not_read_back_is_refused_and_nothing_is_stored() {
+        let (_d, s) = store().await;
+        s.create(&model("a", 1)).await.unwrap();
+        let mut bad = model("a", 2);
+        bad.k[0][0] = f64::INFINITY;
+        assert!(matches!(
+            s.add_revision(&bad).await,
+            Err(StoreError::NotRepresentable(_))
+        ));
+        let mut nan = model("b", 1);
+        nan.rms_px = Some(f64::NAN);
+        assert!(matches!(
+            s.create(&nan).await,
+            Err(StoreError::NotRepresentable(_))
+        ));
+        assert_eq!(s.get("a", None).await.unwrap(), model("a", 1));
+        assert!(matches!(s.get("b", None).await, Err(StoreError::ModelNotFound(_))));
     }
 
     #[test]

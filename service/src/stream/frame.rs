@@ -126,3 +126,93 @@ pub fn decode(
     }
     Ok(mat)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use weldvision_api::{encode_envelope, RawFormat};
+
+    const SIZE: ImageSize = ImageSize {
+        width: 8,
+        height: 6,
+    };
+
+    /// Envelope-shaped bytes: the magic, a length that may lie, a header that may not be JSON
+    /// or may be a frame header with odd values, then a payload.
+    fn envelope() -> impl Strategy<Value = Vec<u8>> {
+        let header = prop_oneof![
+            prop::collection::vec(any::<u8>(), 0..64),
+            (
+                prop::option::of(any::<u64>()),
+                prop::option::of(any::<[f64; 3]>()),
+                prop::option::of((0u32..20, 0u32..20, "gray8|rgb8|.{0,4}")),
+            )
+                .prop_map(|(seq, cnc, raw)| {
+                    serde_json::to_vec(&serde_json::json!({
+                        "seq": seq,
+                        "cnc": cnc.map(|c| c.map(|x| if x.is_finite() { x } else { 0.0 })),
+                        "raw": raw.map(|(w, h, f)| serde_json::json!({"width": w, "height": h, "format": f})),
+                    }))
+                    .unwrap_or_default()
+                }),
+        ];
+        (
+            header,
+            prop::option::of(any::<u32>()),
+            prop::collection::vec(any::<u8>(), 0..80),
+        )
+            .prop_map(|(header, lie, payload)| {
+                let mut m = b"WVF1".to_vec();
+                m.extend(lie.unwrap_or(header.len() as u32).to_le_bytes());
+                m.extend(header);
+                m.extend(payload);
+                m
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(2000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        /// Any message: split and decode answer Ok or a FrameError with a known code, never panic.
+        #[test]
+        fn any_message_is_answered_not_panicked_on(
+            msg in prop_oneof![prop::collection::vec(any::<u8>(), 0..200), envelope()]
+        ) {
+            let limits = DecodeLimits::default();
+            match split(&msg) {
+                Ok((header, offset)) => {
+                    prop_assert!(offset <= msg.len());
+                    if let Err(e) = decode(0, header.as_ref(), &msg[offset..], SIZE, &limits) {
+                        prop_assert!(
+                            ["invalid_envelope", "frame_size_mismatch", "unsupported_image", "corrupt_image", "image_too_large"].contains(&e.code),
+                            "{} {}", e.code, e.message
+                        );
+                    }
+                }
+                Err(e) => prop_assert_eq!(e.code, "invalid_envelope"),
+            }
+        }
+
+        /// A well-formed envelope gives back its header and payload exactly; a raw gray8 frame of
+        /// the model's size decodes to those pixels.
+        #[test]
+        fn well_formed_envelopes_round_trip(seq in any::<u64>(), pixels in prop::collection::vec(any::<u8>(), 48)) {
+            let header = FrameHeader {
+                seq: Some(seq),
+                raw: Some(RawFormat { width: 8, height: 6, format: "gray8".into() }),
+                ..Default::default()
+            };
+            let msg = encode_envelope(&header, &pixels);
+            let (got, offset) = split(&msg).unwrap();
+            prop_assert_eq!(got.as_ref(), Some(&header));
+            prop_assert_eq!(&msg[offset..], &pixels[..]);
+            let mat = decode(seq, got.as_ref(), &msg[offset..], SIZE, &DecodeLimits::default()).unwrap();
+            prop_assert_eq!(mat.data_bytes().unwrap(), &pixels[..]);
+        }
+    }
+}
