@@ -567,7 +567,10 @@ mod tests {
             Err(StoreError::NotRepresentable(_))
         ));
         assert_eq!(s.get("a", None).await.unwrap(), model("a", 1));
-        assert!(matches!(s.get("b", None).await, Err(StoreError::ModelNotFound(_))));
+        assert!(matches!(
+            s.get("b", None).await,
+            Err(StoreError::ModelNotFound(_))
+        ));
     }
 
     #[test]
