@@ -18,7 +18,8 @@ cleanup() { [[ -n "${PID:-}" ]] && kill "$PID" 2>/dev/null; rm -rf "$WORK"; }
 trap cleanup EXIT
 
 "$BIN" synth bead "$WORK/frames" --frames 100 --seed 3
-RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --data "$WORK/data" &
+# No per-stream frame-rate limit: the benchmark measures how fast the service can go.
+RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --data "$WORK/data" --max-stream-fps 0 &
 PID=$!
 for _ in $(seq 100); do curl -fs "http://127.0.0.1:$PORT/readyz" >/dev/null && break; sleep 0.1; done
 ID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/frames/camera.json" \
