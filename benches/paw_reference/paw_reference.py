@@ -6,11 +6,11 @@ Process", IEEE TIE 64(9), 2017, section IV-C ("Width Tracking"), steps 1-9, writ
 competent engineer would write it for one camera stream in one Python process:
 
   1  undistort the frame (maps computed once, cv2.remap per frame)
-  2  two windows, one around each of the user's two clicks (seeds.txt), then around each edge's
-     previous landmark
+  2  two windows, one on each of the user's two clicks (seeds.txt); in later frames each is
+     centred where its edge's last line crosses the section through the two clicks
   3  mean-shift filter in each window (cv2.pyrMeanShiftFiltering)
   4  Canny
-  5  Otsu over the Canny pixels' gradient magnitudes: weak edges go, strong ones stay
+  5  Otsu over the window's gradient magnitudes: Canny pixels below the split (weak edges) go
   6  standard Hough transform (votes = reliability), angles near the edge's last orientation
   7  line selection: (a) the few most-voted lines, (b) the one whose midpoint is nearest the
      previous landmark if within a threshold, (c) otherwise the one furthest into the bead

@@ -13,10 +13,12 @@ with truth.json's width_mm directly for both.
 import argparse
 import json
 import os
+import sys
 
 import cv2
 import numpy as np
 
+sys.dont_write_bytecode = True  # no __pycache__ beside the benches
 from paw_reference import Plane, load, true_width_px
 
 

@@ -1,5 +1,6 @@
 //! A stream client for scripts and the load generator: opens `GET /v1/stream`, sends frames as
-//! WVF1 envelopes, collects every answer with its round-trip time. Owns the client side only.
+//! WVF1 envelopes, collects every answer with its round-trip time, and reads the server's
+//! `/metrics` around a run. Owns the client side only.
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -101,6 +102,48 @@ pub async fn run(
 }
 
 /// The p-th percentile (0–100) of some values.
+/// A scrape of the server's `/metrics`: sample name (without labels) → the sum of its values.
+pub struct Scrape(HashMap<String, f64>);
+
+impl Scrape {
+    pub fn get(&self, name: &str) -> f64 {
+        self.0.get(name).copied().unwrap_or(0.0)
+    }
+}
+
+/// The `/metrics` of the service whose stream URL is `ws_url` (plain HTTP/1.0 over TCP, so the
+/// client needs no HTTP library); None when it does not answer.
+pub async fn server_metrics(ws_url: &str, token: Option<&str>) -> Option<Scrape> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let rest = ws_url.strip_prefix("ws://")?;
+    let host = rest.split(['/', '?']).next()?;
+    let mut conn =
+        tokio::time::timeout(Duration::from_secs(2), tokio::net::TcpStream::connect(host))
+            .await
+            .ok()?
+            .ok()?;
+    let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    let req = format!("GET /metrics HTTP/1.0\r\nHost: {host}\r\n{auth}\r\n");
+    conn.write_all(req.as_bytes()).await.ok()?;
+    let mut body = String::new();
+    tokio::time::timeout(Duration::from_secs(5), conn.read_to_string(&mut body))
+        .await
+        .ok()?
+        .ok()?;
+    let (_, text) = body.split_once("\r\n\r\n")?;
+    let mut out = HashMap::new();
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let Some((name, value)) = line.rsplit_once(' ') else {
+            continue;
+        };
+        let name = name.split('{').next().unwrap_or(name);
+        if let Ok(v) = value.parse::<f64>() {
+            *out.entry(name.to_string()).or_insert(0.0) += v;
+        }
+    }
+    Some(Scrape(out))
+}
+
 pub fn percentile(values: &[f64], p: f64) -> f64 {
     if values.is_empty() {
         return f64::NAN;

@@ -253,7 +253,8 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     request.rerun = args.rerun;
     stream_quantities(&mut request, &args.measure, args.z_mm, "largest")?;
     let url = with_token(&args.url, args.token.as_deref());
-    let cpu0 = cpu_seconds();
+    let cpu0 = weldvision::telemetry::process_cpu_seconds();
+    let server0 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
     let t0 = std::time::Instant::now();
     let runs = futures_util::future::join_all(
         (0..args.streams)
@@ -291,26 +292,21 @@ async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
         p(95.0),
         p(99.0),
         p(100.0),
-        (cpu_seconds() - cpu0) * 1e3 / (args.streams * args.count) as f64,
+        (weldvision::telemetry::process_cpu_seconds() - cpu0) * 1e3 / (args.streams * args.count) as f64,
     );
+    // The server's side, when its /metrics answers (it is on the same host as the stream).
+    let server1 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
+    if let (Some(a), Some(b)) = (server0, server1) {
+        let cpu = b.get("weldvision_process_cpu_seconds") - a.get("weldvision_process_cpu_seconds");
+        println!(
+            "server: CPU {:.2} ms/frame ({:.0} % of one core over the run), peak RSS {:.1} MiB, {} frames skipped",
+            cpu * 1e3 / measured.max(1) as f64,
+            100.0 * cpu / wall,
+            b.get("weldvision_process_peak_resident_bytes") / 1048576.0,
+            b.get("weldvision_stream_skipped_frames_total") - a.get("weldvision_stream_skipped_frames_total"),
+        );
+    }
     Ok(())
-}
-
-/// CPU time of this process so far, seconds (Linux /proc; 0 elsewhere).
-fn cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return 0.0;
-    };
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks: f64 = fields.get(11..13).map_or(0.0, |f| {
-        f.iter().filter_map(|v| v.parse::<f64>().ok()).sum()
-    });
-    ticks / 100.0
 }
 
 fn measure_offline(args: MeasureArgs) -> anyhow::Result<()> {

@@ -24,6 +24,9 @@ pub struct Metrics {
     pub frames_in_flight: IntGauge,
     pub stream_outbox: IntGauge,
     pub store_errors: IntCounterVec,
+    pub cpu_seconds: prometheus::Gauge,
+    pub resident_bytes: IntGauge,
+    pub peak_resident_bytes: IntGauge,
 }
 
 fn build() -> Result<Metrics, prometheus::Error> {
@@ -102,6 +105,18 @@ fn build() -> Result<Metrics, prometheus::Error> {
             ),
             &["kind"],
         )?,
+        cpu_seconds: prometheus::Gauge::new(
+            "weldvision_process_cpu_seconds",
+            "CPU time the service process has used (user + system), seconds",
+        )?,
+        resident_bytes: IntGauge::new(
+            "weldvision_process_resident_bytes",
+            "Resident memory of the service process now",
+        )?,
+        peak_resident_bytes: IntGauge::new(
+            "weldvision_process_peak_resident_bytes",
+            "Largest resident memory of the service process so far",
+        )?,
         registry,
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
@@ -118,6 +133,10 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.frames_in_flight.clone()))?;
     m.registry.register(Box::new(m.stream_outbox.clone()))?;
     m.registry.register(Box::new(m.store_errors.clone()))?;
+    m.registry.register(Box::new(m.cpu_seconds.clone()))?;
+    m.registry.register(Box::new(m.resident_bytes.clone()))?;
+    m.registry
+        .register(Box::new(m.peak_resident_bytes.clone()))?;
     Ok(m)
 }
 
@@ -125,8 +144,44 @@ fn build() -> Result<Metrics, prometheus::Error> {
 pub static METRICS: LazyLock<Metrics> =
     LazyLock::new(|| build().expect("metric names and labels are valid"));
 
+/// CPU time of this process so far, seconds (Linux /proc; 0 elsewhere).
+pub fn process_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    // utime and stime, in clock ticks (100 per second on Linux).
+    let ticks: f64 = fields.get(11..13).map_or(0.0, |f| {
+        f.iter().filter_map(|v| v.parse::<f64>().ok()).sum()
+    });
+    ticks / 100.0
+}
+
+/// Resident memory now and at its peak, bytes (Linux /proc; 0 elsewhere).
+pub fn process_resident_bytes() -> (u64, u64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let kib = |key: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok())
+            .unwrap_or(0)
+            * 1024
+    };
+    (kib("VmRSS:"), kib("VmHWM:"))
+}
+
 /// The Prometheus text exposition of every metric.
 pub fn render() -> String {
+    METRICS.cpu_seconds.set(process_cpu_seconds());
+    let (rss, peak) = process_resident_bytes();
+    METRICS.resident_bytes.set(rss as i64);
+    METRICS.peak_resident_bytes.set(peak as i64);
     let mut buf = Vec::new();
     let _ = TextEncoder::new().encode(&METRICS.registry.gather(), &mut buf);
     String::from_utf8(buf).unwrap_or_default()
@@ -143,6 +198,8 @@ mod tests {
             .observe(0.001);
         let text = super::render();
         assert!(text.contains("weldvision_stream_frames_total"));
+        assert!(super::process_resident_bytes().0 > 0);
+        assert!(!text.contains("weldvision_process_resident_bytes 0\n"));
         assert!(text.contains("weldvision_stage_seconds_bucket{stage=\"decode\""));
     }
 }
