@@ -35,14 +35,8 @@ pub async fn revise(
             Ok(()) => return Ok(next),
             Err(StoreError::Conflict { .. }) => {
                 // Back off a little, more each time, with jitter, so writers spread out.
-                let jitter = u64::from(std::process::id() ^ attempt).wrapping_mul(2654435761)
-                    ^ u64::from(
-                        std::time::SystemTime::now()
-                            .duration_since(std::time::UNIX_EPOCH)
-                            .map(|d| d.subsec_nanos())
-                            .unwrap_or(0),
-                    );
-                let ms = 1 + u64::from(attempt.min(8)) * 2 + jitter % 5;
+                let jitter = (uuid::Uuid::new_v4().as_u128() % 5) as u64;
+                let ms = 1 + u64::from(attempt.min(8)) * 2 + jitter;
                 tokio::time::sleep(Duration::from_millis(ms)).await;
                 latest = state.store.get(&base.id, None).await?;
                 if latest.k != base.k
