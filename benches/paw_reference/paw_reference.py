@@ -266,6 +266,19 @@ class PawTracker:
 # --------------------------------------------------------------------------------------------
 
 
+def error_stats(err_px, err_mm):
+    """Mean and largest absolute width error, and the bias, in px and mm (both scripts report these)."""
+    ep, em = np.abs(err_px), np.abs(err_mm)
+    return {
+        "mae_px": float(ep.mean()),
+        "max_err_px": float(ep.max()),
+        "bias_px": float(np.mean(err_px)),
+        "mae_mm": float(em.mean()),
+        "max_err_mm": float(em.max()),
+        "bias_mm": float(np.mean(err_mm)),
+    }
+
+
 def percentile(sorted_ms, q):
     if not sorted_ms:
         return float("nan")
@@ -348,16 +361,7 @@ def run(frames_dir, repeat, how, threads, landmark="midpoint"):
             err_mm.append(wmm - t["width_mm"])
             err_px.append(wpx - true_width_px(plane, t["edges_grid_mm"], pl[0], pl[1], False))
         if err_px:
-            ep, em = np.abs(err_px), np.abs(err_mm)
-            out.update({
-                "scored": len(err_px),
-                "mae_px": float(ep.mean()),
-                "max_err_px": float(ep.max()),
-                "bias_px": float(np.mean(err_px)),
-                "mae_mm": float(em.mean()),
-                "max_err_mm": float(em.max()),
-                "bias_mm": float(np.mean(err_mm)),
-            })
+            out.update({"scored": len(err_px), **error_stats(err_px, err_mm)})
     return out, results
 
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 sys.dont_write_bytecode = True  # no __pycache__ beside the benches
-from paw_reference import Plane, load, true_width_px
+from paw_reference import Plane, error_stats, load, true_width_px
 
 
 def main():
@@ -52,17 +52,11 @@ def main():
         und = cv2.undistortPoints(raw, K, dist, P=K).reshape(2, 2)
         p1, p2 = plane.to_plane(und[0]), plane.to_plane(und[1])
         err_px.append(w["px"] - true_width_px(plane, t["edges_grid_mm"], p1, p2, True))
-    ep, em = np.abs(err_px), np.abs(err_mm)
     out = {
         "impl": "weldvision-service",
         "frames": min(len(meas), len(names)),
         "found_both": found,
-        "mae_px": float(ep.mean()),
-        "max_err_px": float(ep.max()),
-        "bias_px": float(np.mean(err_px)),
-        "mae_mm": float(em.mean()),
-        "max_err_mm": float(em.max()),
-        "bias_mm": float(np.mean(err_mm)),
+        **error_stats(err_px, err_mm),
     }
     if a.json:
         print(json.dumps(out))

@@ -85,7 +85,7 @@ async fn streams_beyond_the_limit_are_refused_until_one_ends() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stream_over_its_frame_rate_is_slowed_and_loses_nothing() {
-    use crate::stream::{beads, connect, png, recv, seeds, send};
+    use crate::stream::{beads, connect, png, recv, seeds, send, until_summary};
     use futures_util::SinkExt;
     use tokio_tungstenite::tungstenite::Message;
 
@@ -121,15 +121,8 @@ async fn a_stream_over_its_frame_rate_is_slowed_and_loses_nothing() {
             .unwrap();
     }
     send(&mut ws, serde_json::json!({"type":"stop"})).await;
-    let mut answered = 0;
-    let summary = loop {
-        let m = recv(&mut ws).await.unwrap();
-        if m["type"] == "summary" {
-            break m;
-        }
-        assert_eq!(m["type"], "measurement", "{m}");
-        answered += 1;
-    };
+    let (measurements, summary) = until_summary(&mut ws).await;
+    let answered = measurements.len();
     // 20 frames/s with a burst of one second's worth: the 40th frame is read after about 1 s.
     let took = t0.elapsed();
     assert!(took >= Duration::from_millis(900), "paced: {took:?}");

@@ -105,6 +105,20 @@ pub(crate) async fn recv(ws: &mut Ws) -> Option<Value> {
     }
 }
 
+/// Every message after `stop` was sent up to the summary: the measurements (each asserted to be
+/// one) and the summary.
+pub(crate) async fn until_summary(ws: &mut Ws) -> (Vec<Value>, Value) {
+    let mut measurements = vec![];
+    loop {
+        let m = recv(ws).await.expect("a summary before the socket closes");
+        if m["type"] == "summary" {
+            return (measurements, m);
+        }
+        assert_eq!(m["type"], "measurement", "{m}");
+        measurements.push(m);
+    }
+}
+
 /// The reason of a refused start: the socket closes with 1008 (policy), nothing else first.
 pub(crate) async fn refusal(ws: &mut Ws) -> String {
     match ws.next().await.unwrap().unwrap() {
@@ -207,17 +221,13 @@ async fn live_mode_keeps_the_newest_frame_and_counts_the_skipped() {
             .unwrap();
     }
     send(&mut ws, json!({"type":"stop"})).await;
+    let (measurements, summary) = until_summary(&mut ws).await;
     let mut last = -1i64;
-    let summary = loop {
-        let m = recv(&mut ws).await.unwrap();
-        if m["type"] == "summary" {
-            break m;
-        }
-        assert_eq!(m["type"], "measurement", "{m}");
+    for m in &measurements {
         let seq = m["seq"].as_i64().unwrap();
         assert!(seq > last, "newer frames only");
         last = seq;
-    };
+    }
     let (measured, skipped) = (
         summary["measured"].as_u64().unwrap(),
         summary["skipped"].as_u64().unwrap(),
