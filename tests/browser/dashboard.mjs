@@ -122,7 +122,10 @@ try {
   await live.getByRole("button", { name: "Start" }).click();
   await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
   const plot = live.getByRole("img", { name: "Width and confidence over frames" });
-  await page.waitForFunction(() => Number(document.querySelector("#width-plot").dataset.points) > 0);
+  // The plot redraws on the next animation frame, which may come just after "done" shows.
+  await page
+    .waitForFunction((n) => Number(document.querySelector("#width-plot").dataset.points) >= n, FRAMES, { timeout: 10000 })
+    .catch(() => {});
   const points = Number(await plot.getAttribute("data-points"));
   assert.equal(points, FRAMES, `every frame gave a width point (${points})`);
   const width = Number(await live.locator("#stat-width").textContent());
