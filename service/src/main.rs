@@ -504,6 +504,12 @@ enum SynthCommand {
         outdir: PathBuf,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The torch camera's frame size for torch/, WIDTHxHEIGHT (same view, more pixels).
+        #[arg(long, default_value = "800x600", value_parser = parse_size)]
+        torch_size: (usize, usize),
+        /// Also write each torch/frames PNG as a JPEG (quality 95) into torch/frames-jpeg.
+        #[arg(long)]
+        torch_jpeg: bool,
     },
 }
 
@@ -576,6 +582,7 @@ async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
 }
 
 async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
+    weldvision::vision::own_the_threads().context("configuring OpenCV's threads")?;
     let tokens = tokens_for(&args)?;
     let store: Arc<dyn ModelStore> =
         Arc::new(open_store(&args).await.context("opening the model store")?);
@@ -766,7 +773,25 @@ fn write_rig_camera(
     Ok(())
 }
 
-fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
+fn parse_size(text: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("{text:?} is not WIDTHxHEIGHT, e.g. 1528x1200");
+    let (w, h) = text.split_once(['x', '×']).ok_or_else(bad)?;
+    let (w, h): (usize, usize) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if !(64..=8192).contains(&w) || !(64..=8192).contains(&h) {
+        return Err(format!("{w}×{h}: each side must be 64 to 8192 pixels"));
+    }
+    Ok((w, h))
+}
+
+fn synth_laser(
+    outdir: &Path,
+    seed: u64,
+    torch_size: (usize, usize),
+    torch_jpeg: bool,
+) -> anyhow::Result<()> {
     use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
     let rig = LaserRig::paper_like();
     std::fs::create_dir_all(outdir.join("plane"))?;
@@ -811,7 +836,7 @@ fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
         outdir.join("truth.json"),
         serde_json::to_string_pretty(&truth)?,
     )?;
-    synth_bead_line(&outdir.join("torch"), seed)?;
+    synth_bead_line(&outdir.join("torch"), seed, torch_size, torch_jpeg)?;
     eprintln!(
         "wrote plane/raise0..3.png, blocks.png, pool.png, camera.json and truth.json to {}, \
          and the torch camera seeing bead and line together to torch/",
@@ -822,14 +847,26 @@ fn synth_laser(outdir: &Path, seed: u64) -> anyhow::Result<()> {
 
 /// The torch camera of the bead scenes with a laser line across the bead dipping into a pool:
 /// raises for the light plane, then frames where width and depth are both measured.
-fn synth_bead_line(outdir: &Path, seed: u64) -> anyhow::Result<()> {
+fn synth_bead_line(
+    outdir: &Path,
+    seed: u64,
+    size: (usize, usize),
+    jpeg: bool,
+) -> anyhow::Result<()> {
     use weldvision::synth::bead::{BeadOptions, BeadScene};
     use weldvision::synth::laser::{overlay, render, HeightField, LaserLook, LaserRig};
     std::fs::create_dir_all(outdir.join("plane"))?;
     std::fs::create_dir_all(outdir.join("frames"))?;
     let png = |path: PathBuf, image: &opencv::core::Mat| write_png(&path, image);
-    let scene = BeadScene::generate(10, seed, 0.0, &BeadOptions::default())?;
+    let options = BeadOptions {
+        size,
+        ..BeadOptions::default()
+    };
+    let scene = BeadScene::generate(10, seed, 0.0, &options)?;
     let rig = LaserRig::on_torch(&scene, -4.0);
+    if jpeg {
+        std::fs::create_dir_all(outdir.join("frames-jpeg"))?;
+    }
     let offsets = [0.0, 1.0, 2.0, 3.0];
     for (i, h) in offsets.iter().enumerate() {
         let frame = render(
@@ -856,6 +893,16 @@ fn synth_bead_line(outdir: &Path, seed: u64) -> anyhow::Result<()> {
     for (k, f) in scene.frames.iter().enumerate() {
         let frame = overlay(&rig, &pool, &look, &f.image, seed + 20 + k as u64)?;
         png(outdir.join(format!("frames/{k:03}.png")), &frame.image)?;
+        if jpeg {
+            let mut buf = opencv::core::Vector::<u8>::new();
+            let quality =
+                opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 95]);
+            opencv::imgcodecs::imencode(".jpg", &frame.image, &mut buf, &quality)?;
+            std::fs::write(
+                outdir.join(format!("frames-jpeg/{k:03}.jpg")),
+                buf.as_slice(),
+            )?;
+        }
         widths.push(f.width_mm);
     }
     write_rig_camera(outdir, "virtual torch camera with laser", &rig)?;
@@ -966,7 +1013,12 @@ fn main() -> anyhow::Result<()> {
             seed,
             angle,
         }) => synth_bead(&outdir, frames, seed, angle),
-        Command::Synth(SynthCommand::Laser { outdir, seed }) => synth_laser(&outdir, seed),
+        Command::Synth(SynthCommand::Laser {
+            outdir,
+            seed,
+            torch_size,
+            torch_jpeg,
+        }) => synth_laser(&outdir, seed, torch_size, torch_jpeg),
         Command::Synth(SynthCommand::Calib {
             outdir,
             views,

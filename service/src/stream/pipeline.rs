@@ -1,11 +1,12 @@
-//! A session's frame pipeline off the async runtime: lossless (decode of the next frame overlaps
-//! measuring this one, bounded queues push back on the client) or live (newest frame wins).
+//! A session's frame pipeline off the async runtime: lossless (the next frames decode in parallel
+//! while this one is measured, answered in order; a bounded queue pushes back on the client) or
+//! live (newest frame wins).
 
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use weldvision_api::{ServerMessage, StreamMode};
 
@@ -18,8 +19,10 @@ use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
 use crate::vision::decode::ImageFormat;
 
-/// Frames queued for decoding in lossless mode; beyond this the socket is not read.
-const QUEUED_FRAMES: usize = 2;
+/// Frames decoding (or decoded, waiting to be measured) at once in lossless mode, each on its
+/// own blocking thread; beyond this the socket is not read. Three keep both cores busy with one
+/// stream of large frames, whose decode costs several times their measuring.
+const QUEUED_FRAMES: usize = 6;
 
 struct Decoded {
     incoming: Incoming,
@@ -33,8 +36,16 @@ struct Slot {
     ready: Condvar,
 }
 
+/// A lossless frame on its way (its `seq` and where its decode, on a blocking thread, hands
+/// the result).
+type Pending = (u64, oneshot::Receiver<Decoded>);
+
 enum Feed {
-    Lossless(mpsc::Sender<Incoming>),
+    Lossless {
+        queue: mpsc::Sender<Pending>,
+        size: weldvision_api::ImageSize,
+        limits: DecodeLimits,
+    },
     Live(Arc<Slot>),
 }
 
@@ -46,11 +57,28 @@ pub struct Input {
 }
 
 impl Input {
-    /// Hands a frame on; in lossless mode waits while the queue is full. False when the
-    /// pipeline has ended.
+    /// Hands a frame on; in lossless mode waits while the queue is full, then starts its
+    /// decode (frames decode in parallel; the queue keeps their order). False when the pipeline
+    /// has ended.
     pub async fn push(&self, incoming: Incoming) -> bool {
         match &self.feed {
-            Feed::Lossless(tx) => tx.send(incoming).await.is_ok(),
+            Feed::Lossless {
+                queue,
+                size,
+                limits,
+            } => {
+                let Ok(permit) = queue.reserve().await else {
+                    return false;
+                };
+                let (tx, rx) = oneshot::channel();
+                let (seq, size, limits) = (incoming.seq, *size, *limits);
+                tokio::task::spawn_blocking(move || {
+                    // The measuring worker may have ended (client gone): nothing to hand on.
+                    let _ = tx.send(decode(incoming, size, &limits));
+                });
+                permit.send((seq, rx));
+                true
+            }
             Feed::Live(slot) => {
                 let Ok(mut state) = slot.state.lock() else {
                     return false;
@@ -68,7 +96,7 @@ impl Input {
     /// No more frames: waits until every frame handed on has been answered.
     pub async fn close(self) {
         match self.feed {
-            Feed::Lossless(tx) => drop(tx),
+            Feed::Lossless { queue, .. } => drop(queue),
             Feed::Live(slot) => {
                 if let Ok(mut state) = slot.state.lock() {
                     state.1 = true;
@@ -152,6 +180,18 @@ impl Worker {
             }
         }
         sent
+    }
+
+    /// Answers a frame whose decode ended without a result; false when the client is gone.
+    fn decode_lost(&self, seq: u64) -> bool {
+        self.counts.errors.fetch_add(1, Ordering::Relaxed);
+        METRICS.frame_errors.with_label_values(&["internal"]).inc();
+        let msg = error(
+            Some(seq),
+            "internal",
+            "the frame's decode failed inside the service; the stream goes on".into(),
+        );
+        self.out.blocking_send(msg).is_ok()
     }
 
     fn record(&self, rec: &Recording, job: crate::debug::Job) {
@@ -250,30 +290,29 @@ pub fn start(
     };
     match mode {
         StreamMode::Lossless => {
-            let (in_tx, mut in_rx) = mpsc::channel::<Incoming>(QUEUED_FRAMES);
-            let (dec_tx, mut dec_rx) = mpsc::channel::<Decoded>(1);
-            let decoder = tokio::task::spawn_blocking(move || {
-                while let Some(incoming) = in_rx.blocking_recv() {
-                    if dec_tx
-                        .blocking_send(decode(incoming, size, &limits))
-                        .is_err()
-                    {
-                        break;
-                    }
-                }
-            });
+            let (queue, mut pending) = mpsc::channel::<Pending>(QUEUED_FRAMES);
             let measuring = tokio::task::spawn_blocking(move || {
-                while let Some(d) = dec_rx.blocking_recv() {
-                    if !worker.answer(d) {
+                while let Some((seq, rx)) = pending.blocking_recv() {
+                    let sent = match rx.blocking_recv() {
+                        Ok(d) => worker.answer(d),
+                        // Only if the decode's thread panicked: the frame is answered with an
+                        // error and the stream goes on.
+                        Err(_) => worker.decode_lost(seq),
+                    };
+                    if !sent {
                         break;
                     }
                 }
                 worker.finish();
             });
             Input {
-                feed: Feed::Lossless(in_tx),
+                feed: Feed::Lossless {
+                    queue,
+                    size,
+                    limits,
+                },
                 counts,
-                workers: vec![decoder, measuring],
+                workers: vec![measuring],
             }
         }
         StreamMode::Live => {

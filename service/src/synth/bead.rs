@@ -34,6 +34,8 @@ pub struct BeadOptions {
     pub render: RenderOptions,
     /// Renderer samples per pixel along each axis.
     pub supersample: usize,
+    /// The torch camera's frame size, pixels (the PAW paper's 800×600 by default).
+    pub size: (usize, usize),
 }
 
 impl Default for BeadOptions {
@@ -50,6 +52,7 @@ impl Default for BeadOptions {
             spatter: 6,
             render: RenderOptions::default(),
             supersample: 2,
+            size: (800, 600),
         }
     }
 }
@@ -65,7 +68,7 @@ pub struct BeadFrame {
     pub edges_grid_mm: [[[f64; 2]; 2]; 2],
 }
 
-/// A sequence of bead frames seen through [`TorchRig::paw_like`]`(18°)`.
+/// A sequence of bead frames seen through [`TorchRig::paw_like_sized`]`(18°, …)`.
 pub struct BeadScene {
     pub rig: TorchRig,
     /// The bead's direction in the image at the image centre, degrees from +u towards +v.
@@ -202,7 +205,7 @@ impl BeadScene {
         opts: &BeadOptions,
     ) -> opencv::Result<BeadScene> {
         let bad = |m: &str| opencv::Error::new(opencv::core::StsBadArg, m.to_string());
-        let rig = TorchRig::paw_like(18.0);
+        let rig = TorchRig::paw_like_sized(18.0, opts.size.0, opts.size.1);
         let cw = rig.cw();
         let (w, h) = (rig.width, rig.height);
         let (cu, cv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);

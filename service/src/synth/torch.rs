@@ -27,8 +27,16 @@ impl TorchRig {
     /// Like the PAW paper's: 800×600, f = 8000 px, a 9×6 grid of 1.2 mm squares, the camera
     /// 200 mm from the grid centre and tilted `tilt_deg` from the vertical, machine Z up (`x,-y`).
     pub fn paw_like(tilt_deg: f64) -> Self {
+        Self::paw_like_sized(tilt_deg, 800, 600)
+    }
+
+    /// [`Self::paw_like`] with a `width`×`height` sensor of the same pixel angle across: f
+    /// scaled by width / 800, the principal point at the centre (for larger-frame benchmarks).
+    pub fn paw_like_sized(tilt_deg: f64, width: usize, height: usize) -> Self {
+        let f = 8000.0 * width as f64 / 800.0;
+        let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
         let camera = CameraModel::new(
-            Matrix3::new(8000.0, 0.0, 399.5, 0.0, 8000.0, 299.5, 0.0, 0.0, 1.0),
+            Matrix3::new(f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0),
             &[3.0, 0.0, 0.0, 0.0, 0.0],
         );
         let grid = Pattern::chessboard(9, 6, 1.2);
@@ -47,8 +55,8 @@ impl TorchRig {
         let nc = Rigid::new(Matrix3::from_columns(&[x, y, z]), camera_m - cnc_capture);
         Self {
             camera,
-            width: 800,
-            height: 600,
+            width,
+            height,
             grid,
             map,
             grid_to_machine,

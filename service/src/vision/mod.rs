@@ -13,3 +13,12 @@ pub mod pose;
 pub mod width;
 
 pub use error::VisionError;
+
+/// Turns OpenCV's own thread pool off for the whole process. The service runs its work in
+/// parallel itself (streams and a stream's frames on blocking threads, a calibration's images
+/// on rayon), and OpenCV splitting every small window filter across the cores besides costs
+/// more in hand-offs and idle spinning than it gains (about 6 % of a stream's CPU per frame).
+pub fn own_the_threads() -> Result<(), VisionError> {
+    opencv::core::set_num_threads(0)?;
+    Ok(())
+}
