@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Stream throughput on loopback, as a client sees it: the release binary serving, a posed
 # virtual-torch camera, 800×600 JPEG bead frames encoded once, `weldvision bench-stream` with
-# 1 and 4 streams in both modes, one stream with Rerun off and on; then the server's own
-# per-stage costs from /metrics.
+# 1 and 4 streams in both modes, one stream with Rerun off and on, width and depth at 800×600
+# PNG and at 1528×1200 JPEG; then the server's own per-stage costs from /metrics.
 # Usage: benches/stream_bench.sh [COUNT]   (frames per stream, default 2000). Needs a quiet machine.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -49,6 +49,16 @@ TSEEDS=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]
 tbench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$TID" --seeds "$TSEEDS" --count "$COUNT" "$@" "$WORK/laser/torch/frames"; }
 tbench --streams 1 --mode lossless --measure width
 tbench --streams 1 --mode lossless --measure width,depth
+echo "== width and depth on 1528×1200 JPEG frames (quality 95): the same view with 3.8× the pixels"
+"$BIN" synth laser "$WORK/big" --torch-size 1528x1200 --torch-jpeg >/dev/null 2>&1
+BID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/big/torch/camera.json" \
+  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+curl -fsS -o /dev/null -F 'offsets=[0,1,2,3]' $(for i in 0 1 2 3; do echo "-F images=@$WORK/big/torch/plane/raise$i.png"; done) \
+  "http://127.0.0.1:$PORT/v1/models/$BID/laser-plane"
+BSEEDS=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]; print(",".join(str(x) for p in s for x in p))' "$WORK/big/torch/truth.json")
+bbench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$BID" --seeds "$BSEEDS" --count "$((COUNT / 2))" "$@" "$WORK/big/torch/frames-jpeg"; }
+bbench --streams 1 --mode lossless --measure width
+bbench --streams 1 --mode lossless --measure width,depth
 echo "== server per-stage cost, mean over every frame above (from /metrics)"
 curl -fsS "http://127.0.0.1:$PORT/metrics" | python3 -c '
 import re, sys

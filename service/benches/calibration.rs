@@ -86,6 +86,8 @@ fn report(case: &str, model: &Model, truth: Option<(f64, f64)>) {
 }
 
 fn bench_calibration(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     let limits = DecodeLimits::default();
 
     let synth_pattern = Pattern::chessboard(9, 6, 20.0);

@@ -21,6 +21,8 @@ fn encode(img: &opencv::core::Mat, ext: &str, params: &[i32]) -> Vec<u8> {
 }
 
 fn bench_decode(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     let scene = BeadScene::generate(1, 11, 0.0, &BeadOptions::default()).expect("bead scene");
     let img = &scene.frames[0].image;
     let size = ImageSize {

@@ -9,6 +9,8 @@ use weldvision::synth::endface::{EndFace, EndFaceRig};
 use weldvision_api::{FrameHeader, PositionRequest, TargetChoice};
 
 fn bench(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     let rig = EndFaceRig::paper_like();
     let mut model = weldvision::synth::posed_model(
         "bench",

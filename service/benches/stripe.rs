@@ -32,6 +32,8 @@ fn frame() -> Vec<u8> {
 }
 
 fn bench(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     let px = frame();
     let view = GreyView::new(W, H, W, &px).expect("valid frame");
     let gauss = StripeOptions::default();
@@ -67,6 +69,8 @@ fn bench(c: &mut Criterion) {
 }
 
 fn depth(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     use weldvision::depth::DepthGauge;
     use weldvision::laser_plane::{plane_from_offsets, LaserImage};
     use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};

@@ -34,6 +34,8 @@ fn order(k: usize) -> usize {
 }
 
 fn bench_width(c: &mut Criterion) {
+    // As the service runs: OpenCV's own thread pool off.
+    weldvision::vision::own_the_threads().expect("OpenCV threads");
     let scene = scene();
     let jpegs: Vec<Vector<u8>> = scene
         .frames

@@ -58,6 +58,32 @@ impl<'a> GrayView<'a> {
         let bottom = row1[0] as f64 + (row1[1] as f64 - row1[0] as f64) * fx;
         Some(top + (bottom - top) * fy)
     }
+
+    /// Whether [`Self::bilinear`] has all four neighbours at (x, y). The region is convex, so
+    /// every point of a segment whose ends pass has them too.
+    #[inline]
+    fn inside(&self, p: V2) -> bool {
+        p.x >= 0.0
+            && p.y >= 0.0
+            && p.x < self.w.saturating_sub(1) as f64
+            && p.y < self.h.saturating_sub(1) as f64
+    }
+
+    /// [`Self::bilinear`] at a point known to be [`Self::inside`]: no checks beyond the slice's.
+    #[inline]
+    fn bilinear_inside(&self, x: f64, y: f64) -> f64 {
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let i = y0 * self.step + x0;
+        let (a, b) = (self.data[i] as f64, self.data[i + 1] as f64);
+        let (c, d) = (
+            self.data[i + self.step] as f64,
+            self.data[i + self.step + 1] as f64,
+        );
+        let top = a + (b - a) * fx;
+        let bottom = c + (d - c) * fx;
+        top + (bottom - top) * fy
+    }
 }
 
 /// Where to look: profiles along `n` at `origin + d·s + n·t_pred(s)` for s in [s_from, s_to].
@@ -146,6 +172,27 @@ pub(crate) fn refine(
     'profiles: for k in 0..count {
         let s = from + k as f64 * band.step;
         let c = band.origin + band.d * s + band.n * eval(&band.pred, s);
+        // The whole profile and its two neighbours along the edge inside the image (nearly
+        // always): sample without per-point checks; same values as the checked path.
+        let (first, last) = (
+            c + band.n * (-(r as f64) - 1.0),
+            c + band.n * (r as f64 + 1.0),
+        );
+        if [first, last]
+            .iter()
+            .all(|&q| img.inside(q - band.d) && img.inside(q + band.d))
+        {
+            for (j, g) in grey.iter_mut().enumerate() {
+                let p = c + band.n * (j as f64 - r as f64 - 1.0);
+                let (a, b) = (p - band.d, p + band.d);
+                *g = 0.25 * img.bilinear_inside(a.x, a.y)
+                    + 0.5 * img.bilinear_inside(p.x, p.y)
+                    + 0.25 * img.bilinear_inside(b.x, b.y);
+            }
+            ss.push(s);
+            ds.extend((1..len - 1).map(|j| 0.5 * (grey[j + 1] - grey[j - 1])));
+            continue;
+        }
         for (j, g) in grey.iter_mut().enumerate() {
             let p = c + band.n * (j as f64 - r as f64 - 1.0);
             // Three samples along the edge, weighted 1-2-1, quieten the noise.
@@ -331,6 +378,33 @@ pub(crate) fn robust_fit(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_unchecked_sampler_agrees_with_the_checked_one_wherever_it_is_used() {
+        let (w, h) = (37usize, 23usize);
+        let data: Vec<u8> = (0..w * h)
+            .map(|i| ((i * 97 + i / w * 31) % 256) as u8)
+            .collect();
+        let view = GrayView {
+            data: &data,
+            step: w,
+            w,
+            h,
+        };
+        let mut inside = 0;
+        for k in 0..4000 {
+            // Points over and just beyond the image, edges included.
+            let x = -1.0 + (k % 80) as f64 * (w as f64 + 1.0) / 79.0;
+            let y = -1.0 + (k / 80) as f64 * (h as f64 + 1.0) / 49.0;
+            let p = V2::new(x, y);
+            assert_eq!(view.inside(p), view.bilinear(x, y).is_some(), "({x}, {y})");
+            if view.inside(p) {
+                inside += 1;
+                assert_eq!(Some(view.bilinear_inside(x, y)), view.bilinear(x, y));
+            }
+        }
+        assert!(inside > 2000, "{inside}");
+    }
 
     #[test]
     fn the_robust_fit_ignores_outliers_and_finds_the_curve() {
