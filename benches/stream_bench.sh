@@ -39,26 +39,26 @@ bench --streams 1 --mode lossless
 bench --streams 1 --mode lossless --rerun
 bench --streams 1 --mode lossless --rate 300 --rerun
 echo "recordings: $(ls "$WORK/data/recordings" | wc -l) files, $(du -sh "$WORK/data/recordings" | cut -f1)"
+# Width and depth on a torch scene from `synth laser` (DIR/torch): its posed model with the light
+# plane taught from its raises, then one lossless stream of FRAMES measuring width, then both.
+torch_bench() {
+  local dir="$1" frames="$2" count="$3" id seeds
+  id=$(curl -fsS -H 'content-type: application/json' --data @"$dir/torch/camera.json" \
+    "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+  curl -fsS -o /dev/null -F 'offsets=[0,1,2,3]' $(for i in 0 1 2 3; do echo "-F images=@$dir/torch/plane/raise$i.png"; done) \
+    "http://127.0.0.1:$PORT/v1/models/$id/laser-plane"
+  seeds=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]; print(",".join(str(x) for p in s for x in p))' "$dir/torch/truth.json")
+  for measure in width width,depth; do
+    "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$id" --seeds "$seeds" \
+      --count "$count" --streams 1 --mode lossless --measure "$measure" "$frames"
+  done
+}
 echo "== width and depth together: the torch camera seeing bead and laser line (800×600 PNG), width alone first"
 "$BIN" synth laser "$WORK/laser" >/dev/null 2>&1
-TID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/laser/torch/camera.json" \
-  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-curl -fsS -o /dev/null -F 'offsets=[0,1,2,3]' $(for i in 0 1 2 3; do echo "-F images=@$WORK/laser/torch/plane/raise$i.png"; done) \
-  "http://127.0.0.1:$PORT/v1/models/$TID/laser-plane"
-TSEEDS=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]; print(",".join(str(x) for p in s for x in p))' "$WORK/laser/torch/truth.json")
-tbench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$TID" --seeds "$TSEEDS" --count "$COUNT" "$@" "$WORK/laser/torch/frames"; }
-tbench --streams 1 --mode lossless --measure width
-tbench --streams 1 --mode lossless --measure width,depth
+torch_bench "$WORK/laser" "$WORK/laser/torch/frames" "$COUNT"
 echo "== width and depth on 1528×1200 JPEG frames (quality 95): the same view with 3.8× the pixels"
 "$BIN" synth laser "$WORK/big" --torch-size 1528x1200 --torch-jpeg >/dev/null 2>&1
-BID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/big/torch/camera.json" \
-  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-curl -fsS -o /dev/null -F 'offsets=[0,1,2,3]' $(for i in 0 1 2 3; do echo "-F images=@$WORK/big/torch/plane/raise$i.png"; done) \
-  "http://127.0.0.1:$PORT/v1/models/$BID/laser-plane"
-BSEEDS=$(python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["seeds_px"]; print(",".join(str(x) for p in s for x in p))' "$WORK/big/torch/truth.json")
-bbench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$BID" --seeds "$BSEEDS" --count "$((COUNT / 2))" "$@" "$WORK/big/torch/frames-jpeg"; }
-bbench --streams 1 --mode lossless --measure width
-bbench --streams 1 --mode lossless --measure width,depth
+torch_bench "$WORK/big" "$WORK/big/torch/frames-jpeg" "$((COUNT / 2))"
 echo "== server per-stage cost, mean over every frame above (from /metrics)"
 curl -fsS "http://127.0.0.1:$PORT/metrics" | python3 -c '
 import re, sys
