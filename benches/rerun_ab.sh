@@ -4,26 +4,11 @@
 # change. Owns only this comparison; uses the release binary like stream_bench.sh.
 # Usage: benches/rerun_ab.sh [PAIRS] [COUNT]   (default 3 pairs of 2000 frames). Needs a quiet machine.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PAIRS="${1:-3}"
 COUNT="${2:-2000}"
-if [[ -z "${CARGO_TARGET_DIR:-}" && -d /var/cache/weldvision/target ]]; then
-  export CARGO_TARGET_DIR=/var/cache/weldvision/target
-fi
-cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
-BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
-WORK="$(mktemp -d)"
-PORT=$((20000 + RANDOM % 20000))
-cleanup() { [[ -n "${PID:-}" ]] && kill "$PID" 2>/dev/null; rm -rf "$WORK"; }
-trap cleanup EXIT
-
-"$BIN" synth bead "$WORK/frames" --frames 100 --seed 3 >/dev/null
-RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --data "$WORK/data" --max-stream-fps 0 --rerun-keep 2 &
-PID=$!
-for _ in $(seq 100); do curl -fs "http://127.0.0.1:$PORT/readyz" >/dev/null && break; sleep 0.1; done
-ID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/frames/camera.json" \
-  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-SEEDS=$(cat "$WORK/frames/seeds.txt")
+# Keep only the newest recordings: each Rerun-on run writes ~140 MB.
+SERVE_ARGS=(--rerun-keep 2)
+source "$(dirname "${BASH_SOURCE[0]}")/bead_service.sh"
 echo "== $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg); $PAIRS pairs of $COUNT frames"
 for _ in $(seq "$PAIRS"); do
   for rerun in "" --rerun; do

@@ -5,26 +5,9 @@
 # PNG and at 1528×1200 JPEG; then the server's own per-stage costs from /metrics.
 # Usage: benches/stream_bench.sh [COUNT]   (frames per stream, default 2000). Needs a quiet machine.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 COUNT="${1:-2000}"
-if [[ -z "${CARGO_TARGET_DIR:-}" && -d /var/cache/weldvision/target ]]; then
-  export CARGO_TARGET_DIR=/var/cache/weldvision/target
-fi
-cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
-BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
-WORK="$(mktemp -d)"
-PORT=$((20000 + RANDOM % 20000))
-cleanup() { [[ -n "${PID:-}" ]] && kill "$PID" 2>/dev/null; rm -rf "$WORK"; }
-trap cleanup EXIT
-
-"$BIN" synth bead "$WORK/frames" --frames 100 --seed 3
-# No per-stream frame-rate limit: the benchmark measures how fast the service can go.
-RUST_LOG=warn "$BIN" serve --addr "127.0.0.1:$PORT" --data "$WORK/data" --max-stream-fps 0 &
-PID=$!
-for _ in $(seq 100); do curl -fs "http://127.0.0.1:$PORT/readyz" >/dev/null && break; sleep 0.1; done
-ID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/frames/camera.json" \
-  "http://127.0.0.1:$PORT/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-SEEDS=$(cat "$WORK/frames/seeds.txt")
+SERVE_ARGS=()
+source "$(dirname "${BASH_SOURCE[0]}")/bead_service.sh"
 echo "== $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg); frames: $(du -sh "$WORK/frames" | cut -f1) of JPEG, $(ls "$WORK/frames"/*.jpg | wc -l) distinct"
 bench() { "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$ID" --seeds "$SEEDS" --count "$COUNT" "$@" "$WORK/frames"; }
 echo "== throughput: clients send as fast as the service takes frames (round trip includes queueing)"

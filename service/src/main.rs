@@ -745,8 +745,32 @@ fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow:
 
 /// Writes an 8-bit image as PNG.
 fn write_png(path: &Path, image: &opencv::core::Mat) -> anyhow::Result<()> {
+    write_encoded(path, image, ".png", &[])
+}
+
+/// Writes an 8-bit image as JPEG of the given quality (0–100).
+fn write_jpeg(path: &Path, image: &opencv::core::Mat, quality: i32) -> anyhow::Result<()> {
+    write_encoded(
+        path,
+        image,
+        ".jpg",
+        &[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, quality],
+    )
+}
+
+fn write_encoded(
+    path: &Path,
+    image: &opencv::core::Mat,
+    ext: &str,
+    params: &[i32],
+) -> anyhow::Result<()> {
     let mut buf = opencv::core::Vector::<u8>::new();
-    opencv::imgcodecs::imencode(".png", image, &mut buf, &opencv::core::Vector::new())?;
+    opencv::imgcodecs::imencode(
+        ext,
+        image,
+        &mut buf,
+        &opencv::core::Vector::from_slice(params),
+    )?;
     std::fs::write(path, buf.as_slice())?;
     Ok(())
 }
@@ -894,13 +918,10 @@ fn synth_bead_line(
         let frame = overlay(&rig, &pool, &look, &f.image, seed + 20 + k as u64)?;
         png(outdir.join(format!("frames/{k:03}.png")), &frame.image)?;
         if jpeg {
-            let mut buf = opencv::core::Vector::<u8>::new();
-            let quality =
-                opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 95]);
-            opencv::imgcodecs::imencode(".jpg", &frame.image, &mut buf, &quality)?;
-            std::fs::write(
-                outdir.join(format!("frames-jpeg/{k:03}.jpg")),
-                buf.as_slice(),
+            write_jpeg(
+                &outdir.join(format!("frames-jpeg/{k:03}.jpg")),
+                &frame.image,
+                95,
             )?;
         }
         widths.push(f.width_mm);
@@ -927,12 +948,8 @@ fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Re
     std::fs::create_dir_all(outdir)?;
     let mut truth = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
-        let mut buf = opencv::core::Vector::<u8>::new();
-        let params =
-            opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 92]);
-        opencv::imgcodecs::imencode(".jpg", &f.image, &mut buf, &params)?;
         let name = format!("frame{i:04}.jpg");
-        std::fs::write(outdir.join(&name), buf.as_slice())?;
+        write_jpeg(&outdir.join(&name), &f.image, 92)?;
         truth.push(serde_json::json!({"file": name, "width_mm": f.width_mm, "edges_grid_mm": f.edges_grid_mm}));
     }
     let rig = &scene.rig;
