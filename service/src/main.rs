@@ -582,7 +582,6 @@ async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
 }
 
 async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
-    weldvision::vision::own_the_threads().context("configuring OpenCV's threads")?;
     let tokens = tokens_for(&args)?;
     let store: Arc<dyn ModelStore> =
         Arc::new(open_store(&args).await.context("opening the model store")?);
@@ -1020,6 +1019,9 @@ fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Re
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     init_logs(cli.log_format);
+    // Every command runs its OpenCV work the way the service does (calibrate and measure
+    // offline share its code): parallel across images and frames, OpenCV's pool off.
+    weldvision::vision::own_the_threads().context("configuring OpenCV's threads")?;
     match cli.command {
         Command::Serve(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, false)),
         Command::Demo(args) => tokio::runtime::Runtime::new()?.block_on(serve(args, true)),
