@@ -1,0 +1,121 @@
+//! `weldvision bench-stream`: the load generator. N concurrent streams of the same frames;
+//! frames/s, round-trip percentiles, and the client's and the server's CPU per frame.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+use clap::Args;
+
+use super::{measure_request, read_images, stream_quantities, with_token};
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// The service, e.g. ws://127.0.0.1:8080/v1/stream.
+    #[arg(long, default_value = "ws://127.0.0.1:8080/v1/stream")]
+    url: String,
+    /// Model id.
+    #[arg(long)]
+    model: String,
+    /// Folder of frames, read and encoded once up front, sent round-robin.
+    frames: PathBuf,
+    /// Frames per stream.
+    #[arg(long, default_value_t = 1000)]
+    count: usize,
+    /// Concurrent streams.
+    #[arg(long, default_value_t = 1)]
+    streams: usize,
+    /// Two pixels, one on each bead edge: u1,v1,u2,v2.
+    #[arg(long, value_delimiter = ',')]
+    seeds: Option<Vec<f64>>,
+    /// lossless or live.
+    #[arg(long, default_value = "lossless")]
+    mode: String,
+    /// Pace each stream at this many frames/s (default: as fast as the service takes them).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Ask the service to record every step of every frame to Rerun ("rerun": true).
+    #[arg(long)]
+    rerun: bool,
+    /// What to measure: width, depth, pose, position (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "width")]
+    measure: Vec<String>,
+    /// With position: the preset robot z, mm.
+    #[arg(long)]
+    z_mm: Option<f64>,
+    /// API token (read role is enough), sent as `?token=`.
+    #[arg(long, env = "WELDVISION_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+}
+
+/// Runs the streams at once and prints one summary line, and the server's when its /metrics
+/// answers.
+pub async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
+    let files: Vec<Vec<u8>> = read_images(&args.frames)?
+        .into_iter()
+        .map(|u| u.bytes)
+        .collect();
+    if files.is_empty() {
+        bail!("no frames in {}", args.frames.display());
+    }
+    let frames: Vec<Vec<u8>> = (0..args.count)
+        .map(|i| files[i % files.len()].clone())
+        .collect();
+    let mut request = measure_request(args.seeds, Some(args.model), &args.mode)?;
+    request.rerun = args.rerun;
+    stream_quantities(&mut request, &args.measure, args.z_mm, "largest")?;
+    let url = with_token(&args.url, args.token.as_deref());
+    let cpu0 = weldvision::telemetry::process_cpu_seconds();
+    let server0 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
+    let t0 = std::time::Instant::now();
+    let runs = futures_util::future::join_all(
+        (0..args.streams)
+            .map(|_| weldvision::client::run(&url, request.clone(), &frames, args.rate)),
+    )
+    .await;
+    let wall = t0.elapsed().as_secs_f64();
+    let (mut rtt, mut measured, mut skipped, mut errors) = (Vec::new(), 0u64, 0u64, 0u64);
+    for run in runs {
+        let run = run?;
+        rtt.extend(run.round_trip_ms);
+        if let Some(weldvision_api::ServerMessage::Summary {
+            measured: m,
+            skipped: s,
+            errors: e,
+            ..
+        }) = run.summary
+        {
+            measured += m;
+            skipped += s;
+            errors += e;
+        }
+    }
+    let p = |q| weldvision::client::percentile(&rtt, q);
+    println!(
+        "{} stream(s) × {} frames, {}{}{}: {:.1} frames/s measured ({measured} measured, {skipped} skipped, {errors} errors) in {wall:.2} s; \
+         round trip p50 {:.2} ms, p95 {:.2} ms, p99 {:.2} ms, max {:.2} ms; client CPU {:.2} ms/frame",
+        args.streams,
+        args.count,
+        args.mode,
+        args.rate.map_or(String::new(), |r| format!(" paced at {r} frames/s")),
+        if args.rerun { ", Rerun on" } else { "" },
+        measured as f64 / wall,
+        p(50.0),
+        p(95.0),
+        p(99.0),
+        p(100.0),
+        (weldvision::telemetry::process_cpu_seconds() - cpu0) * 1e3 / (args.streams * args.count) as f64,
+    );
+    // The server's side, when its /metrics answers (it is on the same host as the stream).
+    let server1 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
+    if let (Some(a), Some(b)) = (server0, server1) {
+        let cpu = b.get("weldvision_process_cpu_seconds") - a.get("weldvision_process_cpu_seconds");
+        println!(
+            "server: CPU {:.2} ms/frame ({:.0} % of one core over the run), peak RSS {:.1} MiB, {} frames skipped",
+            cpu * 1e3 / measured.max(1) as f64,
+            100.0 * cpu / wall,
+            b.get("weldvision_process_peak_resident_bytes") / 1048576.0,
+            b.get("weldvision_stream_skipped_frames_total") - a.get("weldvision_stream_skipped_frames_total"),
+        );
+    }
+    Ok(())
+}
