@@ -2,6 +2,7 @@
 //! Owns rendering and the truth that goes with it; used by tests, the demo and benchmarks, never by measuring.
 
 pub mod bead;
+pub mod bead_look;
 pub mod calib;
 pub mod crosshair;
 pub mod endface;
