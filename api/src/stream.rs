@@ -38,6 +38,65 @@ pub struct WidthRequest {
     /// Two pixels, one on each bead edge (the PAW paper's two clicks); absent: found automatically.
     #[serde(default)]
     pub seeds: Option<[[f64; 2]; 2]>,
+    /// Measuring length along the bead from the section nearest the pool, mm (needs a pose);
+    /// absent: the whole visible bead behind the pool.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length_mm: Option<f64>,
+    /// Spacing of the measuring sections along the bead, mm (needs a pose; default 0.5 mm).
+    /// Without a pose the sections are 10 px apart along the bead in the image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_mm: Option<f64>,
+}
+
+/// One measuring section across the bead: where it is along the bead and the local width.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WidthSection {
+    /// Distance along the bead on the work surface from the section nearest the pool, mm
+    /// (null without a pose).
+    pub along_mm: Option<f64>,
+    /// Distance along the bead in the raw image from the section nearest the pool, pixels.
+    pub along_px: f64,
+    /// Local width on the work surface, mm (null without a pose).
+    pub mm: Option<f64>,
+    /// Local width in the raw image, pixels.
+    pub px: f64,
+    /// The section's two edge points, raw pixels (edge 1, edge 2): the edge curves through
+    /// consecutive sections, for drawing.
+    pub edges_px: [[f64; 2]; 2],
+}
+
+/// Bead width of one frame: the mean over the measuring length, its spread and its profile.
+/// Every `_mm` field is null without a pose (warning `no_pose`); the `_px` ones are always given.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WidthMeasurement {
+    /// Mean local width over the measuring length on the work surface, mm.
+    pub mm: Option<f64>,
+    /// Standard uncertainty of `mm` from the edge fits (the scatter of the edge points about
+    /// their curves, over the sections measured), mm.
+    pub u_mm: Option<f64>,
+    /// Smallest and largest local width, mm.
+    pub min_mm: Option<f64>,
+    pub max_mm: Option<f64>,
+    /// Standard deviation of the local widths, mm.
+    pub ripple_mm: Option<f64>,
+    /// The per-stream filtered width (a constant-velocity Kalman filter over the frames,
+    /// reset after lost frames), mm.
+    pub filtered_mm: Option<f64>,
+    /// Mean local width in the raw image, pixels.
+    pub px: f64,
+    pub min_px: f64,
+    pub max_px: f64,
+    pub ripple_px: f64,
+    /// The filtered width in pixels (null on the first frames after a reset).
+    pub filtered_px: Option<f64>,
+    /// The local widths at the measuring sections, from the section nearest the pool.
+    pub profile: Vec<WidthSection>,
+    /// The two landmarks (each edge at the middle section), raw pixels.
+    pub edges_px: [[f64; 2]; 2],
+    /// The two landmarks on the work surface, nozzle frame, mm (null without a pose).
+    pub edges_nozzle_mm: Option<[[f64; 3]; 2]>,
+    /// 0–1: how sure the width is (edge fits' residuals, contrast, agreement with the filter).
+    pub confidence: f64,
 }
 
 /// A running stream session, as `GET /v1/sessions` lists it.
@@ -92,21 +151,6 @@ pub struct MeasureRequest {
 pub enum ClientMessage {
     Start(MeasureRequest),
     Stop,
-}
-
-/// Bead width of one frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct WidthMeasurement {
-    /// Width on the work surface, mm; null without a pose (warning `no_pose`).
-    pub mm: Option<f64>,
-    /// Width in the raw image, pixels, across the bead between the two landmarks.
-    pub px: f64,
-    /// The two landmarks, raw pixels.
-    pub edges_px: [[f64; 2]; 2],
-    /// The two landmarks on the work surface, nozzle frame, mm (null without a pose).
-    pub edges_nozzle_mm: Option<[[f64; 3]; 2]>,
-    /// 0–1: how sure the edge fits are.
-    pub confidence: f64,
 }
 
 /// The camera's pose as a stream reports it.

@@ -9,9 +9,9 @@ use opencv::core::{Mat, Rect, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
-use weldvision::tool_pose::width_on_plane;
 use weldvision::vision::width::coarse::{smooth, Smoothing};
 use weldvision::vision::width::{WidthConfig, WidthTracker};
+use weldvision::width_profile::{profile, ProfileOptions};
 
 const FRAMES: usize = 24;
 
@@ -103,13 +103,14 @@ fn bench_width(c: &mut Criterion) {
         600,
     )
     .expect("tracker");
-    let edges = t
+    let curves = t
         .measure(&scene.frames[0].image)
         .expect("measure")
-        .edges
-        .expect("edges");
-    group.bench_function("width_on_plane", |b| {
-        b.iter(|| black_box(width_on_plane(&model, &edges[0], &edges[1]).expect("width")))
+        .curves
+        .expect("edge curves");
+    let opts = ProfileOptions::default();
+    group.bench_function("width_profile", |b| {
+        b.iter(|| black_box(profile(&model, &curves, &opts).expect("profile")))
     });
 
     // Step 3 on one coarse window (128 px at full resolution, 64 px as the tracker runs it).

@@ -17,3 +17,5 @@ pub mod synth;
 pub mod telemetry;
 pub mod tool_pose;
 pub mod vision;
+pub mod width_filter;
+pub mod width_profile;

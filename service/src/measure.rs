@@ -1,5 +1,5 @@
-//! One frame measured against a pinned model revision: the width tracker's edges turned into
-//! millimetres on the work surface, the pose, warnings. Owns a stream's per-frame state; no I/O.
+//! One frame measured against a pinned model revision: the width tracker's edge curves turned into
+//! a width profile on the work surface (filtered over the stream), the pose, warnings. Owns a stream's per-frame state; no I/O.
 
 use std::time::Instant;
 
@@ -12,9 +12,11 @@ use weldvision_api::{
 
 use crate::depth::DepthGauge;
 use crate::positioning::PositionGauge;
-use crate::tool_pose::{self, PoseError};
+use crate::tool_pose::PoseError;
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
+use crate::width_filter::WidthFilter;
+use crate::width_profile::{self, ProfileOptions};
 
 /// Why a measuring session cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -75,7 +77,7 @@ pub struct FrameTrace {
 pub struct Measurer {
     pub model: Model,
     request: MeasureRequest,
-    width: Option<WidthTracker>,
+    width: Option<WidthGauge>,
     depth: Option<DepthGauge>,
     position: Option<PositionGauge>,
 }
@@ -95,12 +97,7 @@ impl Measurer {
             )));
         }
         let width = if request.measure.contains(&Quantity::Width) {
-            let seeds = request.width.as_ref().and_then(|w| w.seeds);
-            let size = model.image_size;
-            Some(
-                WidthTracker::new(WidthConfig { seeds }, size.width, size.height)
-                    .map_err(|e| StartError::Invalid(e.to_string()))?,
-            )
+            Some(WidthGauge::new(&model, request.width.as_ref())?)
         } else {
             None
         };
@@ -149,8 +146,8 @@ impl Measurer {
 
     /// Makes every [`FrameTrace`] carry the width windows' filtered images and edge maps.
     pub fn trace_images(&mut self, on: bool) {
-        if let Some(t) = self.width.as_mut() {
-            t.capture_images(on);
+        if let Some(g) = self.width.as_mut() {
+            g.tracker.capture_images(on);
         }
     }
 
@@ -165,12 +162,12 @@ impl Measurer {
         let mut warnings = Vec::new();
         let mut width_out = None;
         let mut trace = FrameTrace::default();
-        if let Some(tracker) = self.width.as_mut() {
-            let frame = tracker.measure(gray)?;
+        if let Some(gauge) = self.width.as_mut() {
+            let frame = gauge.tracker.measure(gray)?;
             for (code, message) in &frame.warnings {
                 warnings.push(Warning::new(code, message.clone()));
             }
-            let (w, points) = width_of(&self.model, &frame, &mut warnings);
+            let (w, points) = gauge.width_of(&self.model, &frame, &mut warnings);
             width_out = Some(w);
             trace.edge_points_nozzle_mm = points;
             trace.width = Some(frame);
@@ -222,63 +219,145 @@ impl Measurer {
     }
 }
 
-/// The width message of a frame (pixels always, millimetres when the model has a pose) and the
-/// edge points on the work surface.
-type EdgePoints3 = [Vec<[f64; 3]>; 2];
-fn width_of(
-    model: &Model,
-    frame: &WidthFrame,
-    warnings: &mut Vec<Warning>,
-) -> (Option<WidthMeasurement>, Option<EdgePoints3>) {
-    let Some([a, b]) = frame.edges.as_ref() else {
-        return (None, None);
-    };
-    let mean = |e: &[[f64; 2]]| {
-        let n = e.len().max(1) as f64;
-        e.iter()
-            .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n])
-    };
-    let (ma, mb) = (mean(a), mean(b));
-    let px = ((mb[0] - ma[0]).powi(2) + (mb[1] - ma[1]).powi(2)).sqrt();
-    if model.pose.is_none() {
-        warnings.push(Warning::new(
-            "no_pose",
-            "the model has no pose, so the width is in pixels only; set the pose with POST /v1/models/{id}/extrinsics",
-        ));
-        let w = WidthMeasurement {
-            mm: None,
-            px,
-            edges_px: [ma, mb],
-            edges_nozzle_mm: None,
-            confidence: frame.confidence,
-        };
-        return (Some(w), None);
-    }
-    match tool_pose::width_on_plane(model, a, b) {
-        Ok(w) => {
-            let px = ((w.edges_px[1][0] - w.edges_px[0][0]).powi(2)
-                + (w.edges_px[1][1] - w.edges_px[0][1]).powi(2))
-            .sqrt();
-            let out = WidthMeasurement {
-                mm: Some(w.mm),
-                px,
-                edges_px: w.edges_px,
-                edges_nozzle_mm: Some(w.edges_nozzle_mm),
-                confidence: frame.confidence,
-            };
-            (Some(out), Some(w.points_nozzle_mm))
+/// The width of one stream: the tracker, where the sections go, and the filters over frames.
+struct WidthGauge {
+    tracker: WidthTracker,
+    sections: ProfileOptions,
+    filter_px: WidthFilter,
+    filter_mm: WidthFilter,
+}
+
+/// Checks one measuring-section option: a finite length in millimetres within `range`.
+fn section_option(
+    name: &str,
+    v: Option<f64>,
+    range: (f64, f64),
+) -> Result<Option<f64>, StartError> {
+    match v {
+        Some(x) if !(x.is_finite() && x >= range.0 && x <= range.1) => {
+            Err(StartError::Invalid(format!(
+                "width.{name} is {x}; give a length on the work surface from {} to {} mm",
+                range.0, range.1
+            )))
         }
-        Err(
-            e @ (PoseError::RayMissed { .. }
-            | PoseError::Invalid(_)
-            | PoseError::NoPose(_)
-            | PoseError::Vision(_)),
-        ) => {
-            warnings.push(Warning::new(
-                "width_not_on_plane",
-                format!("the bead edges could not be put on the work surface: {e}"),
-            ));
-            (None, None)
-        }
+        other => Ok(other),
     }
 }
+
+impl WidthGauge {
+    fn new(
+        model: &Model,
+        request: Option<&weldvision_api::WidthRequest>,
+    ) -> Result<Self, StartError> {
+        let seeds = request.and_then(|w| w.seeds);
+        let size = model.image_size;
+        let tracker = WidthTracker::new(WidthConfig { seeds }, size.width, size.height)
+            .map_err(|e| StartError::Invalid(e.to_string()))?;
+        let length = section_option(
+            "length_mm",
+            request.and_then(|w| w.length_mm),
+            (0.1, 10_000.0),
+        )?;
+        let step = section_option("step_mm", request.and_then(|w| w.step_mm), (0.02, 100.0))?;
+        if model.pose.is_none() && (length.is_some() || step.is_some()) {
+            return Err(StartError::Invalid(format!(
+                "width.length_mm and width.step_mm are lengths on the work surface, and model {} has no pose; \
+                 set the pose with POST /v1/models/{}/extrinsics, or leave them out (sections every 10 px)",
+                model.id, model.id
+            )));
+        }
+        let defaults = ProfileOptions::default();
+        let sections = ProfileOptions {
+            length_mm: length,
+            step_mm: step.unwrap_or(defaults.step_mm),
+            ..defaults
+        };
+        Ok(Self {
+            tracker,
+            sections,
+            // A bead's mean width wanders with the weld: up to ~0.3 px (≈ 8 µm at the PAW
+            // scale) per frame² of acceleration; a frame's mean is not better than ~0.5 px
+            // (ripple passing, the pool's edge) whatever its fit says.
+            filter_px: WidthFilter::new(0.3, 0.5),
+            filter_mm: WidthFilter::new(0.008, 0.012),
+        })
+    }
+
+    /// The width message of a frame (pixels always, millimetres when the model has a pose) and
+    /// every sampled edge point on the work surface.
+    fn width_of(
+        &mut self,
+        model: &Model,
+        frame: &WidthFrame,
+        warnings: &mut Vec<Warning>,
+    ) -> (Option<WidthMeasurement>, Option<EdgePoints3>) {
+        let Some(curves) = frame.curves.as_ref() else {
+            self.filter_px.lost();
+            self.filter_mm.lost();
+            return (None, None);
+        };
+        let p = match width_profile::profile(model, curves, &self.sections) {
+            Ok(p) => p,
+            Err(
+                e @ (PoseError::RayMissed { .. }
+                | PoseError::Invalid(_)
+                | PoseError::NoPose(_)
+                | PoseError::Vision(_)),
+            ) => {
+                self.filter_px.lost();
+                self.filter_mm.lost();
+                warnings.push(Warning::new(
+                    "width_not_on_plane",
+                    format!("the bead edges could not be put on the work surface: {e}"),
+                ));
+                return (None, None);
+            }
+        };
+        if model.pose.is_none() {
+            warnings.push(Warning::new(
+                "no_pose",
+                "the model has no pose, so the width is in pixels only; set the pose with POST /v1/models/{id}/extrinsics",
+            ));
+        }
+        let fpx = self.filter_px.update(p.mean_px, frame.u_px);
+        let mm_per_px = p.mm.map(|s| s.mean / p.mean_px.max(1e-9));
+        let u_mm = mm_per_px.map(|k| k * frame.u_px);
+        let fmm = match (p.mm, u_mm) {
+            (Some(s), Some(u)) => self.filter_mm.update(s.mean, u).value,
+            _ => None,
+        };
+        // Agreement with the filter: a width far from the prediction is doubtful.
+        let agree = 1.0 / (1.0 + ((fpx.z.abs() - 2.0).max(0.0) / 3.0).powi(2));
+        let confidence = (frame.confidence * agree).clamp(0.0, 1.0);
+        if confidence < 0.5 && frame.confidence >= 0.5 {
+            warnings.push(Warning::new(
+                "low_confidence",
+                format!(
+                    "confidence {confidence:.2}: the width is {:.1} standard deviations from the filter's prediction",
+                    fpx.z.abs()
+                ),
+            ));
+        }
+        let mid = p.sections.len() / 2;
+        let w = WidthMeasurement {
+            mm: p.mm.map(|s| s.mean),
+            u_mm,
+            min_mm: p.mm.map(|s| s.min),
+            max_mm: p.mm.map(|s| s.max),
+            ripple_mm: p.mm.map(|s| s.ripple),
+            filtered_mm: fmm,
+            px: p.mean_px,
+            min_px: p.min_px,
+            max_px: p.max_px,
+            ripple_px: p.ripple_px,
+            filtered_px: fpx.value,
+            edges_px: p.sections[mid].edges_px,
+            edges_nozzle_mm: p.landmarks_nozzle_mm,
+            confidence,
+            profile: p.sections,
+        };
+        (Some(w), p.points_nozzle_mm)
+    }
+}
+
+type EdgePoints3 = [Vec<[f64; 3]>; 2];

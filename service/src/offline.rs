@@ -82,8 +82,14 @@ impl Frames {
     }
 }
 
-/// Measures every frame, writing `frame,width_mm,confidence` rows (empty fields where a frame
-/// gave no width, with the warning in a fourth column).
+/// The CSV header of [`measure_to_csv`].
+pub const CSV_HEADER: &str = "frame,width_mm,u_mm,min_mm,max_mm,ripple_mm,filtered_mm,\
+width_px,min_px,max_px,ripple_px,filtered_px,sections,confidence,note";
+
+/// Measures every frame, writing one row per frame under [`CSV_HEADER`]: the mean width over
+/// the measuring length and its spread (mm with a pose, px always), the filtered values, how
+/// many sections were measured and the confidence; empty fields where a frame gave no width,
+/// with the first warning's code in the last column.
 pub fn measure_to_csv(
     model: Model,
     request: MeasureRequest,
@@ -92,7 +98,7 @@ pub fn measure_to_csv(
 ) -> anyhow::Result<usize> {
     let mut measurer = Measurer::new(model, request)?;
     let limits = DecodeLimits::default();
-    writeln!(out, "frame,width_mm,confidence,note")?;
+    writeln!(out, "{CSV_HEADER}")?;
     let mut n = 0;
     while let Some((label, frame)) = frames.next(n, &limits) {
         n += 1;
@@ -108,17 +114,35 @@ pub fn measure_to_csv(
                     .first()
                     .map(|w| w.code.clone())
                     .unwrap_or_default();
-                writeln!(
-                    out,
-                    "{label},{},{},{note}",
-                    w.as_ref()
-                        .and_then(|w| w.mm)
-                        .map_or(String::new(), |v| format!("{v:.4}")),
-                    w.as_ref()
-                        .map_or(String::new(), |w| format!("{:.3}", w.confidence)),
-                )?;
+                let f = |v: Option<f64>, digits: usize| {
+                    v.map_or(String::new(), |v| format!("{v:.digits$}"))
+                };
+                let fields: Vec<String> = match &w {
+                    Some(w) => vec![
+                        f(w.mm, 4),
+                        f(w.u_mm, 4),
+                        f(w.min_mm, 4),
+                        f(w.max_mm, 4),
+                        f(w.ripple_mm, 4),
+                        f(w.filtered_mm, 4),
+                        f(Some(w.px), 2),
+                        f(Some(w.min_px), 2),
+                        f(Some(w.max_px), 2),
+                        f(Some(w.ripple_px), 2),
+                        f(w.filtered_px, 2),
+                        w.profile.len().to_string(),
+                        f(Some(w.confidence), 3),
+                    ],
+                    None => vec![String::new(); 13],
+                };
+                writeln!(out, "{label},{},{note}", fields.join(","))?;
             }
-            Err(e) => writeln!(out, "{label},,,{}", e.to_string().replace(',', ";"))?,
+            Err(e) => writeln!(
+                out,
+                "{label},{}{}",
+                ",".repeat(13),
+                e.to_string().replace(',', ";")
+            )?,
         }
     }
     Ok(n)

@@ -314,6 +314,7 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
         measure: vec![Quantity::Width, Quantity::Depth],
         width: Some(WidthRequest {
             seeds: Some(scene.edge_midpoints_px(0).unwrap()),
+            ..Default::default()
         }),
         mode: Default::default(),
         rerun: false,

@@ -166,20 +166,22 @@ fn a_half_turned_detector_order_is_put_right_and_would_move_the_camera_far() {
 }
 
 #[test]
-fn the_width_between_two_edge_lines_on_the_plane_is_exact_for_exact_pixels() {
-    use weldvision::tool_pose::width_on_plane;
+fn the_width_profile_on_the_plane_is_exact_for_exact_pixels() {
+    use weldvision::width_profile::{profile, ProfileOptions};
     let rig = TorchRig::paw_like(18.0);
     let cw = rig.cw();
     let model = rig.posed_model().unwrap();
-    // A bead 6 mm wide along a direction 20° off grid X, edges sampled unevenly.
+    // A bead along a direction 20° off grid X whose width grows linearly, 5.8 → 6.2 mm over
+    // 4 mm; the two edges are sampled over different stretches and unevenly.
     let dir = nalgebra::Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin());
     let normal = nalgebra::Vector2::new(-dir.y, dir.x);
     let centre = nalgebra::Vector2::new(4.8, 3.0);
-    let edge = |side: f64, from: f64, to: f64| -> Vec<[f64; 2]> {
-        (0..12)
+    let half = |s: f64| 3.0 + 0.05 * s;
+    let edge = |side: f64, from: f64, to: f64, n: usize| -> Vec<[f64; 2]> {
+        (0..n)
             .map(|i| {
-                let s = from + (to - from) * i as f64 / 11.0;
-                let p = centre + normal * (side * 3.0) + dir * s;
+                let s = from + (to - from) * (i as f64 / (n - 1) as f64).powf(1.2);
+                let p = centre + normal * (side * half(s)) + dir * s;
                 let q = rig
                     .camera
                     .project(&cw.apply(&Vector3::new(p.x, p.y, 0.0)))
@@ -188,10 +190,35 @@ fn the_width_between_two_edge_lines_on_the_plane_is_exact_for_exact_pixels() {
             })
             .collect()
     };
-    let w = width_on_plane(&model, &edge(-1.0, -2.0, 1.5), &edge(1.0, -1.0, 2.5)).unwrap();
-    assert!((w.mm - 6.0).abs() < 1e-6, "width {}", w.mm);
-    let gap: Vec<f64> = (0..3)
-        .map(|i| w.edges_nozzle_mm[1][i] - w.edges_nozzle_mm[0][i])
-        .collect();
-    assert!((gap.iter().map(|g| g * g).sum::<f64>().sqrt() - 6.0).abs() < 1e-6);
+    // From the pool end (s = −2) onwards.
+    let curves = [edge(-1.0, -2.0, 2.0, 300), edge(1.0, -2.2, 2.5, 340)];
+    let p = profile(&model, &curves, &ProfileOptions::default()).unwrap();
+    let mm = p.mm.unwrap();
+    assert_eq!(
+        p.sections.len(),
+        9,
+        "every 0.5 mm over the 4 mm both edges cover"
+    );
+    for s in &p.sections {
+        let along = s.along_mm.unwrap();
+        let truth = 2.0 * half(-2.0 + along);
+        assert!(
+            (s.mm.unwrap() - truth).abs() < 1e-4,
+            "at {along}: {:?} vs {truth}",
+            s.mm
+        );
+        assert!(s.px > 100.0 && s.edges_px[0] != s.edges_px[1]);
+    }
+    assert!(
+        (mm.mean - 6.0).abs() < 1e-4 && (mm.min - 5.8).abs() < 1e-4 && (mm.max - 6.2).abs() < 1e-4
+    );
+    let [a, b] = p.landmarks_nozzle_mm.unwrap();
+    let gap = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+    assert!((gap - 6.0).abs() < 1e-3, "{gap}");
+    // A measuring length cuts the sections from the pool end.
+    let short = ProfileOptions {
+        length_mm: Some(1.0),
+        ..ProfileOptions::default()
+    };
+    assert_eq!(profile(&model, &curves, &short).unwrap().sections.len(), 3);
 }

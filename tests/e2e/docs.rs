@@ -62,6 +62,37 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         schemas["Model"]["properties"]["K"].is_object(),
         "K keeps its capital on the wire"
     );
+    // The width is a profile (API.md, stream step 4).
+    let width = &schemas["WidthMeasurement"]["properties"];
+    for f in [
+        "mm",
+        "u_mm",
+        "min_mm",
+        "max_mm",
+        "ripple_mm",
+        "filtered_mm",
+        "px",
+        "min_px",
+        "max_px",
+        "ripple_px",
+        "filtered_px",
+        "profile",
+        "edges_px",
+        "edges_nozzle_mm",
+        "confidence",
+    ] {
+        assert!(width[f].is_object(), "WidthMeasurement.{f}");
+    }
+    let section = &schemas["WidthSection"]["properties"];
+    for f in ["along_mm", "along_px", "mm", "px", "edges_px"] {
+        assert!(section[f].is_object(), "WidthSection.{f}");
+    }
+    for f in ["seeds", "length_mm", "step_mm"] {
+        assert!(
+            schemas["WidthRequest"]["properties"][f].is_object(),
+            "WidthRequest.{f}"
+        );
+    }
 
     let page = http.get(server.at("/docs/")).send().unwrap();
     assert_eq!(page.status(), 200);

@@ -71,15 +71,24 @@ fn measure_prints_csv_widths_for_a_video_and_a_folder() {
         );
         let csv = String::from_utf8(out.stdout).unwrap();
         let lines: Vec<&str> = csv.lines().collect();
-        assert_eq!(lines[0], "frame,width_mm,confidence,note");
+        assert_eq!(
+            lines[0],
+            "frame,width_mm,u_mm,min_mm,max_mm,ripple_mm,filtered_mm,width_px,min_px,max_px,ripple_px,filtered_px,sections,confidence,note"
+        );
         assert_eq!(lines.len(), 1 + scene.frames.len(), "{csv}");
         for (line, f) in lines[1..].iter().zip(&scene.frames) {
-            let mm: f64 = line
-                .split(',')
-                .nth(1)
-                .unwrap()
-                .parse()
-                .unwrap_or_else(|_| panic!("a width in {line}"));
+            let cols: Vec<&str> = line.split(',').collect();
+            assert_eq!(cols.len(), 15, "{line}");
+            let num = |i: usize| -> f64 {
+                cols[i]
+                    .parse()
+                    .unwrap_or_else(|_| panic!("column {i} in {line}"))
+            };
+            let mm = num(1);
+            // min ≤ mean ≤ max, in mm and px, and sections were measured.
+            assert!(num(3) <= mm && mm <= num(4), "{line}");
+            assert!(num(8) <= num(7) && num(7) <= num(9), "{line}");
+            assert!(num(12) >= 10.0, "{line}");
             assert!(
                 (mm - f.width_mm).abs() < tol,
                 "{} : {mm} vs {}",

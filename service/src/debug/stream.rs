@@ -4,10 +4,12 @@
 //! `world` is the nozzle frame (mm): `world/nozzle` axes, `world/grid` (the calibration grid
 //! on the work surface, from the pose), `world/camera` (T_NC + the pinhole), its
 //! `world/camera/image` (the raw frame) with the 2-D overlays under it (windows, candidate and
-//! chosen lines, sub-pixel edge points coloured by edge, landmarks), `world/edge_points` (the
-//! edge points on the work surface). `width/windows` is one mosaic of the step-3 filtered
-//! windows (top row) over their step-5 edge maps (bottom row), edge 1 left; `width/mm` and
-//! `width/confidence` the series, `depth/{max_depth_mm,max_height_mm}` and `position/robot_mm`
+//! chosen lines, sub-pixel edge points coloured by edge, the edge curves through the measuring
+//! sections, the sections, landmarks), `world/edge_points` (the edge points on the work
+//! surface). `width/windows` is one mosaic of the step-3 filtered windows (top row) over their
+//! step-5 edge maps (bottom row), edge 1 left; `width/profile` the local widths of the frame's
+//! sections (a bar chart, mm or px); `width/mm`, `width/px` (mean, min, max, filtered),
+//! `width/spread_mm` (min, max, filtered) and `width/confidence` the series, `depth/{max_depth_mm,max_height_mm}` and `position/robot_mm`
 //! (x, y, z) too, the blobs and the target under `world/camera/image/{marks,target}`, `log` the
 //! warnings and errors. (Each log call costs about
 //! 20 µs of Rerun's time, so related things share an entity.)
@@ -149,8 +151,39 @@ pub fn frame_job(f: FrameRecord) -> Job {
                 .with_radii([2.0]),
         )?;
         if let Some(w) = width {
+            // The two edge curves through the sections, each section across, the local widths.
+            let curve = |i: usize| -> Vec<[f32; 2]> {
+                w.profile
+                    .iter()
+                    .map(|s| [s.edges_px[i][0] as f32, s.edges_px[i][1] as f32])
+                    .collect()
+            };
+            rec.log(
+                format!("{IMAGE}/edge_curves"),
+                &rerun::LineStrips2D::new([curve(0), curve(1)])
+                    .with_colors([draw::EDGE[0], draw::EDGE[1]])
+                    .with_radii([0.7]),
+            )?;
+            let sections: Vec<[[f64; 2]; 2]> = w.profile.iter().map(|s| s.edges_px).collect();
+            rec.log(
+                format!("{IMAGE}/sections"),
+                &draw::segments(&sections)
+                    .with_colors([draw::GREEN])
+                    .with_radii([0.3]),
+            )?;
+            let local: Vec<f64> = w.profile.iter().map(|s| s.mm.unwrap_or(s.px)).collect();
+            rec.log("width/profile", &rerun::BarChart::new(local))?;
+            // One entity per unit, several series each (a log call costs ~20 µs).
+            rec.log(
+                "width/px",
+                &Scalars::new([w.px, w.min_px, w.max_px, w.filtered_px.unwrap_or(w.px)]),
+            )?;
             if let Some(mm) = w.mm {
                 rec.log("width/mm", &Scalars::new([mm]))?;
+            }
+            if let (Some(a), Some(b)) = (w.min_mm, w.max_mm) {
+                let f = w.filtered_mm.unwrap_or((a + b) / 2.0);
+                rec.log("width/spread_mm", &Scalars::new([a, b, f]))?;
             }
         }
         let (points, colors) = two_edges(
@@ -296,6 +329,7 @@ mod tests {
             measure: vec![Quantity::Width],
             width: Some(WidthRequest {
                 seeds: scene.edge_midpoints_px(0),
+                ..Default::default()
             }),
             mode: Default::default(),
             rerun: true,

@@ -5,7 +5,7 @@ use opencv::core::{self, Mat, Rect, Size, TermCriteria, Vec3f, Vector, CV_16S, C
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::subpix::{median, V2};
+use super::pixels::{median, V2};
 use crate::vision::VisionError;
 
 /// A line segment in raw pixels.

@@ -1,12 +1,13 @@
-//! Automatic bead finding when no seeds are given: the dominant edge orientation, then a grey profile across it whose
-//! strongest rising/falling pair bounds a band unlike both sides. Owns only the first guess of the edges; never tracks.
+//! Automatic bead finding when no seeds are given: the dominant edge orientations, then grey profiles across each,
+//! over the whole frame and over halves and quarters along it (a bead runs out of the pool, it need not cross the
+//! frame), whose rising/falling pairs bound a band unlike both sides. Owns the ranked first guesses; never tracks.
 
 use opencv::core::{self, Mat, Size, CV_32F};
 use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::coarse::Segment;
-use super::subpix::{clip_line, median, GrayView, V2};
+use super::pixels::{clip_line, median, GrayView, V2};
 use crate::vision::VisionError;
 
 /// The two edges found: a point on each (on the section where the band stands out most), the
@@ -22,31 +23,41 @@ pub(crate) struct Found {
 /// The reduced image's longer side, pixels: bead edges are large, texture and spatter small.
 const REDUCED: f64 = 160.0;
 /// Smallest grey difference between the band and each side, grey levels.
-const MIN_BAND_CONTRAST: f64 = 8.0;
+const MIN_BAND_CONTRAST: f64 = 6.0;
+/// Narrowest band taken, reduced pixels (a seam line is narrower).
+const MIN_SEP: f64 = 3.0;
+/// Median grey at or above which a band's inside is glare, not bead.
+const SATURATED: f64 = 235.0;
 /// Widest band taken, as a share of the reduced image's shorter side (wider is the frame itself).
 const MAX_SEP: f64 = 0.75;
-/// Orientations tried (the strongest peaks of the gradient-orientation histogram).
-const ORIENTATIONS: usize = 3;
+/// Orientations tried (the strongest peaks of the gradient-orientation histogram): a pool
+/// and an arc column have strong edges at every angle, so the bead's need not be the first.
+const ORIENTATIONS: usize = 6;
 
-/// A band in the profile across orientation θ: edge offsets ρ (reduced pixels) and its score.
+/// A band in the profile across orientation θ: edge offsets ρ (reduced pixels), the stretch
+/// along the lines it was seen over (reduced pixels along `dir`), and its score.
 #[derive(Debug, Clone, Copy)]
 struct Band {
     theta: f64,
     rho: [f64; 2],
+    along: (f64, f64),
     polarity: f64,
     score: f64,
 }
 
-/// Finds the bead in a whole frame; `Ok(None)` when nothing looks like one.
-pub(crate) fn find_bead(
+/// Candidates kept per orientation.
+const PER_ORIENTATION: usize = 4;
+
+/// Finds bead candidates in a whole frame, best first; empty when nothing looks like one.
+pub(crate) fn find_beads(
     gray: &Mat,
     candidates: &mut Vec<Segment>,
-) -> Result<Option<Found>, VisionError> {
+) -> Result<Vec<Found>, VisionError> {
     let (w, h) = (gray.cols(), gray.rows());
     let f = (w.max(h) as f64 / REDUCED).ceil().max(1.0) as i32;
     let (sw, sh) = (w / f, h / f);
     if sw < 24 || sh < 24 {
-        return Ok(None);
+        return Ok(Vec::new());
     }
     let mut small = Mat::default();
     imgproc::resize(
@@ -95,36 +106,81 @@ pub(crate) fn find_bead(
     let (sw, sh) = (sw as usize, sh as usize);
     let side = sw.min(sh) as f64;
 
-    let mut best: Option<Band> = None;
+    // The best four distinct bands of each orientation: a pool or an arc column scores high at
+    // many angles and must not crowd out the bead's one (the caller probes each candidate).
+    let mut kept: Vec<Band> = Vec::new();
     for theta in dominant_orientations(gx, gy) {
-        let Some(b) = band_across(&grey, sw, sh, theta, side) else {
-            continue;
-        };
-        let (n, _) = full_line(theta, b.rho[0], f);
+        let mut bands: Vec<Band> = Vec::new();
+        // The whole frame, its halves and its quarters along the lines.
+        for (k, parts) in [
+            (0usize, 1usize),
+            (0, 2),
+            (1, 2),
+            (0, 4),
+            (1, 4),
+            (2, 4),
+            (3, 4),
+        ] {
+            let window = (k as f64 / parts as f64, (k + 1) as f64 / parts as f64);
+            if let Some(b) = band_across(&grey, sw, sh, theta, side, window) {
+                bands.push(b);
+            }
+        }
+        bands.sort_by(|x, y| y.score.total_cmp(&x.score));
+        let mut here: Vec<Band> = Vec::new();
+        for b in bands {
+            // The same band seen in a larger window is not another.
+            let same =
+                |k: &Band| (k.rho[0] - b.rho[0]).abs() < 3.0 && (k.rho[1] - b.rho[1]).abs() < 3.0;
+            if !here.iter().any(same) {
+                here.push(b);
+            }
+            if here.len() == PER_ORIENTATION {
+                break;
+            }
+        }
+        kept.extend(here);
+    }
+    kept.sort_by(|x, y| y.score.total_cmp(&x.score));
+    let mut out = Vec::with_capacity(kept.len());
+    for b in kept {
+        let (n, _) = full_line(b.theta, b.rho[0], f);
         for r in b.rho {
-            if let Some(seg) = clip_segment(n, full_line(theta, r, f).1, w as usize, h as usize) {
+            if let Some(seg) = clip_segment(n, full_line(b.theta, r, f).1, w as usize, h as usize) {
                 candidates.push(seg);
             }
         }
-        if best.is_none_or(|x| b.score > x.score) {
-            best = Some(b);
+        if let Some(found) = seeds_on(&view, &b, (sw, sh), f, (w, h)) {
+            out.push(found);
         }
     }
-    let Some(b) = best else {
-        return Ok(None);
-    };
+    Ok(out)
+}
+
+/// The seeds of a band: on the section, within the stretch it was seen over, where the band
+/// differs most from both sides.
+fn seeds_on(
+    view: &GrayView,
+    b: &Band,
+    (sw, sh): (usize, usize),
+    f: i32,
+    (w, h): (i32, i32),
+) -> Option<Found> {
     let n = V2::new(b.theta.cos(), b.theta.sin());
     let dir = V2::new(n.y, -n.x);
     let mid = 0.5 * (b.rho[0] + b.rho[1]);
     let sep = b.rho[1] - b.rho[0];
-    // The section: where along the band it differs most from both sides (reduced image).
     let centre = V2::new((sw as f64 - 1.0) / 2.0, (sh as f64 - 1.0) / 2.0);
     let base = centre - n * (centre.dot(&n) - mid);
-    let Some((s0, s1)) = clip_line(base, dir, sw, sh, 2.0) else {
-        return Ok(None);
-    };
+    let (s0, s1) = clip_line(base, dir, sw, sh, 2.0)?;
+    // The stretch along the band, in the same coordinate as `base + dir·s`.
+    let offset = base.dot(&dir);
+    let (s0, s1) = (s0.max(b.along.0 - offset), s1.min(b.along.1 - offset));
+    if s1 <= s0 {
+        return None;
+    }
     let strip = (sep / 4.0).clamp(2.0, 8.0);
-    let mut at = base + dir * 0.0f64.clamp(s0, s1);
+    let mut at = base + dir * (0.5 * (s0 + s1));
     let mut strongest = f64::NEG_INFINITY;
     for k in 0..=16 {
         let p = base + dir * (s0 + (s1 - s0) * k as f64 / 16.0);
@@ -157,14 +213,11 @@ pub(crate) fn find_bead(
     });
     let inside =
         |p: &V2| p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 - 1.0 && p.y <= h as f64 - 1.0;
-    if !seeds.iter().all(inside) {
-        return Ok(None);
-    }
-    Ok(Some(Found {
+    seeds.iter().all(inside).then_some(Found {
         seeds,
         dir,
         polarity: b.polarity,
-    }))
+    })
 }
 
 /// The line x·n = ρ of the reduced image at full resolution: x_full·n = f·ρ + ½(f − 1)(n_x + n_y).
@@ -206,7 +259,7 @@ fn dominant_orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
     for (i, _) in peaks {
         let far = out.iter().all(|&j| {
             let d = i.abs_diff(j);
-            d.min(BINS - d) >= 15
+            d.min(BINS - d) >= 10
         });
         if far {
             out.push(i);
@@ -220,9 +273,30 @@ fn dominant_orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
         .collect()
 }
 
-/// The mean grey along lines of normal θ, as a profile over ρ = x·n, and the best band in it.
-fn band_across(grey: &[f64], w: usize, h: usize, theta: f64, side: f64) -> Option<Band> {
+/// The median grey along lines of normal θ, over the part `window` (fractions of the frame's
+/// extent along the lines) of each, as a profile over ρ = x·n, and the best band in it.
+fn band_across(
+    grey: &[f64],
+    w: usize,
+    h: usize,
+    theta: f64,
+    side: f64,
+    window: (f64, f64),
+) -> Option<Band> {
     let n = V2::new(theta.cos(), theta.sin());
+    let dir = V2::new(n.y, -n.x);
+    let along = [
+        0.0,
+        dir.x * (w - 1) as f64,
+        dir.y * (h - 1) as f64,
+        dir.x * (w - 1) as f64 + dir.y * (h - 1) as f64,
+    ];
+    let amin = along.iter().cloned().fold(f64::INFINITY, f64::min);
+    let amax = along.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let (a0, a1) = (
+        amin + (amax - amin) * window.0,
+        amin + (amax - amin) * window.1,
+    );
     let corners = [
         0.0,
         n.x * (w - 1) as f64,
@@ -235,6 +309,10 @@ fn band_across(grey: &[f64], w: usize, h: usize, theta: f64, side: f64) -> Optio
     let mut bins: Vec<Vec<f64>> = vec![Vec::new(); nb];
     for y in 0..h {
         for x in 0..w {
+            let a = x as f64 * dir.x + y as f64 * dir.y;
+            if a < a0 || a > a1 {
+                continue;
+            }
             let b = ((x as f64 * n.x + y as f64 * n.y - rmin) as usize).min(nb - 1);
             bins[b].push(grey[y * w + x]);
         }
@@ -298,7 +376,7 @@ fn band_across(grey: &[f64], w: usize, h: usize, theta: f64, side: f64) -> Optio
                 continue;
             }
             let sep = (j - i) as f64;
-            if sep < 0.06 * side || sep > MAX_SEP * side {
+            if sep < MIN_SEP.max(0.025 * side) || sep > MAX_SEP * side {
                 continue;
             }
             let pol = d[i].signum();
@@ -315,14 +393,17 @@ fn band_across(grey: &[f64], w: usize, h: usize, theta: f64, side: f64) -> Optio
                 continue;
             }
             let contrast = (pol * (inside - lo)).min(pol * (inside - hi));
-            if contrast < MIN_BAND_CONTRAST {
+            // A saturated inside is the pool or the arc, not a bead.
+            if contrast < MIN_BAND_CONTRAST || inside >= SATURATED {
                 continue;
             }
-            let score = d[i].abs().min(d[j].abs()) * contrast;
+            // Sharp edges and a strong band; a band seen over more of the frame a little more.
+            let score = d[i].abs().min(d[j].abs()) * contrast * (window.1 - window.0).sqrt();
             if best.is_none_or(|b| score > b.score) {
                 best = Some(Band {
                     theta,
                     rho: [rmin + sub(i) + 0.5, rmin + sub(j) + 0.5],
+                    along: (a0, a1),
                     polarity: pol,
                     score,
                 });
@@ -358,7 +439,8 @@ mod tests {
         ]);
         imgproc::fill_convex_poly(&mut img, &pts, Scalar::all(160.0), imgproc::LINE_8, 0).unwrap();
         let mut c = Vec::new();
-        let f = find_bead(&img, &mut c).unwrap().expect("a band");
+        let found = find_beads(&img, &mut c).unwrap();
+        let f = found.first().expect("a band");
         assert_eq!(f.polarity, 1.0);
         assert!(f.dir.x.abs() > 0.98, "{:?}", f.dir);
         let sep = (f.seeds[1] - f.seeds[0]).norm();
@@ -376,8 +458,8 @@ mod tests {
             0,
         )
         .unwrap();
-        assert!(find_bead(&step, &mut Vec::new()).unwrap().is_none());
+        assert!(find_beads(&step, &mut Vec::new()).unwrap().is_empty());
         let blank = Mat::new_rows_cols_with_default(300, 400, CV_8UC1, Scalar::all(70.0)).unwrap();
-        assert!(find_bead(&blank, &mut Vec::new()).unwrap().is_none());
+        assert!(find_beads(&blank, &mut Vec::new()).unwrap().is_empty());
     }
 }

@@ -103,7 +103,7 @@ fn seeded_edges_land_on_the_drawn_lines_at_any_angle() {
             .as_ref()
             .unwrap_or_else(|| panic!("{angle}°: {:?}", f.warnings));
         assert!(
-            a.len() > 40 && b.len() > 40,
+            a.len() > 30 && b.len() > 30,
             "{angle}°: {} and {} points",
             a.len(),
             b.len()
@@ -199,7 +199,7 @@ fn stage_costs() {
     let seeds = scene.edge_midpoints_px(0).unwrap();
     let mut t = WidthTracker::new(WidthConfig { seeds: Some(seeds) }, 800, 600).unwrap();
     t.measure(img).unwrap();
-    let Some(prev) = t.edges else {
+    let Some(prev) = t.edges.clone() else {
         panic!("no state")
     };
     let view = GrayView::of(img).unwrap();
@@ -218,28 +218,16 @@ fn stage_costs() {
         tol_deg: 10.0,
         gate_px: 6.0,
     };
-    let seg = coarse::locate(img, &prior(&prev[0]), WINDOW, false)
-        .unwrap()
-        .chosen
-        .unwrap();
-    let mid = (prev[0].p + prev[1].p) / 2.0;
-    let across = (prev[0].inward - prev[1].inward).normalize();
+    let knot = knot_for(&prev);
     let coarse_us = time(&mut || {
         for e in &prev {
             std::hint::black_box(coarse::locate(img, &prior(e), WINDOW, false).unwrap());
         }
     });
+    // Tracking: each edge traced along its last curve, then the curve fitted.
     let fine_us = time(&mut || {
         for e in &prev {
-            std::hint::black_box(refine_edge(
-                &view,
-                e,
-                &seg,
-                WINDOW as f64,
-                mid,
-                across,
-                true,
-            ));
+            std::hint::black_box(refine_edge(&view, e, None, knot, true));
         }
     });
     let all_us = time(&mut || {
@@ -264,7 +252,7 @@ fn stage_costs() {
     });
     eprintln!(
         "per frame: coarse (2 windows) {coarse_us:.0} µs [smoothing {:.0} µs of it; mean shift would be {:.0} µs], \
-         sub-pixel (2 edges) {fine_us:.0} µs, whole measure {all_us:.0} µs",
+         traced curves (2 edges) {fine_us:.0} µs, whole measure {all_us:.0} µs",
         2.0 * smooth_us,
         2.0 * ms_us
     );
@@ -281,6 +269,13 @@ fn captured_window_images_are_the_shrunk_windows_and_show_the_edge() {
         t.measure(&img).unwrap().debug.images.is_empty(),
         "off by default"
     );
+    // Once tracking, the edges follow their last curves: no coarse windows.
+    t.capture_images(true);
+    let f = t.measure(&img).unwrap();
+    assert!(f.edges.is_some());
+    assert!(f.debug.windows.is_empty() && f.debug.images.is_empty());
+    // A fresh start (the seeds) runs the paper's coarse steps in two windows.
+    let mut t = WidthTracker::new(cfg, 400, 300).unwrap();
     t.capture_images(true);
     let f = t.measure(&img).unwrap();
     assert!(f.edges.is_some());

@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Builds the width reference for ../shared/data/weld-bead-xiris (frames we may test on, not ship).
+
+Independent of the service's tracker: for every 6th frame, at five columns right of the pool
+(x = 470 … 590, where the bead runs out of the pool as a dark band), the grey profile down the
+column (mean of 5 columns, 3-tap smoothed) is read; the upper bead edge is the steepest fall
+of grey in y 100-140 and the lower edge the steepest rise in y 138-175, each to sub-pixel by
+a parabola through the derivative peak. The band is horizontal to within a degree here, so its
+width is the vertical distance. Each frame's marks are drawn on an enlarged crop
+(out/xiris_reference/frameNNN.png) and were checked by eye; a column whose marks did not sit on
+the band's visible edges is listed in REJECT below with the reason.
+
+Usage: python3 xiris_reference.py DATA_DIR OUT_JSON [OVERLAY_DIR]
+"""
+import json
+import sys
+
+import cv2
+import numpy as np
+
+COLUMNS = [470, 500, 530, 560, 590]
+FRAMES = list(range(0, 150, 6))
+# (frame, column): why the column is left out, after looking at the overlay.
+REJECT = {}
+
+
+def edge(deriv, lo, hi, sign):
+    seg = sign * deriv[lo:hi]
+    j = int(np.argmax(seg))
+    if j == 0 or j == len(seg) - 1:
+        return None, float(seg[j])
+    a, b, c = seg[j - 1], seg[j], seg[j + 1]
+    den = a - 2 * b + c
+    d = 0.5 * (a - c) / den if den < -1e-9 else 0.0
+    return lo + j + float(np.clip(d, -0.5, 0.5)), float(b)
+
+
+def main():
+    data, out = sys.argv[1], sys.argv[2]
+    overlay = sys.argv[3] if len(sys.argv) > 3 else None
+    ref = {"method": __doc__.strip().splitlines()[2].strip(), "frames": []}
+    for k in FRAMES:
+        img = cv2.imread(f"{data}/frame{k:03d}.jpg", cv2.IMREAD_GRAYSCALE).astype(np.float64)
+        marks = []
+        for x in COLUMNS:
+            if (k, x) in REJECT:
+                continue
+            col = img[:, x - 2:x + 3].mean(axis=1)
+            col = np.convolve(col, [0.25, 0.5, 0.25], mode="same")
+            deriv = np.zeros_like(col)
+            deriv[1:-1] = 0.5 * (col[2:] - col[:-2])
+            top, s_top = edge(deriv, 100, 140, -1.0)
+            bottom, s_bottom = edge(deriv, 138, 175, 1.0)
+            if top is None or bottom is None or min(s_top, s_bottom) < 3.0:
+                continue
+            marks.append({"x": x, "top": round(top, 2), "bottom": round(bottom, 2),
+                          "width_px": round(bottom - top, 2)})
+        ref["frames"].append({"frame": k, "columns": marks})
+        if overlay:
+            crop = cv2.cvtColor(img[80:200, 380:640].astype(np.uint8), cv2.COLOR_GRAY2BGR)
+            crop = cv2.resize(crop, None, fx=3, fy=3, interpolation=cv2.INTER_NEAREST)
+            for m in marks:
+                for y, colour in ((m["top"], (0, 0, 255)), (m["bottom"], (255, 128, 0))):
+                    p = (int((m["x"] - 380) * 3), int((y - 80) * 3))
+                    cv2.line(crop, (p[0] - 6, p[1]), (p[0] + 6, p[1]), colour, 1)
+            cv2.imwrite(f"{overlay}/frame{k:03d}.png", crop)
+    with open(out, "w") as f:
+        json.dump(ref, f, indent=1)
+        f.write("\n")
+
+
+if __name__ == "__main__":
+    main()
