@@ -366,25 +366,68 @@ async function showPose(m, pose, file) {
 }
 
 // ---- Live: the page sends the frames of a folder and plots what comes back.
-let socket = null, widthPlot = null, depthPlot = null;
-const series = { seq: [], width: [], confidence: [], depth: [] };
-function makePlots() {
-  const w = Math.max(320, ($("#width-plot").clientWidth || 520) - 10);
-  widthPlot && widthPlot.destroy();
+// Width is shown in mm when the model has a pose (or the measurements carry mm), else in px;
+// both are kept per frame so that the plots can switch without losing frames.
+const BAND = "rgba(59,125,221,0.14)", BAND_EDGE = "rgba(59,125,221,0.45)", SECTION = "rgba(46,204,113,0.55)";
+let socket = null, widthPlot = null, profilePlot = null, depthPlot = null, unit = "mm", latestWidth = null;
+const widthSeries = () => ({ raw: [], filtered: [], min: [], max: [] });
+const series = { seq: [], confidence: [], depth: [], mm: widthSeries(), px: widthSeries() };
+const field = (w, key) => (w && w[key] != null ? w[key] : null);
+const unitDigits = () => (unit === "mm" ? 3 : 1);
+const plotWidth = () => Math.max(320, ($("#width-plot").clientWidth || 520) - 10);
+function makePlots(model) {
   depthPlot && depthPlot.destroy();
-  series.seq = []; series.width = []; series.confidence = []; series.depth = [];
-  widthPlot = new uPlot({
-    width: w, height: 200,
-    scales: { x: { time: false }, c: { range: [0, 1] } },
-    axes: [{ label: "frame" }, { label: "width (mm)", size: 60 }, { side: 1, scale: "c", label: "confidence", grid: { show: false } }],
-    series: [{ label: "frame" }, { label: "width (mm)", stroke: BLUE, width: 2 }, { label: "confidence", stroke: "#999", scale: "c" }],
-  }, [[], [], []], $("#width-plot"));
+  series.seq = []; series.confidence = []; series.depth = []; series.mm = widthSeries(); series.px = widthSeries();
+  unit = model && model.pose ? "mm" : "px";
+  latestWidth = null;
+  makeWidthPlots();
   depthPlot = new uPlot({
-    width: w, height: 160,
+    width: plotWidth(), height: 160,
     scales: { x: { time: false } },
     axes: [{ label: "frame" }, { label: "depth (mm)", size: 60 }],
     series: [{ label: "frame" }, { label: "max depth (mm)", stroke: YELLOW, width: 2 }],
   }, [[], []], $("#depth-plot"));
+  for (const id of ["#width-plot", "#profile-plot", "#depth-plot"]) $(id).dataset.points = "0";
+  $("#live-canvas").dataset.sections = "0";
+  showWidthFigures(null);
+}
+/// The width plot (raw, filtered, min–max band, confidence) and the profile plot, in `unit`.
+function makeWidthPlots() {
+  const w = plotWidth();
+  widthPlot && widthPlot.destroy();
+  profilePlot && profilePlot.destroy();
+  const label = unit === "mm" ? "width (mm)" : "width (px, no pose)";
+  $("#width-plot").dataset.yLabel = label;
+  widthPlot = new uPlot({
+    width: w, height: 200,
+    scales: { x: { time: false }, c: { range: [0, 1] } },
+    axes: [{ label: "frame" }, { label, size: 60 }, { side: 1, scale: "c", label: "confidence", grid: { show: false } }],
+    series: [{ label: "frame" },
+      { label: `min (${unit})`, stroke: BAND_EDGE, width: 1, points: { show: false } },
+      { label: `max (${unit})`, stroke: BAND_EDGE, width: 1, points: { show: false } },
+      { label: `width (${unit})`, stroke: BLUE, width: 1.5 },
+      { label: `filtered (${unit})`, stroke: GREEN, width: 2, points: { show: false } },
+      { label: "confidence", stroke: "#999", scale: "c" }],
+    bands: [{ series: [2, 1], fill: BAND }],
+  }, widthData(), $("#width-plot"));
+  profilePlot = new uPlot({
+    width: w, height: 170,
+    scales: { x: { time: false } },
+    axes: [{ label: `along the bead from the pool (${unit})` }, { label: `width (${unit})`, size: 60 }],
+    series: [{ label: `along (${unit})` }, { label: `local width, latest frame (${unit})`, stroke: BLUE, width: 1.5 }],
+  }, profileData(latestWidth), $("#profile-plot"));
+}
+function widthData() {
+  const s = series[unit];
+  return [series.seq, s.min, s.max, s.raw, s.filtered, series.confidence];
+}
+/// One frame's local widths against the distance along the bead, in `unit`, in ascending order.
+function profileData(w) {
+  const pts = ((w && w.profile) || [])
+    .map((p) => [unit === "mm" ? p.along_mm : p.along_px, p[unit]])
+    .filter(([x, y]) => x != null && y != null)
+    .sort((a, b) => a[0] - b[0]);
+  return [pts.map((p) => p[0]), pts.map((p) => p[1])];
 }
 let redraw = false;
 function schedulePlots() {
@@ -392,11 +435,44 @@ function schedulePlots() {
   redraw = true;
   requestAnimationFrame(() => {
     redraw = false;
-    widthPlot.setData([series.seq, series.width, series.confidence]);
+    const profile = profileData(latestWidth);
+    widthPlot.setData(widthData());
+    profilePlot.setData(profile);
     depthPlot.setData([series.seq, series.depth]);
-    $("#width-plot").dataset.points = String(series.width.filter((v) => v != null).length);
+    $("#width-plot").dataset.points = String(series[unit].raw.filter((v) => v != null).length);
+    $("#profile-plot").dataset.points = String(profile[0].length);
     $("#depth-plot").dataset.points = String(series.depth.filter((v) => v != null).length);
   });
+}
+/// The mean width and its spread (min, max, filtered, ripple) of one frame, in `unit`.
+function showWidthFigures(w) {
+  const d = unitDigits();
+  document.querySelectorAll(".width-unit").forEach((e) => { e.textContent = unit; });
+  $("#stat-width").textContent = fmt(field(w, unit), d);
+  for (const k of ["min", "max", "filtered", "ripple"]) $(`#stat-width-${k}`).textContent = fmt(field(w, `${k}_${unit}`), d);
+}
+function polyline(ctx, pts) {
+  if (pts.length < 2) return;
+  ctx.beginPath();
+  ctx.moveTo(...pts[0]);
+  for (const p of pts.slice(1)) ctx.lineTo(...p);
+  ctx.stroke();
+}
+/// The measuring sections (thin, across the bead), the two edge curves through their ends, and
+/// the two landmarks; returns how many sections were drawn.
+function drawWidth(ctx, w, lw) {
+  const sections = (w.profile || []).filter((s) => s.edges_px && s.edges_px.length === 2);
+  ctx.strokeStyle = SECTION; ctx.lineWidth = Math.max(1, lw / 2);
+  for (const s of sections) polyline(ctx, s.edges_px);
+  ctx.strokeStyle = GREEN; ctx.lineWidth = lw;
+  for (const k of [0, 1]) polyline(ctx, sections.map((s) => s.edges_px[k]));
+  if (w.edges_px) {
+    ctx.fillStyle = RED;
+    for (const p of w.edges_px) { ctx.beginPath(); ctx.arc(p[0], p[1], 3 * lw, 0, 2 * Math.PI); ctx.fill(); }
+    ctx.strokeStyle = RED; ctx.lineWidth = lw;
+    polyline(ctx, w.edges_px);
+  }
+  return sections.length;
 }
 async function drawFrame(file, m, model) {
   const bitmap = await createImageBitmap(file);
@@ -404,13 +480,7 @@ async function drawFrame(file, m, model) {
   if (c.width !== bitmap.width) { c.width = bitmap.width; c.height = bitmap.height; }
   ctx.drawImage(bitmap, 0, 0);
   const lw = Math.max(1.5, c.width / 400);
-  const w = m.width;
-  if (w && w.edges_px) {
-    ctx.fillStyle = RED;
-    for (const p of w.edges_px) { ctx.beginPath(); ctx.arc(p[0], p[1], 3 * lw, 0, 2 * Math.PI); ctx.fill(); }
-    ctx.strokeStyle = RED; ctx.lineWidth = lw;
-    ctx.beginPath(); ctx.moveTo(...w.edges_px[0]); ctx.lineTo(...w.edges_px[1]); ctx.stroke();
-  }
+  c.dataset.sections = String(m.width ? drawWidth(ctx, m.width, lw) : 0);
   const d = m.depth;
   if (d && model.pose) {
     ctx.fillStyle = YELLOW;
@@ -430,7 +500,6 @@ $("#live-form").addEventListener("submit", (e) => {
       .sort((a, b) => a.name.localeCompare(b.name));
     if (!id) throw new Error("pick a model first");
     if (!files.length) throw new Error("choose a folder of frames (PNG, JPEG, BMP or TIFF)");
-    const model = await api(`/v1/models/${encodeURIComponent(id)}`);
     const measure = ["width", "depth", "pose"].filter((q) => $(`#live-${q}`).checked);
     if (!measure.length) throw new Error("tick at least one quantity to measure");
     const start = { type: "start", model_id: id, measure, mode: $("#live-mode").value };
@@ -440,7 +509,11 @@ $("#live-form").addEventListener("submit", (e) => {
       if (s.length !== 4 || s.some((x) => !Number.isFinite(x))) throw new Error("seeds need four numbers u1,v1,u2,v2 (px)");
       start.width = { seeds: [[s[0], s[1]], [s[2], s[3]]] };
     }
-    makePlots();
+    // A fresh status at once, so that the last run's "done" is never read as this one's.
+    const status = $("#live-status");
+    status.textContent = "starting…";
+    const model = await api(`/v1/models/${encodeURIComponent(id)}`).catch((err) => { status.textContent = "not started"; throw err; });
+    makePlots(model);
     runStream(start, files, model);
   });
 });
@@ -448,15 +521,23 @@ $("#live-stop").addEventListener("click", () => socket && socket.readyState === 
 
 /// One measurement into the plots, the figures and the frame view.
 function showMeasurement(seq, m, image, model) {
+  const w = m.width;
   series.seq.push(seq);
-  series.width.push(m.width && m.width.mm != null ? m.width.mm : null);
-  series.confidence.push(m.width ? m.width.confidence : null);
+  for (const u of ["mm", "px"]) {
+    const s = series[u];
+    s.raw.push(field(w, u)); s.filtered.push(field(w, `filtered_${u}`));
+    s.min.push(field(w, `min_${u}`)); s.max.push(field(w, `max_${u}`));
+  }
+  series.confidence.push(field(w, "confidence"));
   series.depth.push(m.depth ? m.depth.max_depth_mm : null);
+  if (w) latestWidth = w;
+  // A model without a pose in the page's copy, but measurements in mm: the service knows better.
+  if (unit === "px" && field(w, "mm") != null) { unit = "mm"; makeWidthPlots(); }
   schedulePlots();
   $("#stat-measured").textContent = String(series.seq.length);
-  $("#stat-width").textContent = fmt(m.width && m.width.mm, 3);
+  showWidthFigures(w);
   $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3);
-  $("#live-warnings").innerHTML = (m.warnings || []).map((w) => `<div class="warn"><b>${esc(w.code)}</b>: ${esc(w.message)}</div>`).join("");
+  $("#live-warnings").innerHTML = (m.warnings || []).map((x) => `<div class="warn"><b>${esc(x.code)}</b>: ${esc(x.message)}</div>`).join("");
   if (image) drawFrame(image, m, model).catch(() => {});
 }
 
@@ -529,7 +610,7 @@ $("#watch-form").addEventListener("submit", (e) => {
     const opt = $("#watch-session").selectedOptions[0];
     if (!opt || !opt.value) throw new Error("no session is running; refresh once a client has started one");
     const model = await api(`/v1/models/${encodeURIComponent(opt.dataset.model)}`);
-    makePlots();
+    makePlots(model);
     if (socket && socket.readyState <= 1) socket.close();
     socket = new WebSocket(wsUrl(`/v1/sessions/${encodeURIComponent(opt.value)}/watch`));
     socket.binaryType = "arraybuffer";

@@ -1,6 +1,7 @@
 // The dashboard in headless Chromium (Debian's, driven by playwright-core): the real binary
-// serves it; the test calibrates through the page, sets a pose, streams bead frames, and finds
-// every control by its role and accessible name. Screenshots go to $WELDVISION_TEST_OUT.
+// serves it; the test calibrates through the page, streams bead frames without a pose (width in
+// px), sets the pose, streams them again (mm), and finds every control by its role and
+// accessible name. Screenshots go to $WELDVISION_TEST_OUT.
 //
 // Usage: WELDVISION_BIN=target/debug/weldvision node tests/browser/dashboard.mjs
 import { chromium } from "playwright-core";
@@ -90,6 +91,43 @@ try {
   await calib.getByRole("img", { name: "View 1 with its detected corners and residuals" }).waitFor();
   await page.screenshot({ path: join(OUT, "calibrate.png"), fullPage: true });
 
+  step("stream the bead frames to the torch camera before its pose is set: width in px, edge curves drawn");
+  await page.getByRole("tab", { name: "Live" }).click();
+  const live = page.getByRole("tabpanel", { name: "Live" });
+  const frames = readdirSync(join(work, "bead")).filter((f) => f.endsWith(".jpg")).sort().map((f) => join(work, "bead", f));
+  assert.equal(frames.length, FRAMES);
+  const seeds = readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim();
+  assert.equal((await (await fetch(`${base}/v1/models/${torch.id}`)).json()).pose ?? null, null, "imported from intrinsics only: no pose yet");
+  await live.getByLabel("Model", { exact: true }).selectOption(torch.id);
+  await live.getByLabel("Frames", { exact: true }).setInputFiles(join(work, "bead"));
+  await live.getByLabel("Seeds u1,v1,u2,v2 (px)").fill(seeds);
+  await live.getByRole("button", { name: "Start" }).click();
+  await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
+  const pxPlot = live.getByRole("img", { name: "Width and confidence over frames" });
+  await page
+    .waitForFunction((n) => Number(document.querySelector("#width-plot").dataset.points) >= n, FRAMES, { timeout: 10000 })
+    .catch(() => {});
+  // Every synthetic frame shows the bead, so every frame gives a width in pixels.
+  const pxPoints = Number(await pxPlot.getAttribute("data-points"));
+  assert.equal(pxPoints, FRAMES, `every frame gave a width point in px without a pose (${pxPoints})`);
+  const yLabel = await pxPlot.getAttribute("data-y-label");
+  assert.match(yLabel, /\bpx\b/, `the width axis says px (${yLabel})`);
+  assert.match(await pxPlot.locator(".u-legend").textContent(), /width \(px\)/, "the legend says px");
+  await live.locator("#live-warnings").filter({ hasText: "no_pose" }).waitFor();
+  assert.equal(await live.locator("#stat-width-unit").textContent(), "px");
+  const figure = async (id) => Number(await live.locator(id).textContent());
+  const [pxMean, pxMin, pxMax] = [await figure("#stat-width"), await figure("#stat-width-min"), await figure("#stat-width-max")];
+  assert.ok(pxMean > 10 && pxMin <= pxMean && pxMean <= pxMax, `width ${pxMean} px within ${pxMin}–${pxMax} px`);
+  assert.ok(Number.isFinite(await figure("#stat-width-ripple")), "a ripple in px");
+  // The frame view draws asynchronously: wait for the last frame's sections.
+  await page.waitForFunction(() => Number(document.querySelector("#live-canvas").dataset.sections) > 5, null, { timeout: 10000 })
+    .catch(() => {});
+  const sections = Number(await live.locator("#live-canvas").getAttribute("data-sections"));
+  assert.ok(sections > 5, `the edge curves and their measuring sections were drawn (${sections} sections)`);
+  assert.ok(Number(await live.getByRole("img", { name: "Width profile of the latest frame" }).getAttribute("data-points")) > 5,
+    "the latest frame's width profile was plotted");
+  await page.screenshot({ path: join(OUT, "live-px.png"), fullPage: true });
+
   step("set the pose of the torch camera through the page");
   await page.getByRole("tab", { name: "Pose" }).click();
   const pose = page.getByRole("tabpanel", { name: "Pose" });
@@ -113,12 +151,9 @@ try {
 
   step("stream the bead frames and watch the width plot fill");
   await page.getByRole("tab", { name: "Live" }).click();
-  const live = page.getByRole("tabpanel", { name: "Live" });
   await live.getByLabel("Model", { exact: true }).selectOption(torch.id);
-  const frames = readdirSync(join(work, "bead")).filter((f) => f.endsWith(".jpg")).sort().map((f) => join(work, "bead", f));
-  assert.equal(frames.length, FRAMES);
   await live.getByLabel("Frames", { exact: true }).setInputFiles(join(work, "bead"));
-  await live.getByLabel("Seeds u1,v1,u2,v2 (px)").fill(readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim());
+  await live.getByLabel("Seeds u1,v1,u2,v2 (px)").fill(seeds);
   await live.getByRole("button", { name: "Start" }).click();
   await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
   const plot = live.getByRole("img", { name: "Width and confidence over frames" });
@@ -131,6 +166,8 @@ try {
   const width = Number(await live.locator("#stat-width").textContent());
   const truth = JSON.parse(readFileSync(join(work, "bead", "truth.json"), "utf8"));
   assert.ok(Math.abs(width - truth[FRAMES - 1].width_mm) < 0.05, `last width ${width} vs ${truth[FRAMES - 1].width_mm}`);
+  assert.equal(await live.locator("#stat-width-unit").textContent(), "mm", "with a pose the figures are in mm");
+  assert.equal(await plot.getAttribute("data-y-label"), "width (mm)");
   await page.screenshot({ path: join(OUT, "live.png"), fullPage: true });
 
   step("watch a session another client feeds");
