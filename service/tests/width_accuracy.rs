@@ -110,7 +110,20 @@ fn run(scene: &BeadScene, config: WidthConfig, tamper: impl Fn(usize, &mut Mat))
             out.lost.push(k);
             continue;
         };
-        let p = profile(&model, curves, &ProfileOptions::default()).unwrap();
+        let p = match profile(&model, curves, &ProfileOptions::default()) {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!(
+                    "frame {k}: {e} ({} and {} points: {:?} … {:?})",
+                    curves[0].len(),
+                    curves[1].len(),
+                    curves[0].first(),
+                    curves[0].last()
+                );
+                out.lost.push(k);
+                continue;
+            }
+        };
         let mm = p.mm.expect("a posed model gives mm");
         // The truth at each section: its middle on the work surface, along the bead.
         let mut truths = Vec::new();
@@ -513,4 +526,57 @@ fn real_weld_footage_without_seeds() {
 fn real_weld_footage_turned_a_quarter() {
     xiris_check("seeded, turned 90°", Some(XIRIS_SEEDS), true);
     xiris_check("automatic, turned 90°", None, true);
+}
+
+/// Confidence means doubt: the harder set under more and more sensor noise; the confidence
+/// falls as the width's error grows, and frames below 0.5 are the doubtful ones.
+#[test]
+fn confidence_falls_as_the_error_grows() {
+    use weldvision::synth::RenderOptions;
+    let mut rows = Vec::new();
+    let mut all: Vec<(f64, f64)> = Vec::new();
+    for noise in [2.0, 12.0, 24.0, 40.0] {
+        let opts = BeadOptions {
+            render: RenderOptions {
+                noise,
+                ..BeadOptions::harder().render
+            },
+            ..BeadOptions::harder()
+        };
+        let scene = BeadScene::generate(30, 61, 10.0, &opts).unwrap();
+        let r = run(&scene, seeded(&scene), |_, _| {});
+        r.report(&format!("harder, noise σ {noise} grey"));
+        let conf = mean(&r.confidence.iter().map(|c| c.0).collect::<Vec<_>>());
+        rows.push((noise, conf, mean(&r.mean), r.lost.len()));
+        all.extend(&r.confidence);
+    }
+    for (noise, conf, mae, lost) in &rows {
+        eprintln!("noise σ {noise:>4}: mean confidence {conf:.2}, mean width MAE {mae:.4} mm, {lost} lost");
+    }
+    // More noise, less confidence, at every step; the error grows overall.
+    for w in rows.windows(2) {
+        assert!(w[1].1 < w[0].1, "confidence {:.2} → {:.2}", w[0].1, w[1].1);
+    }
+    assert!(
+        rows[3].2 > rows[0].2,
+        "error {:.4} → {:.4}",
+        rows[0].2,
+        rows[3].2
+    );
+    let band = |lo: f64, hi: f64| {
+        let e: Vec<f64> = all
+            .iter()
+            .filter(|c| c.0 >= lo && c.0 < hi)
+            .map(|c| c.1)
+            .collect();
+        (e.len(), mean(&e))
+    };
+    let (low, high) = (band(0.0, 0.5), band(0.8, 1.01));
+    eprintln!(
+        "confidence < 0.5: {} frames, MAE {:.4} mm; ≥ 0.8: {} frames, MAE {:.4} mm",
+        low.0, low.1, high.0, high.1
+    );
+    if low.0 > 0 && high.0 > 0 {
+        assert!(low.1 > high.1, "doubtful frames are not worse");
+    }
 }

@@ -16,3 +16,4 @@ mod recording;
 mod replicas;
 mod stream;
 mod watch;
+mod width;

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::Subcommand;
+use clap::{Subcommand, ValueEnum};
 
 use super::render_scene;
 
@@ -34,6 +34,10 @@ pub enum SynthCommand {
         /// The bead's direction in the image, degrees.
         #[arg(long, default_value_t = 0.0)]
         angle: f64,
+        /// easy: straight edges, high contrast; harder: rippled edges (±0.12 mm), heat tint,
+        /// glare over both edges, a third of the contrast, soft toes, travel blur, vignetting.
+        #[arg(long, value_enum, default_value = "easy")]
+        look: BeadLook,
     },
     /// Laser-line frames at the structured-light paper's geometry (PNG): `plane/` with the
     /// line on the flat surface at tool raises 0, 2, 4, 6 mm (for POST /v1/models/{id}/laser-plane,
@@ -61,7 +65,8 @@ pub fn run(command: SynthCommand) -> anyhow::Result<()> {
             frames,
             seed,
             angle,
-        } => synth_bead(&outdir, frames, seed, angle),
+            look,
+        } => synth_bead(&outdir, frames, seed, angle, look),
         SynthCommand::Laser {
             outdir,
             seed,
@@ -91,15 +96,60 @@ fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow:
     Ok(())
 }
 
-fn synth_bead(outdir: &Path, frames: usize, seed: u64, angle: f64) -> anyhow::Result<()> {
+/// How a synthetic bead looks.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BeadLook {
+    Easy,
+    Harder,
+}
+
+/// One frame's truth: the nominal width, the true edges' lines, and the local widths every
+/// 0.5 mm over the stretch where both edges are in view, with their mean, min and max.
+fn bead_truth(
+    scene: &weldvision::synth::bead::BeadScene,
+    k: usize,
+    name: &str,
+) -> serde_json::Value {
+    let f = &scene.frames[k];
+    let mut v =
+        serde_json::json!({"file": name, "width_mm": f.width_mm, "edges_grid_mm": f.edges_grid_mm});
+    if let Some((from, to)) = scene.visible_along_mm(k, 10.0) {
+        let (mean, min, max) = f.truth.stats(from, to, 0.05);
+        let n = ((to - from) / 0.5).floor() as usize;
+        let local: Vec<serde_json::Value> = (0..=n)
+            .map(|i| {
+                let a = from + 0.5 * i as f64;
+                serde_json::json!({"along_mm": a, "mm": f.truth.local_width_mm(a)})
+            })
+            .collect();
+        v["visible_along_mm"] = serde_json::json!([from, to]);
+        v["mean_mm"] = mean.into();
+        v["min_mm"] = min.into();
+        v["max_mm"] = max.into();
+        v["local_widths"] = local.into();
+    }
+    v
+}
+
+fn synth_bead(
+    outdir: &Path,
+    frames: usize,
+    seed: u64,
+    angle: f64,
+    look: BeadLook,
+) -> anyhow::Result<()> {
     use weldvision::synth::bead::{BeadOptions, BeadScene};
-    let scene = BeadScene::generate(frames, seed, angle, &BeadOptions::default())?;
+    let opts = match look {
+        BeadLook::Easy => BeadOptions::default(),
+        BeadLook::Harder => BeadOptions::harder(),
+    };
+    let scene = BeadScene::generate(frames, seed, angle, &opts)?;
     std::fs::create_dir_all(outdir)?;
     let mut truth = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
         let name = format!("frame{i:04}.jpg");
         write_jpeg(&outdir.join(&name), &f.image, 92)?;
-        truth.push(serde_json::json!({"file": name, "width_mm": f.width_mm, "edges_grid_mm": f.edges_grid_mm}));
+        truth.push(bead_truth(&scene, i, &name));
     }
     let rig = &scene.rig;
     let (cw, k) = (rig.cw(), rig.camera.k);

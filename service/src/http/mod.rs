@@ -181,6 +181,9 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
 #[derive(OpenApi)]
 #[openapi(
     modifiers(&BearerScheme),
+    // The stream's `start` (and `/measure`'s `request`) is a WebSocket message, not a route
+    // body: listed so that the document describes it (width seeds and sections among it).
+    components(schemas(weldvision_api::MeasureRequest)),
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),

@@ -109,7 +109,9 @@ fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
     out
 }
 
-/// Finds the run; `Err` says why there is none.
+/// Finds the run; `Err` says why there is none. A section is measured where both curves are
+/// data and bound a band brighter (or darker, as the edges say) than both sides by at least
+/// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such.
 pub(crate) fn measuring_run(img: &GrayView, a: &EdgeCurve, b: &EdgeCurve) -> Result<Run, String> {
     if a.polarity != b.polarity {
         return Err(
@@ -147,8 +149,11 @@ pub(crate) fn measuring_run(img: &GrayView, a: &EdgeCurve, b: &EdgeCurve) -> Res
             (Some((sa, qa)), Some((sb, qb)))
                 if a.covered(sa, 2.0 * a.knot) && b.covered(sb, 2.0 * b.knot) =>
             {
+                // A band the wrong way round (the pool's light inside a dark bead) or saturated
+                // is no bead; a weak one (a tint stripe across it) may be, if its stretch
+                // is mostly clear (see `stretches`).
                 band_at(img, qa, qb, a.polarity)
-                    .filter(|&(c, inside)| c >= MIN_SIDE_CONTRAST && inside < SATURATED)
+                    .filter(|&(c, inside)| c > -MIN_SIDE_CONTRAST && inside < SATURATED)
                     .map(|(c, _)| (sa, qa, sb, qb, c, (qb - qa).norm()))
             }
             _ => None,
@@ -168,16 +173,33 @@ pub(crate) fn measuring_run(img: &GrayView, a: &EdgeCurve, b: &EdgeCurve) -> Res
             }
             w.sort_by(|x, y| x.total_cmp(y));
             let med = w[w.len() / 2];
-            let keep: Vec<usize> = (i0..=i1)
+            let mut keep: Vec<usize> = (i0..=i1)
                 .filter(|&i| rows[i].is_some_and(|r| (r.5 - med).abs() <= (0.25 * med).max(4.0)))
                 .collect();
-            (keep.len() >= 4).then_some((keep.len() as f64 * STEP * med, med, keep))
+            // The run ends on clear sections, and most of it is clear.
+            let clear = |i: &usize| rows[*i].is_some_and(|r| r.4 >= MIN_SIDE_CONTRAST);
+            let first = keep.iter().position(clear)?;
+            let last = keep.iter().rposition(clear)?;
+            keep = keep[first..=last].to_vec();
+            let clear_share = keep.iter().filter(|i| clear(i)).count() as f64 / keep.len() as f64;
+            (keep.len() >= 4 && clear_share >= 0.5).then_some((
+                keep.len() as f64 * STEP * med,
+                med,
+                keep,
+            ))
         })
         .max_by(|x, y| x.0.total_cmp(&y.0));
     let Some((_, med, keep)) = best else {
         return Err("no stretch of bead where both edges bound a band unlike both sides".into());
     };
     let kept: Vec<&Row> = keep.iter().filter_map(|&i| rows[i].as_ref()).collect();
+    // A bead seen over less than half its width is a guess, not a measurement.
+    let seen = kept.len() as f64 * STEP;
+    if seen < 0.5 * med {
+        return Err(format!(
+            "the two edges bound a band over {seen:.0} px only, less than half its width ({med:.0} px)"
+        ));
+    }
     let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
     contrasts.sort_by(|x, y| x.total_cmp(y));
     let band_contrast = contrasts[contrasts.len() / 2];
