@@ -22,17 +22,7 @@ impl Frames {
     /// A folder of images (sorted by name) or a video file.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         if path.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(path)?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                        ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
-                            .contains(&e.to_ascii_lowercase().as_str())
-                    })
-                })
-                .collect();
-            files.sort();
-            return Ok(Self::Files(files));
+            return Ok(Self::Files(image_files(path)?));
         }
         let cap = VideoCapture::from_file(path, CAP_ANY)?;
         if !cap.is_opened()? {
@@ -80,6 +70,21 @@ impl Frames {
             }
         }
     }
+}
+
+/// The image files (PNG, JPEG, BMP, TIFF by their ending) directly in a folder, in name order.
+pub fn image_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
+                    .contains(&e.to_ascii_lowercase().as_str())
+            })
+        })
+        .collect();
+    files.sort();
+    Ok(files)
 }
 
 /// The CSV header of [`measure_to_csv`].

@@ -21,18 +21,12 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rippled_beads_give_a_width_profile_against_truth() {
-    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
-    let rig = TorchRig::paw_like(18.0);
-    let id = calibrated_and_posed(&server, &rig).await;
-    let scene = BeadScene::generate(24, 31, 0.0, &BeadOptions::harder()).unwrap();
-    let cw = rig.cw();
-    let mut ws = connect(&server).await;
+/// Starts a width stream with `width` options, sends every frame, stops: the measurements.
+async fn stream_frames(server: &Server, id: &str, width: Value, scene: &BeadScene) -> Vec<Value> {
+    let mut ws = connect(server).await;
     send(
         &mut ws,
-        json!({"type":"start","model_id":id,"measure":["width"],
-        "width":{"seeds":seeds(&scene),"step_mm":0.25,"length_mm":8.0}}),
+        json!({"type":"start","model_id":id,"measure":["width"],"width":width}),
     )
     .await;
     assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
@@ -43,7 +37,19 @@ async fn rippled_beads_give_a_width_profile_against_truth() {
     }
     send(&mut ws, json!({"type":"stop"})).await;
     let (ms, summary) = until_summary(&mut ws).await;
-    assert_eq!(summary["measured"], 24, "{summary}");
+    assert_eq!(summary["measured"], scene.frames.len(), "{summary}");
+    ms
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rippled_beads_give_a_width_profile_against_truth() {
+    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    let rig = TorchRig::paw_like(18.0);
+    let id = calibrated_and_posed(&server, &rig).await;
+    let scene = BeadScene::generate(24, 31, 0.0, &BeadOptions::harder()).unwrap();
+    let cw = rig.cw();
+    let width = json!({"seeds":seeds(&scene),"step_mm":0.25,"length_mm":8.0});
+    let ms = stream_frames(&server, &id, width, &scene).await;
     let (mut mean_err, mut local_err, mut filtered_err) = (vec![], vec![], vec![]);
     for (k, (m, frame)) in ms.iter().zip(&scene.frames).enumerate() {
         let w = &m["width"];
@@ -116,20 +122,7 @@ async fn a_camera_without_a_pose_measures_in_pixels_and_refuses_lengths_in_mm() 
     let why = refusal(&mut ws).await;
     assert!(why.contains("pose"), "{why}");
 
-    let mut ws = connect(&server).await;
-    send(
-        &mut ws,
-        json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)}}),
-    )
-    .await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
-    for frame in &scene.frames {
-        ws.send(Message::Binary(png(&frame.image).into()))
-            .await
-            .unwrap();
-    }
-    send(&mut ws, json!({"type":"stop"})).await;
-    let (ms, _) = until_summary(&mut ws).await;
+    let ms = stream_frames(&server, &id, json!({"seeds":seeds(&scene)}), &scene).await;
     assert_eq!(ms.len(), 6);
     for m in &ms {
         let w = &m["width"];

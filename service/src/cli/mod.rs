@@ -8,7 +8,7 @@ pub mod serve;
 pub mod stream;
 pub mod synth;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Context};
 use weldvision::calibration::Upload;
@@ -42,18 +42,8 @@ fn parse_pattern(text: &str) -> anyhow::Result<Pattern> {
 }
 
 fn read_images(dir: &Path) -> anyhow::Result<Vec<Upload>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+    weldvision::offline::image_files(dir)
         .with_context(|| format!("cannot read folder {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
-                    .contains(&e.to_ascii_lowercase().as_str())
-            })
-        })
-        .collect();
-    files.sort();
-    files
         .into_iter()
         .map(|p| {
             Ok(Upload {
