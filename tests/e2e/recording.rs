@@ -123,7 +123,12 @@ async fn a_recorded_stream_can_be_downloaded_and_read_back_with_rerun() {
             "/world/camera/image/chosen_lines",
             "/world/camera/image/edge_points",
             "/world/camera/image/landmarks",
+            "/world/camera/image/edge_curves",
+            "/world/camera/image/sections",
             "/width/windows",
+            "/width/profile",
+            "/width/px",
+            "/width/spread_mm",
             "/width/mm",
             "/width/confidence",
             "/world/edge_points",
@@ -140,6 +145,8 @@ async fn a_recorded_stream_can_be_downloaded_and_read_back_with_rerun() {
     for e in [
         "/world/camera/image",
         "/world/camera/image/chosen_lines",
+        "/world/camera/image/edge_curves",
+        "/width/profile",
         "/width/mm",
     ] {
         assert_eq!(rows(&printed, e), scene.frames.len(), "{e}:\n{printed}");
