@@ -273,6 +273,16 @@ fn dominant_orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
         .collect()
 }
 
+/// The least and greatest of x·v over a w×h image (its corners').
+fn extent(v: V2, w: usize, h: usize) -> (f64, f64) {
+    let (x, y) = ((w - 1) as f64, (h - 1) as f64);
+    [0.0, v.x * x, v.y * y, v.x * x + v.y * y]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |m, &c| {
+            (m.0.min(c), m.1.max(c))
+        })
+}
+
 /// The median grey along lines of normal θ, over the part `window` (fractions of the frame's
 /// extent along the lines) of each, as a profile over ρ = x·n, and the best band in it.
 fn band_across(
@@ -285,26 +295,12 @@ fn band_across(
 ) -> Option<Band> {
     let n = V2::new(theta.cos(), theta.sin());
     let dir = V2::new(n.y, -n.x);
-    let along = [
-        0.0,
-        dir.x * (w - 1) as f64,
-        dir.y * (h - 1) as f64,
-        dir.x * (w - 1) as f64 + dir.y * (h - 1) as f64,
-    ];
-    let amin = along.iter().cloned().fold(f64::INFINITY, f64::min);
-    let amax = along.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let (amin, amax) = extent(dir, w, h);
     let (a0, a1) = (
         amin + (amax - amin) * window.0,
         amin + (amax - amin) * window.1,
     );
-    let corners = [
-        0.0,
-        n.x * (w - 1) as f64,
-        n.y * (h - 1) as f64,
-        n.x * (w - 1) as f64 + n.y * (h - 1) as f64,
-    ];
-    let rmin = corners.iter().cloned().fold(f64::INFINITY, f64::min);
-    let rmax = corners.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let (rmin, rmax) = extent(n, w, h);
     let nb = (rmax - rmin).floor() as usize + 1;
     let mut bins: Vec<Vec<f64>> = vec![Vec::new(); nb];
     for y in 0..h {
