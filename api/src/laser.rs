@@ -49,6 +49,9 @@ pub struct LaserPlane {
     /// Angle between the light plane and the work surface, degrees.
     pub elevation_deg: f64,
     pub method: LaserPlaneMethod,
+    /// Covariance of (`nx`, `ny`, `nz`, `d`) from the fit's residuals and the points' spread.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<crate::model::Covariance>,
     pub per_image: Vec<LaserImageReport>,
     pub warnings: Vec<Warning>,
 }
@@ -76,6 +79,9 @@ pub struct LaserPlaneForm {
 pub struct DepthMeasurement {
     /// Deepest point of the profile below the work surface, mm (0 when none is below).
     pub max_depth_mm: f64,
+    /// Standard uncertainty of `max_depth_mm` (calibration, pose, light plane and stripe), mm;
+    /// `null` when the model carries no covariance.
+    pub u_mm: Option<f64>,
     /// Highest point of the profile above the work surface, mm (0 when none is above).
     pub max_height_mm: f64,
     /// The lit profile: stripe centres' rays met with the light plane, nozzle frame, mm.

@@ -61,7 +61,8 @@ pub struct ViewReport {
     pub reprojected_px: Vec<[f64; 2]>,
 }
 
-/// Standard deviations of the solved intrinsics (OpenCV `calibrateCameraExtended`).
+/// Standard deviations of the solved intrinsics: the roots of the diagonal of `covariance`
+/// (σ²·(JᵀJ)⁻¹ over the intrinsics and the views' poses, σ per coordinate from the residuals).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct IntrinsicsStd {
     pub fx: f64,
@@ -70,6 +71,45 @@ pub struct IntrinsicsStd {
     pub cy: f64,
     /// Standard deviation of each distortion coefficient, in the order of `dist`.
     pub dist: Vec<f64>,
+}
+
+/// A covariance matrix and the names of its parameters, in the order of its rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Covariance {
+    /// Parameter names, e.g. `fx, fy, cx, cy, k1, …` then `rx, ry, rz, tx, ty, tz` for a pose
+    /// (the grid → camera Rodrigues vector and translation, mm).
+    pub params: Vec<String>,
+    /// The matrix, row-major (units: the parameters' own, squared).
+    pub matrix: Vec<Vec<f64>>,
+}
+
+/// Which points an uncertainty map is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum UncertaintyBasis {
+    /// Points at the calibration views' median distance, held fixed relative to the boards
+    /// (the model has no pose yet).
+    CalibrationViews,
+    /// Points on the work surface, through the pose: the working distance.
+    WorkSurface,
+}
+
+/// The expected projection uncertainty over the image (API.md "Uncertainty").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ProjectionUncertainty {
+    pub basis: UncertaintyBasis,
+    /// Distance of the points along the optical axis at the image centre, mm.
+    pub distance_mm: f64,
+    /// The grid: `cols` × `rows` cells over the image.
+    pub cols: u32,
+    pub rows: u32,
+    /// Per cell (row-major): the standard uncertainty (1 σ, worst direction) of where a point
+    /// imaged at the cell's centre projects, px; `null` where the surface is not in view.
+    pub u_px: Vec<Vec<Option<f64>>>,
+    pub median_px: f64,
+    pub max_px: f64,
+    /// One detected point's noise (σ per coordinate, px): cells above it are extrapolated.
+    pub noise_px: f64,
 }
 
 /// Where the pattern points fell in the image.
@@ -137,6 +177,14 @@ pub struct Model {
     /// Every uploaded view, used or rejected, in upload order.
     pub per_view: Vec<ViewReport>,
     pub std: Option<IntrinsicsStd>,
+    /// The intrinsics' covariance (marginal over the calibration views' poses), in the order
+    /// fx, fy, cx, cy, then `dist`; absent for imported models.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<Covariance>,
+    /// The expected projection uncertainty over the image: at the calibration views' distance,
+    /// then, once a pose is set, on the work surface.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub projection_u_px: Option<ProjectionUncertainty>,
     pub coverage: Option<Coverage>,
     pub warnings: Vec<Warning>,
     /// True when the pattern looks the same turned half a turn, so the grid origin

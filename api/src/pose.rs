@@ -66,6 +66,17 @@ pub struct Pose {
     pub euler_deg: [[f64; 3]; 2],
     /// RMS reprojection error of the extrinsic view, px (absent for external poses).
     pub rms_px: Option<f64>,
+    /// Standard uncertainty (1 σ) of each component of `t_nc`, mm, from the calibration's
+    /// covariance and the extrinsic view's fit; `null` for external poses or imported models.
+    #[serde(default)]
+    pub t_nc_u_mm: Option<[f64; 3]>,
+    /// Standard uncertainty of each angle of both `euler_deg` solutions, degrees.
+    #[serde(default)]
+    pub euler_u_deg: Option<[[f64; 3]; 2]>,
+    /// Joint covariance of the intrinsics (as the model's) and this grid pose (`rx ry rz` Rodrigues,
+    /// `tx ty tz` mm), from which every millimetre's uncertainty is propagated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<crate::model::Covariance>,
     pub machine: MachineReadings,
     pub source: PoseSource,
     /// The extrinsic image, by its stored SHA-256 (image poses).
@@ -113,6 +124,10 @@ pub struct ProjectedPoint {
     pub nozzle_mm: [f64; 3],
     /// The same point in the grid frame, mm.
     pub grid_mm: [f64; 3],
+    /// Standard uncertainty (1 σ) of the point's position, mm: the root of the sum of its
+    /// three variances, from the calibration's and the pose's covariance; `null` when the model
+    /// carries none (imported) or the pose was given as numbers.
+    pub u_mm: Option<f64>,
 }
 
 /// Answer of `POST /v1/models/{id}/project`.

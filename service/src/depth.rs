@@ -7,8 +7,10 @@ use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
 use weldvision_api::{DepthMeasurement, Model};
 
+use crate::geometry::covariance::sigma_points;
 use crate::geometry::{intersect, CameraModel, Plane, Rigid};
 use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
+use crate::uncertainty::{self, Spread};
 use crate::vision::laser::{stripe_pixels_with, Along, StripeFound, StripeOptions};
 use crate::vision::VisionError;
 
@@ -26,6 +28,10 @@ pub struct DepthGauge {
     window: Option<StripeWindow>,
     /// The line on the undisturbed surface, when the client sent one.
     reference: Option<Reference>,
+    /// The model's camera and pose moved by their covariance (`None`: the model has none).
+    spread: Option<Spread>,
+    /// The light plane moved by its fit's covariance: ± pairs.
+    light_spread: Vec<(Plane, Plane)>,
 }
 
 /// The reference line as heights along the light plane's line on the surface.
@@ -100,6 +106,30 @@ impl DepthGauge {
             model.image_size.height as i32,
         );
         let window = stripe_window(&camera, size, &tool.nc, &light, &surface);
+        let light_spread = plane
+            .covariance
+            .as_ref()
+            .and_then(uncertainty::from_api)
+            .filter(|c| c.nrows() == 4)
+            .map(|c| {
+                sigma_points(&c)
+                    .iter()
+                    .filter_map(|s| {
+                        let moved = |k: f64| {
+                            Plane::new(
+                                Vector3::new(
+                                    plane.n[0] + k * s[0],
+                                    plane.n[1] + k * s[1],
+                                    plane.n[2] + k * s[2],
+                                ),
+                                plane.d + k * s[3],
+                            )
+                        };
+                        Some((moved(1.0)?, moved(-1.0)?))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
         Ok(Self {
             camera,
             nc: tool.nc,
@@ -107,6 +137,8 @@ impl DepthGauge {
             surface,
             window,
             reference: None,
+            spread: Spread::of(model),
+            light_spread,
         })
     }
 
@@ -151,13 +183,12 @@ impl DepthGauge {
         let stripe = self.stripe(gray)?;
         let mut warnings = stripe.warnings.clone();
         let mut profile = Vec::with_capacity(stripe.points.len());
+        let mut pixels = Vec::with_capacity(stripe.points.len());
         for px in &stripe.points {
-            let Some(ray) = self.camera.undistort(Point2::new(px[0], px[1])) else {
-                continue;
-            };
-            let dir = self.nc.r * Vector3::new(ray.x, ray.y, 1.0);
-            if let Ok(p) = intersect(&self.nc.t, &dir, &self.light) {
+            let q = Point2::new(px[0], px[1]);
+            if let Some(p) = self.on_light_plane(q, &self.light) {
                 profile.push(p);
+                pixels.push(q);
             }
         }
         // Two lines over a tenth of the frame (a reflection, a second laser): which one is the
@@ -184,9 +215,11 @@ impl DepthGauge {
             let before = profile.len();
             let (kept, relative): (Vec<_>, Vec<_>) = profile
                 .iter()
+                .zip(&pixels)
                 .zip(&heights)
-                .filter_map(|(p, h)| r.at(p.dot(&r.along)).map(|base| (*p, h - base)))
+                .filter_map(|((p, q), h)| r.at(p.dot(&r.along)).map(|base| ((*p, *q), h - base)))
                 .unzip();
+            let (kept, kept_pixels): (Vec<_>, Vec<_>) = kept.into_iter().unzip();
             if kept.len() < before {
                 warnings.push((
                     "outside_reference",
@@ -211,15 +244,23 @@ impl DepthGauge {
                 });
             }
             profile = kept;
+            pixels = kept_pixels;
             heights = relative;
         }
         // The extremes of a 5-point running median: one stray centre cannot make a pool.
         let smooth = running_median5(&heights);
-        let lowest = smooth.iter().cloned().fold(f64::INFINITY, f64::min);
+        let (deepest, lowest) = smooth
+            .iter()
+            .copied()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
         let highest = smooth.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let u_mm = self.depth_u_mm(pixels[deepest], &heights, &smooth);
         Ok(DepthFrame {
             depth: Some(DepthMeasurement {
                 max_depth_mm: (-lowest).max(0.0),
+                u_mm,
                 max_height_mm: highest.max(0.0),
                 profile_nozzle_mm: profile.iter().map(|p| [p.x, p.y, p.z]).collect(),
                 heights_mm: heights,
@@ -231,6 +272,35 @@ impl DepthGauge {
 }
 
 impl DepthGauge {
+    /// Where `q`'s ray meets `plane` (nozzle frame).
+    fn on_light_plane(&self, q: Point2<f64>, plane: &Plane) -> Option<Vector3<f64>> {
+        let ray = self.camera.undistort(q)?;
+        let dir = self.nc.r * Vector3::new(ray.x, ray.y, 1.0);
+        intersect(&self.nc.t, &dir, plane).ok()
+    }
+
+    /// Standard uncertainty of the depth read at pixel `q`: the calibration and pose (through
+    /// the model's covariance), the light plane's fit, and the stripe centres' scatter about
+    /// their running median (the depth is a median of five: σ·√(π/10)). `None` without the
+    /// model's covariance.
+    fn depth_u_mm(&self, q: Point2<f64>, heights: &[f64], smooth: &[f64]) -> Option<f64> {
+        let camera_pose = self.spread.as_ref()?.height_u_mm(q, &self.light)?;
+        let mut plane = 0.0;
+        for (a, b) in &self.light_spread {
+            let (pa, pb) = (self.on_light_plane(q, a)?, self.on_light_plane(q, b)?);
+            plane += ((self.height(&pa) - self.height(&pb)) / 2.0).powi(2);
+        }
+        let mut dev: Vec<f64> = heights
+            .iter()
+            .zip(smooth)
+            .map(|(h, s)| (h - s).abs())
+            .collect();
+        dev.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * dev.get(dev.len() / 2).copied().unwrap_or(0.0);
+        let stripe = sigma * (std::f64::consts::PI / 10.0).sqrt();
+        Some((camera_pose.powi(2) + plane + stripe.powi(2)).sqrt())
+    }
+
     /// The stripe centres inside the window, in full-frame pixels.
     fn stripe(&self, gray: &Mat) -> Result<StripeFound, VisionError> {
         let opts = StripeOptions::default();

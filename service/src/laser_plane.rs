@@ -151,6 +151,7 @@ pub fn plane_from_offsets(
         outliers,
         elevation_deg,
         method: LaserPlaneMethod::Offsets,
+        covariance: Some(plane_covariance_api(&fit.covariance)),
         per_image: reports,
         warnings,
     })
@@ -336,6 +337,28 @@ fn inside(quad: &[Point2<f64>], p: &Point2<f64>) -> bool {
     true
 }
 
+/// A plane's (n, d) covariance as the API shows it.
+fn plane_covariance_api(c: &nalgebra::Matrix4<f64>) -> weldvision_api::Covariance {
+    let m = nalgebra::DMatrix::from_fn(4, 4, |r, k| c[(r, k)]);
+    let names: Vec<String> = ["nx", "ny", "nz", "d"].map(String::from).to_vec();
+    crate::uncertainty::to_api(&names, &m)
+}
+
+/// The (n, d) covariance of a plane moved by `by` (x' = R·x + t: n' = R·n, d' = d + n'·t).
+fn moved_covariance(
+    c: &nalgebra::Matrix4<f64>,
+    by: &crate::geometry::Rigid,
+) -> nalgebra::Matrix4<f64> {
+    let mut j = nalgebra::Matrix4::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&by.r);
+    let row = by.t.transpose() * by.r;
+    for k in 0..3 {
+        j[(3, k)] = row[k];
+    }
+    j[(3, 3)] = 1.0;
+    j * c * j.transpose()
+}
+
 /// The board method as an API plane in the nozzle frame (the model needs its pose).
 pub fn plane_from_board_images(
     model: &Model,
@@ -356,6 +379,10 @@ pub fn plane_from_board_images(
         outliers: fit.inliers.len() - used,
         elevation_deg,
         method: LaserPlaneMethod::Board,
+        covariance: Some(plane_covariance_api(&moved_covariance(
+            &fit.covariance,
+            &tool.nc,
+        ))),
         per_image,
         warnings: vec![],
     })

@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use nalgebra::Point2;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use weldvision_api::{
@@ -13,6 +14,7 @@ use weldvision_api::{
 use crate::depth::DepthGauge;
 use crate::positioning::PositionGauge;
 use crate::tool_pose::PoseError;
+use crate::uncertainty::Spread;
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
 use crate::width_filter::WidthFilter;
@@ -225,6 +227,8 @@ struct WidthGauge {
     sections: ProfileOptions,
     filter_px: WidthFilter,
     filter_mm: WidthFilter,
+    /// The model's camera and pose moved by their covariance, for the width's uncertainty.
+    spread: Option<Spread>,
 }
 
 /// Checks one measuring-section option: a finite length in millimetres within `range`.
@@ -245,6 +249,19 @@ fn section_option(
 }
 
 impl WidthGauge {
+    /// The calibration's and the pose's part of the mean width's uncertainty: their error scales
+    /// every section alike, so it is the middle section's, in proportion to the mean.
+    fn calibration_u_mm(&self, mid: &weldvision_api::WidthSection, mean_mm: Option<f64>) -> f64 {
+        let (Some(spread), Some(local), Some(mean)) = (self.spread.as_ref(), mid.mm, mean_mm)
+        else {
+            return 0.0;
+        };
+        let [a, b] = mid.edges_px;
+        spread
+            .distance_u_mm(Point2::new(a[0], a[1]), Point2::new(b[0], b[1]))
+            .map_or(0.0, |u| u * mean / local.max(1e-9))
+    }
+
     fn new(
         model: &Model,
         request: Option<&weldvision_api::WidthRequest>,
@@ -280,6 +297,7 @@ impl WidthGauge {
             // (ripple passing, the pool's edge) whatever its fit says.
             filter_px: WidthFilter::new(0.3, 0.5),
             filter_mm: WidthFilter::new(0.008, 0.012),
+            spread: Spread::of(model),
         })
     }
 
@@ -321,7 +339,15 @@ impl WidthGauge {
         }
         let fpx = self.filter_px.update(p.mean_px, frame.u_px);
         let mm_per_px = p.mm.map(|s| s.mean / p.mean_px.max(1e-9));
-        let u_mm = mm_per_px.map(|k| k * frame.u_px);
+        let mid = p.sections.len() / 2;
+        let u_mm = mm_per_px.map(|k| {
+            let fit = k * frame.u_px;
+            (fit.powi(2)
+                + self
+                    .calibration_u_mm(&p.sections[mid], p.mm.map(|s| s.mean))
+                    .powi(2))
+            .sqrt()
+        });
         let fmm = match (p.mm, u_mm) {
             (Some(s), Some(u)) => self.filter_mm.update(s.mean, u).value,
             _ => None,
@@ -338,7 +364,6 @@ impl WidthGauge {
                 ),
             ));
         }
-        let mid = p.sections.len() / 2;
         let w = WidthMeasurement {
             mm: p.mm.map(|s| s.mean),
             u_mm,

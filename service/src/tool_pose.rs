@@ -7,7 +7,9 @@ use weldvision_api::{
     ProjectResponse, ProjectedPoint, Warning,
 };
 
+use crate::geometry::covariance::pose_covariance;
 use crate::geometry::{euler, intersect, AxisMap, CameraModel, Plane, RayError, Rigid, ToolPose};
+use crate::uncertainty::{self, Spread};
 use crate::vision::decode::DecodeLimits;
 use crate::vision::pose::{find_grid, solve_grid_pose_both};
 use crate::vision::VisionError;
@@ -86,6 +88,9 @@ fn to_api(
         t_nc: arr(&tool.nc.t),
         euler_deg: euler::zyx_both(&tool.nc.r),
         rms_px,
+        t_nc_u_mm: None,
+        euler_u_deg: None,
+        covariance: None,
         machine,
         source,
         image_sha256,
@@ -182,14 +187,62 @@ pub fn pose_from_image(
         Vector3::from(machine.cnc_capture),
         &map,
     );
-    Ok(to_api(
+    let mut pose = to_api(
         &tool,
         machine,
         PoseSource::Image,
         Some(solved.rms_px),
         Some(sha256),
         warnings,
-    ))
+    );
+    add_uncertainty(model, &mut pose, &camera, &solved.pose, &det);
+    Ok(pose)
+}
+
+/// The pose's joint covariance with the intrinsics (from the model's covariance and the
+/// extrinsic view's fit) and the σ of t_nc and of the angles; nothing for imported models.
+fn add_uncertainty(
+    model: &Model,
+    pose: &mut Pose,
+    camera: &CameraModel,
+    cw: &Rigid,
+    det: &crate::vision::detect::Detection,
+) {
+    let Some(intrinsics) = model.covariance.as_ref().and_then(uncertainty::from_api) else {
+        return;
+    };
+    let n_dist = model.dist.len();
+    let Some(joint) = pose_covariance(
+        camera,
+        n_dist,
+        cw,
+        &det.image_points,
+        &det.object_points,
+        &intrinsics,
+    ) else {
+        return;
+    };
+    pose.covariance = Some(uncertainty::to_api(
+        &uncertainty::joint_names(n_dist),
+        &joint,
+    ));
+    let Ok(tool) = tool_pose_of(pose) else {
+        return;
+    };
+    let noise = model
+        .projection_u_px
+        .as_ref()
+        .map(|m| m.noise_px)
+        .or(model.rms_px)
+        .unwrap_or(0.0);
+    let spread = Spread::build(camera, 4 + n_dist, Some(tool), Some(pose), &joint, noise);
+    if let Some((t, e)) = spread.pose_u() {
+        pose.t_nc_u_mm = Some(t);
+        pose.euler_u_deg = Some(e);
+    }
+    if let Some(map) = spread.surface_map(model.image_size) {
+        pose.warnings.extend(uncertainty::poorly_constrained(&map));
+    }
 }
 
 /// Pixels → 3-D points on the work surface (default) or a given nozzle-frame plane.
@@ -216,6 +269,7 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
         ));
     }
     let camera = camera_of(model);
+    let spread = Spread::of(model);
     let points = request
         .pixels
         .iter()
@@ -236,6 +290,10 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
                 pixel: [u, v],
                 nozzle_mm: arr(&p),
                 grid_mm: arr(&tool.wn.apply(&p)),
+                u_mm: spread
+                    .as_ref()
+                    .filter(|s| s.pose_known)
+                    .and_then(|s| s.point_u_mm(Point2::new(u, v), Some(&plane))),
             })
         })
         .collect::<Result<Vec<_>, PoseError>>()?;

@@ -2,6 +2,7 @@
 //! API.md, Euler angles, rays and planes. Owns no images, no OpenCV and no I/O.
 
 pub mod camera;
+pub mod covariance;
 pub mod crosshair;
 pub mod euler;
 pub mod frames;

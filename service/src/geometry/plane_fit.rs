@@ -1,7 +1,7 @@
 //! Fitting a plane to 3-D points: total least squares (SVD of the centred cloud) inside a
 //! deterministic RANSAC, with a degeneracy check. Owns the maths only; no camera, no images.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use super::Plane;
 
@@ -31,6 +31,46 @@ pub struct PlaneFit {
     /// The cloud's spread across its main direction in the plane (second singular value, RMS):
     /// small means a nearly collinear, poorly conditioned fit.
     pub spread: f64,
+    /// Covariance of (n_x, n_y, n_z, d) from the residuals and the inliers' spread (rank 3:
+    /// the normal tilts towards its two in-plane axes, the plane shifts along it).
+    pub covariance: Matrix4<f64>,
+}
+
+/// The covariance of a total-least-squares plane through `points` with residual RMS `rms`:
+/// the offset at the centroid has variance σ²/N, the tilt towards in-plane axis k σ²/(N·s_k²).
+pub fn plane_covariance(points: &[Vector3<f64>], plane: &Plane, rms: f64) -> Matrix4<f64> {
+    let n = points.len().max(1) as f64;
+    let c = points.iter().sum::<Vector3<f64>>() / n;
+    // Two in-plane axes, and the points' mean square spread along each.
+    let helper = if plane.n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = plane.n.cross(&helper).normalize();
+    let e2 = plane.n.cross(&e1);
+    let mut m = nalgebra::Matrix2::zeros();
+    for p in points {
+        let d = nalgebra::Vector2::new((p - c).dot(&e1), (p - c).dot(&e2));
+        m += d * d.transpose();
+    }
+    let Some(m_inv) = m.try_inverse() else {
+        return Matrix4::zeros();
+    };
+    let s2 = rms * rms;
+    // δn = a1·e1 + a2·e2, δd = δn·c + δd_c, with Cov(a) = σ²·M⁻¹ and Var(δd_c) = σ²/N.
+    let mut j = nalgebra::Matrix4x3::zeros();
+    for r in 0..3 {
+        j[(r, 0)] = e1[r];
+        j[(r, 1)] = e2[r];
+    }
+    j[(3, 0)] = e1.dot(&c);
+    j[(3, 1)] = e2.dot(&c);
+    j[(3, 2)] = 1.0;
+    let mut inner = Matrix3::zeros();
+    inner.fixed_view_mut::<2, 2>(0, 0).copy_from(&(m_inv * s2));
+    inner[(2, 2)] = s2 / n;
+    j * inner * j.transpose()
 }
 
 /// Total least squares: the plane through the centroid normal to the direction of least spread.
@@ -157,11 +197,19 @@ pub fn fit_robust(
         .map(|(p, _)| plane.distance(p).powi(2))
         .collect();
     let rms = (used.iter().sum::<f64>() / used.len().max(1) as f64).sqrt();
+    let kept: Vec<Vector3<f64>> = points
+        .iter()
+        .zip(&inliers)
+        .filter(|(_, &f)| f)
+        .map(|(p, _)| *p)
+        .collect();
+    let covariance = plane_covariance(&kept, &plane, rms);
     Ok(PlaneFit {
         plane,
         rms,
         inliers,
         spread,
+        covariance,
     })
 }
 

@@ -118,6 +118,8 @@ mod tests {
             rms_px: Some(0.964),
             per_view: vec![],
             std: None,
+            covariance: None,
+            projection_u_px: None,
             coverage: None,
             warnings: vec![],
             origin_ambiguous: false,

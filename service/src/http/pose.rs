@@ -16,8 +16,15 @@ use crate::tool_pose::{self, PoseError};
 
 /// Stores `pose` as the next revision of `model` and returns it.
 async fn store_pose(state: &AppState, model: Model, pose: Pose) -> Result<Json<Pose>, ApiError> {
+    let map = crate::uncertainty::map_with_pose(&model, &pose);
     let next = revise(state, model, ModelSource::Pose, |m| {
-        m.pose = Some(pose.clone())
+        m.pose = Some(pose.clone());
+        // A pose without a covariance (given as numbers) leaves no surface map: the one of an
+        // earlier pose would be stale, the calibration's still holds.
+        m.projection_u_px = map.clone().or(m
+            .projection_u_px
+            .take()
+            .filter(|p| p.basis == weldvision_api::UncertaintyBasis::CalibrationViews));
     })
     .await?;
     tracing::info!(id = %next.id, revision = next.revision, t_nc = ?pose.t_nc, "pose set");

@@ -10,7 +10,10 @@ use weldvision_api::{CalibrationOptions, ImageSize, MixedSizes, Pattern, Pattern
 use super::decode::{decode_gray, DecodeLimits};
 use super::detect::{detect, Detection};
 use super::error::VisionError;
-use crate::geometry::Rigid;
+use crate::geometry::covariance::{
+    calibration_covariance, CalibrationCovariance, FreeIntrinsics, ViewObservations,
+};
+use crate::geometry::{CameraModel, Rigid};
 
 /// One uploaded image.
 pub struct CalibInput<'a> {
@@ -55,6 +58,8 @@ pub struct Calibration {
     pub coverage: CoverageGrid,
     pub warnings: Vec<Note>,
     pub origin_ambiguous: bool,
+    /// The solve's covariance (intrinsics and view poses); `None` when the views do not pin it.
+    pub covariance: Option<CalibrationCovariance>,
 }
 
 /// Corner counts over a grid of image cells.
@@ -183,19 +188,58 @@ pub fn calibrate(
     }
 
     let coverage = coverage(size, views.iter().filter(|v| v.used));
+    let covariance = covariance_of(&solution, &views, options);
+    // σ from our covariance where there is one: OpenCV 4.6's stdDeviationsIntrinsics divides the
+    // residuals' sum of squares by the number of points, not of coordinates (√2 too large;
+    // tests/uncertainty_accuracy.rs shows the spread of repeated calibrations follows ours).
+    let std = match &covariance {
+        Some(c) => (0..c.intrinsics.nrows())
+            .map(|i| c.intrinsics[(i, i)].max(0.0).sqrt())
+            .collect(),
+        None => solution.std.clone(),
+    };
     let mut cal = Calibration {
         image_size: size,
         k: solution.k,
         dist: solution.dist,
         rms_px: solution.rms,
         views,
-        std: solution.std,
+        std,
         coverage,
         warnings: vec![],
         origin_ambiguous,
+        covariance,
     };
     cal.warnings = judge(&cal, options);
     Ok(cal)
+}
+
+/// The covariance of the final solve, over the used views with the options' fixed parameters.
+fn covariance_of(
+    solution: &Solution,
+    views: &[ViewOutcome],
+    options: &CalibrationOptions,
+) -> Option<CalibrationCovariance> {
+    let camera = CameraModel::new(solution.k, &solution.dist);
+    let free = FreeIntrinsics {
+        n_dist: solution.dist.len(),
+        fix_aspect: options.fix_aspect_ratio,
+        fix_principal_point: options.fix_principal_point,
+        zero_tangential: options.zero_tangential,
+        fix_k3: options.fix_k3,
+    };
+    let obs: Vec<ViewObservations> = views
+        .iter()
+        .filter(|v| v.used)
+        .filter_map(|v| {
+            Some(ViewObservations {
+                pose: v.pose?,
+                image: &v.image_points,
+                object: &v.object_points,
+            })
+        })
+        .collect();
+    calibration_covariance(&camera, free, &obs)
 }
 
 fn describe(p: &Pattern) -> String {
