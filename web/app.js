@@ -241,6 +241,7 @@ function showCalibration(m) {
     hooks: { ready: [(u) => u.over.addEventListener("click", () => { const i = u.cursor.idx; if (i != null) showView(m, i); })] },
   }, [xs, used, rejected], el);
   drawCoverage(m);
+  drawUncertainty(m);
   const s = m.std;
   $("#calib-std").innerHTML = `<tr><th>f<sub>x</sub></th><td class="num">${fmt(m.K[0][0], 2)} px</td><td>± ${fmt(s && s.fx, 3)} px</td></tr>
     <tr><th>f<sub>y</sub></th><td class="num">${fmt(m.K[1][1], 2)} px</td><td>± ${fmt(s && s.fy, 3)} px</td></tr>
@@ -275,6 +276,38 @@ function drawCoverage(m) {
     if (v.status !== "used") continue;
     for (const p of v.corners_px || []) ctx.fillRect(p[0] * c.width / W - 1, p[1] * c.height / H - 1, 2, 2);
   }
+}
+
+// The model's projection uncertainty map (API.md "Uncertainty"): cells above one detected
+// point's noise are drawn red (the lens model is extrapolated there), the rest white to blue.
+function drawUncertainty(m) {
+  const c = $("#uncertainty-map"), ctx = c.getContext("2d");
+  const map = m.projection_u_px;
+  const W = m.image_size.width, H = m.image_size.height;
+  c.width = 400; c.height = Math.round(400 * H / W);
+  ctx.clearRect(0, 0, c.width, c.height);
+  if (!map) {
+    $("#uncertainty-title").textContent = "Expected projection uncertainty: not known (imported model)";
+    c.setAttribute("aria-label", "Projection uncertainty map: not known");
+    $("#uncertainty-legend").textContent = "";
+    return;
+  }
+  const cw = c.width / map.cols, ch = c.height / map.rows;
+  const limit = Math.max(map.noise_px, 0.05);
+  ctx.font = `${Math.max(8, Math.min(11, cw / 3.2))}px sans-serif`;
+  ctx.textAlign = "center"; ctx.textBaseline = "middle";
+  map.u_px.forEach((row, r) => row.forEach((u, k) => {
+    if (u === null) { ctx.fillStyle = "#f1f1f1"; }
+    else if (u > limit) { ctx.fillStyle = `rgba(200,40,40,${Math.min(0.85, 0.3 + 0.5 * (u / limit - 1))})`; }
+    else { ctx.fillStyle = `rgba(59,125,221,${0.08 + 0.6 * u / limit})`; }
+    ctx.fillRect(k * cw + 1, r * ch + 1, cw - 2, ch - 2);
+    if (u !== null && cw > 20) { ctx.fillStyle = "#1d2330"; ctx.fillText(u < 0.1 ? u.toFixed(3) : u.toFixed(2), (k + 0.5) * cw, (r + 0.5) * ch); }
+  }));
+  const where = map.basis === "work_surface" ? `on the work surface (${fmt(map.distance_mm, 0)} mm away)` : `at the views' distance (${fmt(map.distance_mm, 0)} mm)`;
+  const over = map.u_px.flat().filter((u) => u !== null && u > limit).length;
+  $("#uncertainty-title").textContent = `Expected projection uncertainty ${where}: median ${fmt(map.median_px, 3)} px, worst ${fmt(map.max_px, 3)} px`;
+  c.setAttribute("aria-label", `Projection uncertainty map: median ${fmt(map.median_px, 3)} px, ${over} cells poorly constrained`);
+  $("#uncertainty-legend").textContent = `1 σ in px per cell; red: above one detected point's noise (${fmt(limit, 3)} px), so poorly constrained (${over} cells)`;
 }
 
 async function showView(m, i) {
@@ -340,9 +373,9 @@ $("#pose-form").addEventListener("submit", (e) => {
 async function showPose(m, pose, file) {
   $("#pose-result").hidden = false;
   $("#pose-table").innerHTML = `
-    <tr><th>camera in the nozzle frame, t<sub>NC</sub></th><td>${vec(pose.t_nc, 3)} mm</td></tr>
-    <tr><th>Euler ψ, θ, φ (solution 1)</th><td>${vec(pose.euler_deg[0], 3)}°</td></tr>
-    <tr><th>Euler ψ, θ, φ (solution 2)</th><td>${vec(pose.euler_deg[1], 3)}°</td></tr>
+    <tr><th>camera in the nozzle frame, t<sub>NC</sub></th><td>${vec(pose.t_nc, 3)} mm${pose.t_nc_u_mm ? ` ± ${vec(pose.t_nc_u_mm, 3)} mm (1 σ)` : ""}</td></tr>
+    <tr><th>Euler ψ, θ, φ (solution 1)</th><td>${vec(pose.euler_deg[0], 3)}°${pose.euler_u_deg ? ` ± ${vec(pose.euler_u_deg[0], 3)}°` : ""}</td></tr>
+    <tr><th>Euler ψ, θ, φ (solution 2)</th><td>${vec(pose.euler_deg[1], 3)}°${pose.euler_u_deg ? ` ± ${vec(pose.euler_u_deg[1], 3)}°` : ""}</td></tr>
     <tr><th>grid origin to nozzle, t<sub>WN</sub></th><td>${vec(pose.t_wn, 3)} mm</td></tr>
     <tr><th>reprojection RMS</th><td>${fmt(pose.rms_px)} px</td></tr>
     ${(pose.warnings || []).map((w) => `<tr><th>${esc(w.code)}</th><td>${esc(w.message)}</td></tr>`).join("")}`;
@@ -448,7 +481,8 @@ function schedulePlots() {
 function showWidthFigures(w) {
   const d = unitDigits();
   document.querySelectorAll(".width-unit").forEach((e) => { e.textContent = unit; });
-  $("#stat-width").textContent = fmt(field(w, unit), d);
+  const u = unit === "mm" ? field(w, "u_mm") : null;
+  $("#stat-width").textContent = fmt(field(w, unit), d) + (u != null ? ` ± ${fmt(u, d)}` : "");
   for (const k of ["min", "max", "filtered", "ripple"]) $(`#stat-width-${k}`).textContent = fmt(field(w, `${k}_${unit}`), d);
 }
 function polyline(ctx, pts) {
@@ -536,7 +570,8 @@ function showMeasurement(seq, m, image, model) {
   schedulePlots();
   $("#stat-measured").textContent = String(series.seq.length);
   showWidthFigures(w);
-  $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3);
+  const du = m.depth && m.depth.u_mm;
+  $("#stat-depth").textContent = fmt(m.depth && m.depth.max_depth_mm, 3) + (du != null ? ` ± ${fmt(du, 3)}` : "");
   $("#live-warnings").innerHTML = (m.warnings || []).map((x) => `<div class="warn"><b>${esc(x.code)}</b>: ${esc(x.message)}</div>`).join("");
   if (image) drawFrame(image, m, model).catch(() => {});
 }

@@ -281,8 +281,7 @@ impl DepthGauge {
 
     /// Standard uncertainty of the depth read at pixel `q`: the calibration and pose (through
     /// the model's covariance), the light plane's fit, and the stripe centres' scatter about
-    /// their running median (the depth is a median of five: σ·√(π/10)). `None` without the
-    /// model's covariance.
+    /// their running median. `None` without the model's covariance.
     fn depth_u_mm(&self, q: Point2<f64>, heights: &[f64], smooth: &[f64]) -> Option<f64> {
         let camera_pose = self.spread.as_ref()?.height_u_mm(q, &self.light)?;
         let mut plane = 0.0;
@@ -297,7 +296,10 @@ impl DepthGauge {
             .collect();
         dev.sort_by(f64::total_cmp);
         let sigma = 1.4826 * dev.get(dev.len() / 2).copied().unwrap_or(0.0);
-        let stripe = sigma * (std::f64::consts::PI / 10.0).sqrt();
+        // The depth is the extreme of the smoothed profile, the least of several overlapping
+        // medians: over frames it scatters about as much as one centre does (a median of five
+        // alone would be σ·√(π/10); the extreme's selection undoes that: tests/laser_accuracy.rs).
+        let stripe = sigma;
         Some((camera_pose.powi(2) + plane + stripe.powi(2)).sqrt())
     }
 

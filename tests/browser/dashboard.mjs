@@ -86,6 +86,8 @@ try {
   assert.equal(await chart.getAttribute("data-views"), String(VIEWS), "one bar per view");
   const coverage = calib.getByRole("img", { name: /Corner coverage map: \d+ %/ });
   await coverage.waitFor();
+  // The calibration's expected projection uncertainty, cell by cell (API.md "Uncertainty").
+  await calib.getByRole("img", { name: /Projection uncertainty map: median \d+\.\d+ px, \d+ cells poorly constrained/ }).waitFor();
   assert.equal(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").count(), VIEWS);
   await calib.getByRole("button", { name: "view 1", exact: true }).click();
   await calib.getByRole("img", { name: "View 1 with its detected corners and residuals" }).waitFor();

@@ -83,6 +83,22 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
     ] {
         assert!(width[f].is_object(), "WidthMeasurement.{f}");
     }
+    // Uncertainty (API.md "Uncertainty").
+    for (schema, field) in [
+        ("Model", "covariance"),
+        ("Model", "projection_u_px"),
+        ("Pose", "t_nc_u_mm"),
+        ("Pose", "euler_u_deg"),
+        ("ProjectedPoint", "u_mm"),
+        ("DepthMeasurement", "u_mm"),
+        ("ProjectionUncertainty", "u_px"),
+        ("Covariance", "matrix"),
+    ] {
+        assert!(
+            schemas[schema]["properties"][field].is_object(),
+            "{schema}.{field}"
+        );
+    }
     let section = &schemas["WidthSection"]["properties"];
     for f in ["along_mm", "along_px", "mm", "px", "edges_px"] {
         assert!(section[f].is_object(), "WidthSection.{f}");
