@@ -91,10 +91,10 @@ fn bench_calibration(c: &mut Criterion) {
     let limits = DecodeLimits::default();
 
     let synth_pattern = Pattern::chessboard(9, 6, 20.0);
-    let synth = synthetic_uploads(&synth_pattern);
+    let mut synth = synthetic_uploads(&synth_pattern);
     let synth_options = CalibrationOptions::default();
 
-    let udacity = jpg_uploads(&data_dir().join("chessboard-udacity"));
+    let mut udacity = jpg_uploads(&data_dir().join("chessboard-udacity"));
     let udacity_pattern = Pattern::chessboard(9, 6, 1.0);
     let udacity_options = CalibrationOptions {
         mixed_sizes: MixedSizes::DropMinority,
@@ -114,7 +114,7 @@ fn bench_calibration(c: &mut Criterion) {
     group.bench_function("synthetic_15_views_800x600", |b| {
         b.iter(|| {
             last = Some(
-                calibrate_model(&synth, &synth_pattern, &synth_options, &limits, None)
+                calibrate_model(&mut synth, &synth_pattern, &synth_options, &limits, None)
                     .expect("synthetic calibration"),
             )
         })
@@ -126,8 +126,14 @@ fn bench_calibration(c: &mut Criterion) {
     group.bench_function("udacity_20_views_1280x720", |b| {
         b.iter(|| {
             last = Some(
-                calibrate_model(&udacity, &udacity_pattern, &udacity_options, &limits, None)
-                    .expect("udacity calibration"),
+                calibrate_model(
+                    &mut udacity,
+                    &udacity_pattern,
+                    &udacity_options,
+                    &limits,
+                    None,
+                )
+                .expect("udacity calibration"),
             )
         })
     });

@@ -34,9 +34,11 @@ pub fn new_id() -> String {
     uuid::Uuid::new_v4().simple().to_string()
 }
 
-/// Runs the calibration and returns revision 1 of a new model named `name`.
+/// Runs the calibration and returns revision 1 of a new model named `name`. Puts `uploads` in
+/// the natural order of their file names first (`2.jpg` before `10.jpg`, equal names as sent):
+/// the model's views are listed in that order, each with its file name.
 pub fn calibrate_model(
-    uploads: &[Upload],
+    uploads: &mut [Upload],
     pattern: &Pattern,
     options: &CalibrationOptions,
     limits: &DecodeLimits,
@@ -47,13 +49,15 @@ pub fn calibrate_model(
 
 /// [`calibrate_model`], logging every view to `recording` when there is one.
 pub fn calibrate_model_with(
-    uploads: &[Upload],
+    uploads: &mut [Upload],
     pattern: &Pattern,
     options: &CalibrationOptions,
     limits: &DecodeLimits,
     name: Option<String>,
     recording: Option<&Recording>,
 ) -> Result<Model, VisionError> {
+    crate::natural_order::sort_by_name(uploads, |u| &u.file);
+    let uploads = &*uploads;
     let inputs: Vec<CalibInput> = uploads
         .iter()
         .map(|u| CalibInput {

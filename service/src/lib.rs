@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod http;
 pub mod laser_plane;
 pub mod measure;
+pub mod natural_order;
 pub mod offline;
 pub mod positioning;
 pub mod store;

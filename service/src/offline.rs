@@ -72,7 +72,8 @@ impl Frames {
     }
 }
 
-/// The image files (PNG, JPEG, BMP, TIFF by their ending) directly in a folder, in name order.
+/// The image files (PNG, JPEG, BMP, TIFF by their ending) directly in a folder, in the natural
+/// order of their names (`2.png` before `10.png`).
 pub fn image_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -83,7 +84,7 @@ pub fn image_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
             })
         })
         .collect();
-    files.sort();
+    crate::natural_order::sort_paths(&mut files);
     Ok(files)
 }
 

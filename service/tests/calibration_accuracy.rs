@@ -39,7 +39,7 @@ fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
     )
     .unwrap();
     let model = calibrate_model(
-        &uploads(&scene),
+        &mut uploads(&scene),
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
@@ -113,7 +113,7 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
     let pattern = Pattern::chessboard(9, 6, 1.0);
     // Mixed sizes are refused by default, naming the two odd images.
     let err = calibrate_model(
-        &uploads,
+        &mut uploads,
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
@@ -131,8 +131,14 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         mixed_sizes: MixedSizes::DropMinority,
         ..Default::default()
     };
-    let model =
-        calibrate_model(&uploads, &pattern, &options, &DecodeLimits::default(), None).unwrap();
+    let model = calibrate_model(
+        &mut uploads,
+        &pattern,
+        &options,
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap();
     let view = |f: &str| model.per_view.iter().find(|v| v.file == f).unwrap();
     for f in [
         "calibration1.jpg",
@@ -218,7 +224,7 @@ fn calibrate_synthetic(
     )
     .unwrap();
     let model = calibrate_model(
-        &uploads(&scene),
+        &mut uploads(&scene),
         pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
@@ -359,7 +365,7 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         bytes: uploads(&odd).remove(0).bytes,
     });
     let model = calibrate_model(
-        &files,
+        &mut files,
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
@@ -391,7 +397,8 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         reject_outliers: false,
         ..Default::default()
     };
-    let kept = calibrate_model(&files, &pattern, &keep, &DecodeLimits::default(), None).unwrap();
+    let kept =
+        calibrate_model(&mut files, &pattern, &keep, &DecodeLimits::default(), None).unwrap();
     assert!(kept.per_view.iter().all(|v| v.status == ViewStatus::Used));
     assert!(kept.rms_px.unwrap() > 2.0 * model.rms_px.unwrap());
 }

@@ -43,7 +43,7 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         5,
     )
     .unwrap();
-    let uploads: Vec<Upload> = scene
+    let mut uploads: Vec<Upload> = scene
         .encode_png()
         .unwrap()
         .into_iter()
@@ -56,8 +56,14 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         fix_k3: true,
         ..Default::default()
     };
-    let model =
-        calibrate_model(&uploads, &pattern, &options, &DecodeLimits::default(), None).unwrap();
+    let model = calibrate_model(
+        &mut uploads,
+        &pattern,
+        &options,
+        &DecodeLimits::default(),
+        None,
+    )
+    .unwrap();
     eprintln!(
         "narrow lens: f = {} (truth 8000), k1 = {}, rms {:?}",
         model.k[0][0], model.dist[0], model.rms_px

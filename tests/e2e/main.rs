@@ -15,5 +15,6 @@ mod position;
 mod recording;
 mod replicas;
 mod stream;
+mod view_order;
 mod watch;
 mod width;

@@ -33,9 +33,9 @@ pub fn calibrate_offline(args: CalibrateArgs) -> anyhow::Result<()> {
         Some(o) => serde_json::from_str(o).context("--options is not valid options JSON")?,
         None => CalibrationOptions::default(),
     };
-    let uploads = read_images(&args.dir)?;
+    let mut uploads = read_images(&args.dir)?;
     let model = calibrate_model(
-        &uploads,
+        &mut uploads,
         &pattern,
         &options,
         &DecodeLimits::default(),

@@ -217,9 +217,9 @@ async fn seed_demo(store: &dyn ModelStore, images: &ImageStore) -> anyhow::Resul
         "rendering and calibrating a synthetic demo camera (a few seconds)"
     );
     let (uploads, model) = tokio::task::spawn_blocking(|| -> anyhow::Result<_> {
-        let uploads = render_calib_set(12, 7, DEMO_PATTERN)?;
+        let mut uploads = render_calib_set(12, 7, DEMO_PATTERN)?;
         let model = calibrate_model(
-            &uploads,
+            &mut uploads,
             &parse_pattern(DEMO_PATTERN)?,
             &CalibrationOptions::default(),
             &DecodeLimits::default(),

@@ -134,7 +134,7 @@ pub async fn calibrate(
     let recording = state.rerun.open(&new_id(), rerun)?;
     let (model, uploads, recording) = off_runtime("calibration", move || {
         let model = calibrate_model_with(
-            &uploads,
+            &mut uploads,
             &pattern,
             &options,
             &limits,
