@@ -47,25 +47,36 @@ impl Server {
     }
 
     fn launch(data: &Path, database: Option<&str>, args: &[&str]) -> Self {
+        Self::launch_with(data, |cmd| {
+            cmd.args(database.map(|url| format!("--database-url={url}")))
+                .args(args);
+        })
+    }
+
+    /// Starts `weldvision serve` on `data` without the suite's database, as `configure` sets
+    /// the command up (environment, working directory, arguments), and waits for `/readyz`.
+    pub fn start_configured(data: &Path, configure: impl FnOnce(&mut Command)) -> Self {
+        Self::launch_with(data, configure)
+    }
+
+    fn launch_with(data: &Path, configure: impl FnOnce(&mut Command)) -> Self {
         let port = TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
             .unwrap()
             .port();
         let url = format!("http://127.0.0.1:{port}");
-        let child = Command::new(env!("CARGO_BIN_EXE_weldvision"))
-            .arg("serve")
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_weldvision"));
+        cmd.arg("serve")
             .arg("--addr")
             .arg(format!("127.0.0.1:{port}"))
             .arg("--data")
             .arg(data)
-            .args(database.map(|url| format!("--database-url={url}")))
-            .args(args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("start weldvision");
+            .stderr(Stdio::inherit());
+        configure(&mut cmd);
+        let child = cmd.spawn().expect("start weldvision");
         let server = Self {
             child,
             url,

@@ -14,6 +14,7 @@ mod pose;
 mod position;
 mod recording;
 mod replicas;
+mod store_open;
 mod stream;
 mod view_order;
 mod watch;

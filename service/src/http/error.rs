@@ -96,9 +96,12 @@ impl From<StoreError> for ApiError {
             StoreError::Conflict { .. } => (S::CONFLICT, "revision_conflict"),
             StoreError::ImageMissing(_) => (S::NOT_FOUND, "image_not_found"),
             StoreError::NotRepresentable(_) => (S::UNPROCESSABLE_ENTITY, "not_finite"),
-            StoreError::Database(_) | StoreError::Io(_) | StoreError::Corrupt(_) => {
+            StoreError::Database(_)
+            | StoreError::Open(_)
+            | StoreError::Io(_)
+            | StoreError::Corrupt(_) => {
                 let kind = match &e {
-                    StoreError::Database(_) => "database",
+                    StoreError::Database(_) | StoreError::Open(_) => "database",
                     StoreError::Io(_) => "io",
                     _ => "corrupt",
                 };

@@ -2,6 +2,7 @@
 //! image store. Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
 
 pub mod images;
+pub mod open;
 pub mod sql;
 
 use std::future::Future;
@@ -26,6 +27,9 @@ pub enum StoreError {
     ImageMissing(String),
     #[error("database error: {0}")]
     Database(String),
+    /// The database could not be opened at start; the message says what to change.
+    #[error("{0}")]
+    Open(String),
     #[error("storage I/O error: {0}")]
     Io(#[from] std::io::Error),
     #[error("stored model is unreadable: {0}")]

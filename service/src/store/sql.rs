@@ -6,13 +6,15 @@ use std::path::Path;
 use std::time::Duration;
 
 use sqlx::any::AnyPoolOptions;
-use sqlx::{AnyPool, Executor, Row};
+use sqlx::{AnyPool, Connection, Executor, Row};
 use weldvision_api::{Model, ModelSource, ModelSummary, RevisionInfo};
 
-use super::{ModelStore, StoreError, StoreFuture};
+use super::{open, ModelStore, StoreError, StoreFuture};
 
 static SQLITE_MIGRATIONS: sqlx::migrate::Migrator = sqlx::migrate!("./migrations/sqlite");
 static POSTGRES_MIGRATIONS: sqlx::migrate::Migrator = sqlx::migrate!("./migrations/postgres");
+const SQLITE_PRAGMAS: &str =
+    "PRAGMA journal_mode = WAL; PRAGMA busy_timeout = 10000; PRAGMA foreign_keys = ON;";
 
 /// Which database a store talks to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,8 +31,9 @@ impl Backend {
         } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
             Ok(Self::Postgres)
         } else {
-            Err(StoreError::Database(format!(
-                "database URL {:?} is neither sqlite:PATH nor postgres://USER@HOST/DB",
+            Err(StoreError::Open(format!(
+                "DATABASE_URL ({:?}) is neither sqlite:PATH nor postgres://USER:PASSWORD@HOST:PORT/DB: \
+                 write one of those",
                 url.split('@').next_back().unwrap_or_default()
             )))
         }
@@ -93,33 +96,41 @@ impl SqlStore {
     }
 
     /// Opens a `sqlite:PATH` or `postgres://…` URL and brings its schema up to date (several
-    /// instances may start at once on one PostgreSQL: the migrator takes a lock).
+    /// instances may start at once on one PostgreSQL: the migrator takes a lock). A SQLite file
+    /// that does not exist is created unless the URL says `mode=ro` or `mode=rw`; a failure to
+    /// open says what to change ([`open`](super::open)).
     pub async fn open_url(url: &str) -> Result<Self, StoreError> {
         sqlx::any::install_default_drivers();
         let backend = Backend::of_url(url)?;
         let pool = match backend {
             Backend::Sqlite => {
+                let url = open::sqlite_creating(url);
+                // One connection first, so that a failure is reported at once and as it is (the
+                // pool retries a failing set-up until its timeout and then says only that).
+                let probe = async {
+                    let mut conn = sqlx::AnyConnection::connect(&url).await?;
+                    conn.execute(SQLITE_PRAGMAS).await?;
+                    conn.close().await
+                };
+                probe.await.map_err(|e| open::sqlite_failure(&url, &e))?;
                 AnyPoolOptions::new()
                     .max_connections(4)
                     .after_connect(|conn, _| {
                         Box::pin(async move {
-                            conn.execute(
-                                "PRAGMA journal_mode = WAL; PRAGMA busy_timeout = 10000; PRAGMA foreign_keys = ON;",
-                            )
-                            .await?;
+                            conn.execute(SQLITE_PRAGMAS).await?;
                             Ok(())
                         })
                     })
-                    .connect(url)
-                    .await?
+                    .connect(&url)
+                    .await
+                    .map_err(|e| open::sqlite_failure(&url, &e))?
             }
-            Backend::Postgres => {
-                AnyPoolOptions::new()
-                    .max_connections(8)
-                    .acquire_timeout(Duration::from_secs(10))
-                    .connect(url)
-                    .await?
-            }
+            Backend::Postgres => AnyPoolOptions::new()
+                .max_connections(8)
+                .acquire_timeout(Duration::from_secs(open::POSTGRES_CONNECT_SECS))
+                .connect(url)
+                .await
+                .map_err(|e| open::postgres_failure(url, &e))?,
         };
         match backend {
             Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
