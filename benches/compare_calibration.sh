@@ -10,7 +10,7 @@
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-DATA="$ROOT/../shared/data/chessboard-udacity"
+DATA="$ROOT/service/tests/data/chessboard-udacity"
 PY="${PYTHON:-python3}"
 
 # The project's shared, warm target directory when it exists (a cold release build takes ~10 min).

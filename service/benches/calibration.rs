@@ -12,6 +12,9 @@ use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MixedSizes, Model, Pattern, ViewStatus};
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 const SYNTH_VIEWS: usize = 15;
 const SYNTH_SEED: u64 = 7;
 
@@ -46,10 +49,6 @@ fn synthetic_uploads(pattern: &Pattern) -> Vec<Upload> {
     pngs.into_iter()
         .map(|(file, bytes)| Upload { file, bytes })
         .collect()
-}
-
-fn data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
 }
 
 fn jpg_uploads(dir: &Path) -> Vec<Upload> {
@@ -94,7 +93,7 @@ fn bench_calibration(c: &mut Criterion) {
     let mut synth = synthetic_uploads(&synth_pattern);
     let synth_options = CalibrationOptions::default();
 
-    let mut udacity = jpg_uploads(&data_dir().join("chessboard-udacity"));
+    let mut udacity = jpg_uploads(&common::udacity());
     let udacity_pattern = Pattern::chessboard(9, 6, 1.0);
     let udacity_options = CalibrationOptions {
         mixed_sizes: MixedSizes::DropMinority,

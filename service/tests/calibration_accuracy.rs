@@ -1,13 +1,14 @@
 //! Calibration accuracy against known truth: synthetic views from the renderer, and the real
-//! udacity photos against OpenCV's own reference numbers (shared/data/README.md).
-
-use std::path::PathBuf;
+//! udacity photos (in the repository) against OpenCV's own reference numbers
+//! (`tests/data/chessboard-udacity/README.md`).
 
 use nalgebra::Vector3;
 use weldvision::calibration::{calibrate_model, Upload};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MixedSizes, Pattern, PatternKind, ViewStatus};
+
+mod common;
 
 fn uploads(scene: &CalibScene) -> Vec<Upload> {
     scene
@@ -93,13 +94,9 @@ fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
     assert!(!model.origin_ambiguous);
 }
 
-fn data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
-}
-
 #[test]
 fn udacity_photos_land_on_opencvs_reference_focal_length() {
-    let dir = data_dir().join("chessboard-udacity");
+    let dir = common::udacity();
     let mut uploads: Vec<Upload> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -4,6 +4,8 @@
 use weldvision::laser_plane::{plane_from_offsets, LaserError, LaserImage};
 use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
 
+mod common;
+
 fn images(rig: &LaserRig, offsets: &[f64], look: &LaserLook) -> Vec<LaserImage> {
     offsets
         .iter()
@@ -216,8 +218,12 @@ fn a_dark_frame_gives_no_depth_and_says_why() {
 #[test]
 fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
     use weldvision::laser_plane::{plane_from_board, BoardImage};
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/laser-plane-board");
+    let Some(dir) = common::real_data(
+        "the_board_method_on_the_real_photos_matches_the_reference_plane",
+        "laser-plane-board",
+    ) else {
+        return;
+    };
     let k = nalgebra::Matrix3::new(
         514.41205, 0.0, 329.83671, 0.0, 685.92876, 237.71471, 0.0, 0.0, 1.0,
     );

@@ -13,29 +13,7 @@ use weldvision::synth::bead::{pixel_on_plane, BeadOptions, BeadScene};
 use weldvision::vision::width::{WidthConfig, WidthTracker};
 use weldvision::width_profile::{profile, ProfileOptions};
 
-/// A folder of real test images: `$WELDVISION_TEST_DATA/NAME`, else `../shared/data/NAME`
-/// beside the repository. `None` (said loudly) when neither exists, except under CI, which has
-/// them: there a missing folder fails the test.
-fn real_data(name: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("WELDVISION_TEST_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    let dir = root.join(name);
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{} is missing: CI must have the real test images",
-        dir.display()
-    );
-    eprintln!(
-        "SKIPPED: {} is not here (set WELDVISION_TEST_DATA to the folder holding {name}/); \
-         the real-footage checks of this test did not run",
-        dir.display()
-    );
-    None
-}
+mod common;
 
 /// One frame's width against truth, mm.
 #[derive(Debug, Default)]
@@ -311,7 +289,10 @@ fn jpgs(dir: &std::path::Path) -> Vec<PathBuf> {
 
 #[test]
 fn frames_with_no_bead_answer_no_width_with_a_warning() {
-    let Some(dir) = real_data("weld-pool-highspeed") else {
+    let Some(dir) = common::real_data(
+        "frames_with_no_bead_answer_no_width_with_a_warning",
+        "weld-pool-highspeed",
+    ) else {
         return;
     };
     let files = jpgs(&dir);
@@ -478,7 +459,8 @@ fn nominal_model(w: u32, h: u32) -> weldvision_api::Model {
 }
 
 fn xiris_check(name: &str, seeds: Option<[[f64; 2]; 2]>, turned: bool) {
-    let Some(dir) = real_data("weld-bead-xiris") else {
+    let Some(dir) = common::real_data(&format!("real_weld_footage ({name})"), "weld-bead-xiris")
+    else {
         return;
     };
     let (share, errors) = xiris_run(&dir, seeds, turned);

@@ -5,7 +5,7 @@ use reqwest::blocking::multipart::{Form, Part};
 use reqwest::blocking::Response;
 use serde_json::Value;
 
-use crate::harness::{client, form, shared_data, synthetic_views, Server, PATTERN_9X6};
+use crate::harness::{client, form, real_data, synthetic_views, udacity, Server, PATTERN_9X6};
 
 /// Asserts a problem+json answer with this status and code; returns its detail.
 fn problem(res: Response, status: u16, code: &str) -> String {
@@ -57,29 +57,34 @@ fn every_bad_request_is_a_clear_4xx_and_nothing_stored_changes() {
     assert!(d.contains("junk.png"), "{d}");
 
     // A truncated JPEG.
-    let jpg = std::fs::read(shared_data().join("chessboard-udacity/calibration2.jpg")).unwrap();
+    let jpg = std::fs::read(udacity().join("calibration2.jpg")).unwrap();
     let cut = vec![("cut.jpg".to_string(), jpg[..jpg.len() / 2].to_vec())];
     let d = problem(calibrate(form(&cut, PATTERN_9X6)), 422, "corrupt_image");
     assert!(d.contains("cut.jpg") && d.contains("cut short"), "{d}");
 
     // Images with no pattern at all: real weld light.
-    let weld: Vec<(String, Vec<u8>)> = std::fs::read_dir(shared_data().join("weld-pool-highspeed"))
-        .unwrap()
-        .take(3)
-        .map(|e| {
-            let p = e.unwrap().path();
-            (
-                p.file_name().unwrap().to_string_lossy().into_owned(),
-                std::fs::read(&p).unwrap(),
-            )
-        })
-        .collect();
-    let d = problem(
-        calibrate(form(&weld, PATTERN_9X6)),
-        422,
-        "pattern_not_found",
-    );
-    assert!(d.contains("0 of 3"), "{d}");
+    if let Some(dir) = real_data(
+        "every_bad_request_is_a_clear_4xx_and_nothing_stored_changes (its weld-light part)",
+        "weld-pool-highspeed",
+    ) {
+        let weld: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+            .unwrap()
+            .take(3)
+            .map(|e| {
+                let p = e.unwrap().path();
+                (
+                    p.file_name().unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(&p).unwrap(),
+                )
+            })
+            .collect();
+        let d = problem(
+            calibrate(form(&weld, PATTERN_9X6)),
+            422,
+            "pattern_not_found",
+        );
+        assert!(d.contains("0 of 3"), "{d}");
+    }
 
     // The wrong pattern size for the board in the views.
     let wrong = r#"{"kind":"chessboard","cols":7,"rows":4,"square_mm":20}"#;

@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision_api::Pattern;
 
+/// The real image sets: the udacity photos in the repository; the others found or skipped.
+pub use crate::common::{real_data, udacity};
+
 pub struct Server {
     child: Child,
     pub url: String,
@@ -169,10 +172,6 @@ pub fn synthetic_views(n: usize, seed: u64) -> Vec<(String, Vec<u8>)> {
     .unwrap()
     .encode_png()
     .unwrap()
-}
-
-pub fn shared_data() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data")
 }
 
 /// A calibration form with the given files and pattern JSON.

@@ -350,6 +350,12 @@ fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
 
 #[test]
 fn the_board_method_over_http_on_the_real_photos() {
+    let Some(dir) = crate::harness::real_data(
+        "the_board_method_over_http_on_the_real_photos",
+        "laser-plane-board",
+    ) else {
+        return;
+    };
     let server = Server::start();
     let http = reqwest::blocking::Client::new();
     let k = [
@@ -377,7 +383,6 @@ fn the_board_method_over_http_on_the_real_photos() {
         .json()
         .unwrap();
     let form = || {
-        let dir = crate::harness::shared_data().join("laser-plane-board");
         let mut f = reqwest::blocking::multipart::Form::new()
             .text("method", "board")
             .text(
@@ -404,7 +409,6 @@ fn the_board_method_over_http_on_the_real_photos() {
     assert_eq!(res.status(), 404, "no pose, no nozzle frame");
     assert_eq!(res.json::<Value>().unwrap()["code"], "no_pose");
     // Refusals, each saying what to change; nothing is stored by any of them.
-    let dir = crate::harness::shared_data().join("laser-plane-board");
     let part = |name: &str| {
         reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
             .file_name(name.to_string())

@@ -3,6 +3,9 @@
 
 mod auth;
 mod bad_input;
+// Where the real image sets are (shared with service/tests).
+#[path = "../../service/tests/common/mod.rs"]
+mod common;
 mod docs;
 mod harness;
 mod laser;

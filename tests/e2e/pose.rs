@@ -307,11 +307,11 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
     );
 
     // An image without the grid, at the model's size, and one of another size.
-    let weld = std::fs::read(
-        crate::harness::shared_data()
-            .join("weld-pool-highspeed/RX-6_BW-YOU-NO-0053-01_00000000.jpg"),
+    let weld = crate::harness::real_data(
+        "bad_poses_and_pixels_are_refused_and_nothing_stored_changes (its weld-frame part)",
+        "weld-pool-highspeed",
     )
-    .unwrap();
+    .map(|dir| std::fs::read(dir.join("RX-6_BW-YOU-NO-0053-01_00000000.jpg")).unwrap());
     let form = |bytes: Vec<u8>| {
         reqwest::blocking::multipart::Form::new()
             .part(
@@ -330,7 +330,9 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
             .send()
             .unwrap()
     };
-    refused(post(form(weld.clone())), 422, "image_size_mismatch");
+    if let Some(weld) = weld {
+        refused(post(form(weld)), 422, "image_size_mismatch");
+    }
     let mut blank =
         Mat::new_rows_cols_with_default(600, 800, opencv::core::CV_8UC1, 128.into()).unwrap();
     opencv::imgproc::circle(

@@ -164,7 +164,7 @@ async fn a_recorded_stream_can_be_downloaded_and_read_back_with_rerun() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_recorded_calibration_logs_views_corners_and_errors() {
     let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
-    let udacity = crate::harness::shared_data().join("chessboard-udacity");
+    let udacity = crate::harness::udacity();
     let mut form = reqwest::multipart::Form::new()
         .text(
             "pattern",

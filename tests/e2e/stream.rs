@@ -276,9 +276,7 @@ async fn a_stream_survives_bad_frames_bad_messages_and_vanishing_clients() {
     )
     .await;
     assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
-    let jpg =
-        std::fs::read(crate::harness::shared_data().join("chessboard-udacity/calibration2.jpg"))
-            .unwrap();
+    let jpg = std::fs::read(crate::harness::udacity().join("calibration2.jpg")).unwrap();
     let bad: Vec<(Vec<u8>, &str)> = vec![
         (b"garbage bytes".to_vec(), "unsupported_image"),
         (jpg[..jpg.len() / 3].to_vec(), "corrupt_image"),
