@@ -113,6 +113,29 @@ fn bench_width(c: &mut Criterion) {
         b.iter(|| black_box(profile(&model, &curves, &opts).expect("profile")))
     });
 
+    // The calibration's and the pose's part of a width's u_mm, per frame: the middle section's
+    // edge pixels through every sigma point of a full joint covariance (9 intrinsics + 6 pose,
+    // all free: the most sigma points a model can have).
+    let p = profile(&model, &curves, &opts).expect("profile");
+    let [a, b] = p.sections[p.sections.len() / 2].edges_px;
+    let camera = weldvision::tool_pose::camera_of(&model);
+    let pose = model.pose.as_ref().expect("posed");
+    let tool = weldvision::tool_pose::tool_pose_of(pose).expect("tool pose");
+    let sd = [
+        0.5, 0.5, 0.8, 0.8, 1e-3, 2e-3, 1e-4, 1e-4, 3e-3, 1e-4, 1e-4, 1e-4, 0.05, 0.05, 0.1,
+    ];
+    let cov = nalgebra::DMatrix::from_fn(15, 15, |r, c| if r == c { sd[r] * sd[r] } else { 0.0 });
+    let spread =
+        weldvision::uncertainty::Spread::build(&camera, 9, Some(tool), Some(pose), &cov, 0.05);
+    group.bench_function("width_calibration_uncertainty", |bch| {
+        bch.iter(|| {
+            black_box(spread.distance_u_mm(
+                nalgebra::Point2::new(a[0], a[1]),
+                nalgebra::Point2::new(b[0], b[1]),
+            ))
+        })
+    });
+
     // Step 3 on one coarse window (128 px at full resolution, 64 px as the tracker runs it).
     let [s0, _] = seeds(&scene);
     let roi = Mat::roi(

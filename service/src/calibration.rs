@@ -9,6 +9,7 @@ use weldvision_api::{
 use crate::debug::calibration::calibration_job;
 use crate::debug::Recording;
 use crate::store::images::digest;
+use crate::uncertainty;
 use crate::vision::calibrate::{calibrate, CalibInput, Calibration};
 use crate::vision::decode::DecodeLimits;
 use crate::vision::VisionError;
@@ -77,6 +78,29 @@ pub fn calibrate_model_with(
     Ok(model)
 }
 
+/// The median distance (camera z, mm) of the used views' pattern centres.
+fn median_view_distance(cal: &Calibration) -> f64 {
+    let mut z: Vec<f64> = cal
+        .views
+        .iter()
+        .filter(|v| v.used)
+        .filter_map(|v| {
+            let pose = v.pose?;
+            let n = v.object_points.len().max(1) as f64;
+            let c = v
+                .object_points
+                .iter()
+                .fold(nalgebra::Vector3::zeros(), |acc, o| {
+                    acc + nalgebra::Vector3::from(*o)
+                })
+                / n;
+            Some(pose.apply(&c).z)
+        })
+        .collect();
+    z.sort_by(f64::total_cmp);
+    z.get(z.len() / 2).copied().unwrap_or(1.0)
+}
+
 fn matrix_rows(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
     [
         [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
@@ -134,6 +158,16 @@ fn to_model(
         dist: cal.std[4..].to_vec(),
     });
     let ImageSize { width, height } = cal.image_size;
+    let mut warnings: Vec<Warning> = cal
+        .warnings
+        .iter()
+        .map(|n| Warning::new(n.code, n.message.clone()))
+        .collect();
+    let projection_u_px = cal.covariance.as_ref().map(|c| {
+        let map = uncertainty::calibration_map(c, cal.image_size, median_view_distance(cal));
+        warnings.extend(uncertainty::poorly_constrained(&map));
+        map
+    });
     Model {
         id: new_id(),
         name: name.unwrap_or_else(|| format!("camera {width}×{height}")),
@@ -146,17 +180,17 @@ fn to_model(
         rms_px: Some(cal.rms_px),
         per_view,
         std,
+        covariance: cal.covariance.as_ref().map(|c| {
+            uncertainty::to_api(&uncertainty::intrinsic_names(cal.dist.len()), &c.intrinsics)
+        }),
+        projection_u_px,
         coverage: Some(Coverage {
             fraction: cal.coverage.fraction(),
             cols: cal.coverage.cols,
             rows: cal.coverage.rows,
             counts: cal.coverage.counts.clone(),
         }),
-        warnings: cal
-            .warnings
-            .iter()
-            .map(|n| Warning::new(n.code, n.message.clone()))
-            .collect(),
+        warnings,
         origin_ambiguous: cal.origin_ambiguous,
         pattern: Some(pattern.clone()),
         options: Some(options.clone()),

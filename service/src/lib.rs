@@ -17,6 +17,7 @@ pub mod stream;
 pub mod synth;
 pub mod telemetry;
 pub mod tool_pose;
+pub mod uncertainty;
 pub mod vision;
 pub mod width_filter;
 pub mod width_profile;

@@ -128,10 +128,8 @@ pub fn poorly_constrained(map: &ProjectionUncertainty) -> Option<weldvision_api:
         return None;
     }
     let inner = |c: u32, r: u32| {
-        c >= MAP_COLS / 4
-            && c < MAP_COLS - MAP_COLS / 4
-            && r >= map.rows / 4
-            && r < map.rows - map.rows / 4
+        (MAP_COLS / 4..MAP_COLS - MAP_COLS / 4).contains(&c)
+            && (map.rows / 4..map.rows - map.rows / 4).contains(&r)
     };
     let central = cells.iter().filter(|&&(c, r)| inner(c, r)).count();
     let where_ = if central > 0 {
@@ -374,9 +372,12 @@ impl Spread {
     pub fn surface_map(&self, size: ImageSize) -> Option<ProjectionUncertainty> {
         let tool = self.nominal.tool.as_ref()?;
         let centre = Point2::new(size.width as f64 / 2.0, size.height as f64 / 2.0);
+        // The surface's distance at the image centre; the grid origin's if the centre misses it
+        // (JSON has no NaN: the stored model must read back as it was written).
         let distance = Self::on_plane(&self.nominal, centre, None)
             .map(|p| tool.cn.apply(&p).z)
-            .unwrap_or(f64::NAN);
+            .filter(|z| z.is_finite())
+            .unwrap_or(tool.cw.t.z);
         Some(map_of(
             size,
             UncertaintyBasis::WorkSurface,
@@ -399,6 +400,28 @@ impl Spread {
 mod tests {
     use super::*;
     use nalgebra::Matrix3;
+
+    #[test]
+    fn cells_above_the_detection_noise_are_named_poorly_constrained() {
+        let size = ImageSize {
+            width: 640,
+            height: 480,
+        };
+        let quiet = map_of(size, UncertaintyBasis::WorkSurface, 300.0, 0.1, |_| {
+            Some(0.02)
+        });
+        assert_eq!(quiet.rows, 12);
+        assert!(poorly_constrained(&quiet).is_none());
+        // The corners extrapolated: above the noise there, and only there.
+        let corners = map_of(size, UncertaintyBasis::WorkSurface, 300.0, 0.1, |q| {
+            Some(if q.x < 60.0 && q.y < 60.0 { 0.4 } else { 0.02 })
+        });
+        let w = poorly_constrained(&corners).expect("a warning");
+        assert_eq!(w.code, "poorly_constrained");
+        assert!(w.message.starts_with("4 of 192 cells"), "{}", w.message);
+        assert!(w.message.contains("edges and corners"), "{}", w.message);
+        assert_eq!(corners.max_px, 0.4);
+    }
 
     #[test]
     fn a_pure_focal_length_doubt_scales_distances_on_the_surface() {

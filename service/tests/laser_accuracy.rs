@@ -508,3 +508,54 @@ fn arc_light_saturation_and_two_lines_are_warnings_not_depths() {
         out.warnings
     );
 }
+
+#[test]
+fn the_depths_stripe_uncertainty_matches_the_spread_over_sensor_noise() {
+    use weldvision::depth::DepthGauge;
+    let rig = LaserRig::paper_like();
+    let mut model = calibrated_model(&rig);
+    // An imported camera carries no covariance: no u_mm claimed.
+    let field = HeightField::Pool {
+        cx: 0.0,
+        cy: 0.38 / 25f64.to_radians().tan(),
+        radius: 3.0,
+        depth: 0.38,
+    };
+    let frame = render(&rig, &field, &LaserLook::default(), 3).unwrap();
+    let d = DepthGauge::new(&model)
+        .unwrap()
+        .measure(&frame.image)
+        .unwrap();
+    assert!(d.depth.unwrap().u_mm.is_none());
+    // A covariance of zero for the camera and none for the plane leaves the stripe's own part:
+    // it must predict how the depth scatters over frames that differ only in sensor noise.
+    let n = 4 + model.dist.len();
+    model.covariance = Some(weldvision_api::Covariance {
+        params: weldvision::uncertainty::intrinsic_names(model.dist.len()),
+        matrix: vec![vec![0.0; n]; n],
+    });
+    if let Some(p) = model.laser_plane.as_mut() {
+        p.covariance = None;
+    }
+    let gauge = DepthGauge::new(&model).unwrap();
+    let (mut depths, mut us) = (vec![], vec![]);
+    for seed in 10..30 {
+        let frame = render(&rig, &field, &LaserLook::default(), seed).unwrap();
+        let d = gauge
+            .measure(&frame.image)
+            .unwrap()
+            .depth
+            .expect("a profile");
+        depths.push(d.max_depth_mm);
+        us.push(d.u_mm.expect("u_mm with a covariance"));
+    }
+    let m = depths.iter().sum::<f64>() / depths.len() as f64;
+    let spread =
+        (depths.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (depths.len() - 1) as f64).sqrt();
+    let u = (us.iter().map(|x| x * x).sum::<f64>() / us.len() as f64).sqrt();
+    eprintln!("depth over 20 noise seeds: spread {spread:.5} mm, stated stripe u {u:.5} mm");
+    assert!(
+        (1.0 / 1.5..=1.5).contains(&(spread / u)),
+        "spread {spread:.5} mm against u {u:.5} mm"
+    );
+}

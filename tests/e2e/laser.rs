@@ -143,6 +143,11 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         assert_eq!(m["type"], "measurement", "{m}");
         let depth = m["depth"]["max_depth_mm"].as_f64().expect("depth measured");
         assert!((depth - 0.38).abs() < 0.02, "{depth}");
+        assert!(
+            m["depth"]["u_mm"].is_null(),
+            "an imported camera carries no covariance to state u_mm from: {}",
+            m["depth"]["u_mm"]
+        );
         assert_eq!(
             m["depth"]["profile_nozzle_mm"].as_array().unwrap().len(),
             m["depth"]["heights_mm"].as_array().unwrap().len()

@@ -19,6 +19,7 @@ mod recording;
 mod replicas;
 mod store_open;
 mod stream;
+mod uncertainty;
 mod view_order;
 mod watch;
 mod width;

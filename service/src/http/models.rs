@@ -196,6 +196,8 @@ pub async fn import(
         rms_px: body.rms_px,
         per_view: vec![],
         std: None,
+        covariance: None,
+        projection_u_px: None,
         coverage: None,
         warnings: vec![],
         origin_ambiguous: false,

@@ -384,6 +384,8 @@ mod tests {
             rms_px: Some(0.1 * revision as f64),
             per_view: vec![],
             std: None,
+            covariance: None,
+            projection_u_px: None,
             coverage: None,
             warnings: vec![],
             origin_ambiguous: false,

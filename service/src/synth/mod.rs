@@ -47,6 +47,8 @@ pub fn posed_model(
         rms_px: None,
         per_view: vec![],
         std: None,
+        covariance: None,
+        projection_u_px: None,
         coverage: None,
         warnings: vec![],
         origin_ambiguous: false,
