@@ -249,7 +249,7 @@ function showCalibration(m) {
     <tr><th>c<sub>y</sub></th><td class="num">${fmt(m.K[1][2], 2)} px</td><td>± ${fmt(s && s.cy, 3)} px</td></tr>
     ${m.dist.map((d, i) => `<tr><th>${["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"][i] || "d" + i}</th><td class="num">${fmt(d, 5)}</td><td>± ${fmt(s && s.dist[i], 5)}</td></tr>`).join("")}`;
   $("#view-rows").innerHTML = views.map((v, i) => `<tr class="${v.status}"><td><button type="button" class="link" data-view="${i}">view ${i + 1}</button></td>
-    <td>${esc(v.file)}</td><td class="num">${fmt(v.error_px)}</td><td class="num">${fmt(v.tilt_deg, 0)}</td>
+    <td>${esc(v.file)}</td><td class="num">${fmt(v.error_px)}</td><td class="num">${fmt(v.tilt_deg, 0)}</td><td>${esc(v.detector || "")}</td>
     <td>${v.status === "used" ? "used" : "rejected: " + esc(v.reason || "")}</td></tr>`).join("");
   $("#view-rows").querySelectorAll("button").forEach((b) => b.addEventListener("click", () => guarded(() => showView(m, Number(b.dataset.view)))));
   $("#view-figure").hidden = true;

@@ -46,7 +46,10 @@ pub struct ViewReport {
     pub error_px: Option<f64>,
     /// How many pattern points were found in it.
     pub points: usize,
-    /// Which detector found the pattern (`chessboard_sb`, `chessboard_classic`, `circles`, `charuco`).
+    /// Which detector found the pattern: `chessboard_classic`, `chessboard_sb`, `charuco`, or for
+    /// circle grids the first of `circles_default` (OpenCV's default blob detector),
+    /// `circles_relaxed`, `circles_inverted`, `circles_clustering` whose grid passed the
+    /// board-plane check.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detector: Option<String>,
     /// Angle between the board normal and the optical axis, degrees (used views).

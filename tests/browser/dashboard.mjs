@@ -89,6 +89,8 @@ try {
   // The calibration's expected projection uncertainty, cell by cell (API.md "Uncertainty").
   await calib.getByRole("img", { name: /Projection uncertainty map: median \d+\.\d+ px, \d+ cells poorly constrained/ }).waitFor();
   assert.equal(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").count(), VIEWS);
+  // Each view says which detector found it (a chessboard set: the classic detector or SB).
+  assert.match(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").first().innerText(), /chessboard_(classic|sb)/);
   await calib.getByRole("button", { name: "view 1", exact: true }).click();
   await calib.getByRole("img", { name: "View 1 with its detected corners and residuals" }).waitFor();
   await page.screenshot({ path: join(OUT, "calibrate.png"), fullPage: true });

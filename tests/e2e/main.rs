@@ -3,6 +3,7 @@
 
 mod auth;
 mod bad_input;
+mod circles;
 // Where the real image sets are (shared with service/tests).
 #[path = "../../service/tests/common/mod.rs"]
 mod common;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{Subcommand, ValueEnum};
 
-use super::render_scene;
+use super::{parse_pattern, render_scene};
 
 #[derive(Subcommand)]
 pub enum SynthCommand {
@@ -21,6 +21,11 @@ pub enum SynthCommand {
         /// Pattern (as for `calibrate`); chessboard or circle grids.
         #[arg(long, default_value = "chessboard:9x6:20")]
         pattern: String,
+        /// clean: the wide-angle camera (1024×768, k1 = −0.3), PNG; real (circle grids only):
+        /// a 640×512 rig camera, the board before clutter, dark exposure, uneven light, sensor
+        /// noise, JPEG (quality 85–90).
+        #[arg(long, value_enum, default_value = "clean")]
+        look: CalibLook,
     },
     /// A weld-bead sequence seen by the virtual torch camera (JPEG frames), with truth.json,
     /// camera.json (the camera and its pose, ready for POST /v1/models) and the seeds.
@@ -78,19 +83,48 @@ pub fn run(command: SynthCommand) -> anyhow::Result<()> {
             views,
             seed,
             pattern,
-        } => synth_calib(&outdir, views, seed, &pattern),
+            look,
+        } => synth_calib(&outdir, views, seed, &pattern, look),
     }
 }
 
-fn synth_calib(outdir: &Path, views: usize, seed: u64, pattern: &str) -> anyhow::Result<()> {
-    let scene = render_scene(views, seed, pattern)?;
+/// How synthetic calibration views look.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum CalibLook {
+    Clean,
+    Real,
+}
+
+fn synth_calib(
+    outdir: &Path,
+    views: usize,
+    seed: u64,
+    pattern: &str,
+    look: CalibLook,
+) -> anyhow::Result<()> {
+    let (truth, files) = match look {
+        CalibLook::Clean => {
+            let scene = render_scene(views, seed, pattern)?;
+            (scene.truth(), scene.encode_png()?)
+        }
+        CalibLook::Real => {
+            use weldvision::synth::circle_look::{generate, CircleLook};
+            let set = generate(
+                &parse_pattern(pattern)?,
+                views,
+                &CircleLook::default(),
+                seed,
+            )?;
+            (set.scene.truth(), set.jpeg)
+        }
+    };
     std::fs::create_dir_all(outdir)?;
-    for (name, bytes) in scene.encode_png()? {
+    for (name, bytes) in files {
         std::fs::write(outdir.join(name), bytes)?;
     }
     std::fs::write(
         outdir.join("truth.json"),
-        serde_json::to_string_pretty(&scene.truth())?,
+        serde_json::to_string_pretty(&truth)?,
     )?;
     eprintln!("wrote {views} views and truth.json to {}", outdir.display());
     Ok(())

@@ -4,6 +4,7 @@
 pub mod bead;
 pub mod bead_look;
 pub mod calib;
+pub mod circle_look;
 pub mod crosshair;
 pub mod endface;
 pub mod laser;

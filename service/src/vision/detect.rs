@@ -1,13 +1,15 @@
 //! Finding a calibration pattern in one grey image, with its points in the canonical grid order.
-//! Owns detection (chessboard classic + cornerSubPix then SB, circle grids, ChArUco); never solves cameras.
+//! Owns detection (chessboard classic + cornerSubPix then SB; circle grids in circles.rs, ChArUco in
+//! charuco.rs); never solves cameras.
 
 use nalgebra::Point2;
-use opencv::core::{Mat, Point2f, Point3f, Ptr, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
 use opencv::{calib3d, imgproc};
 use weldvision_api::{Pattern, PatternKind};
 
 use super::charuco;
+use super::circles;
 use super::error::VisionError;
 use super::grid_order;
 
@@ -58,7 +60,7 @@ pub fn grid_object_points(pattern: &Pattern) -> Vec<[f64; 3]> {
 pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
     match pattern.kind {
         PatternKind::Chessboard => chessboard(gray, pattern),
-        PatternKind::Circles | PatternKind::AsymmetricCircles => circles(gray, pattern),
+        PatternKind::Circles | PatternKind::AsymmetricCircles => circles::circles(gray, pattern),
         PatternKind::Charuco => charuco::detect(gray, pattern),
     }
 }
@@ -177,46 +179,4 @@ fn mean_grey(gray: &Mat, p: Point2<f64>, spacing: f64) -> Option<f64> {
         }
     }
     Some(sum / n)
-}
-
-fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
-    let asym = pattern.kind == PatternKind::AsymmetricCircles;
-    let size = Size::new(pattern.cols as i32, pattern.rows as i32);
-    let image_area = (gray.cols() * gray.rows()) as f32;
-    let mut params = opencv::features2d::SimpleBlobDetector_Params::default()?;
-    params.min_area = 9.0;
-    params.max_area = image_area / (pattern.cols * pattern.rows) as f32;
-    params.filter_by_convexity = false;
-    params.min_threshold = 20.0;
-    params.max_threshold = 235.0;
-    params.threshold_step = 10.0;
-    let blob: Ptr<opencv::features2d::Feature2D> =
-        opencv::features2d::SimpleBlobDetector::create(params)?.into();
-    let mut centres = Vector::<Point2f>::new();
-    let base = if asym {
-        calib3d::CALIB_CB_ASYMMETRIC_GRID
-    } else {
-        calib3d::CALIB_CB_SYMMETRIC_GRID
-    };
-    let found = calib3d::find_circles_grid(gray, size, &mut centres, base, Some(&blob))?
-        || calib3d::find_circles_grid(
-            gray,
-            size,
-            &mut centres,
-            base | calib3d::CALIB_CB_CLUSTERING,
-            Some(&blob),
-        )?;
-    if !found || centres.len() != pattern.point_count() {
-        return Ok(None);
-    }
-    let mut points = to_points(&centres);
-    if !asym {
-        grid_order::make_right_handed(&mut points, pattern.cols as usize, pattern.rows as usize);
-    }
-    Ok(Some(Detection {
-        image_points: points,
-        object_points: grid_object_points(pattern),
-        detector: "circles",
-        origin_ambiguous: true,
-    }))
 }

@@ -1,8 +1,11 @@
 //! OpenCV image work: decoding, pattern detection and calibration, as pure functions over images.
 //! Owns every call into OpenCV; never touches storage, HTTP or the async runtime.
 
+pub mod board_plane;
 pub mod calibrate;
 pub mod charuco;
+pub mod circle_centre;
+pub mod circles;
 pub mod decode;
 pub mod detect;
 pub mod error;
