@@ -119,7 +119,7 @@ try {
   assert.match(await pxPlot.locator(".u-legend").textContent(), /width \(px\)/, "the legend says px");
   await live.locator("#live-warnings").filter({ hasText: "no_pose" }).waitFor();
   assert.equal(await live.locator("#stat-width-unit").textContent(), "px");
-  const figure = async (id) => Number(await live.locator(id).textContent());
+  const figure = async (id) => Number((await live.locator(id).textContent()).split("±")[0]);
   const [pxMean, pxMin, pxMax] = [await figure("#stat-width"), await figure("#stat-width-min"), await figure("#stat-width-max")];
   assert.ok(pxMean > 10 && pxMin <= pxMean && pxMean <= pxMax, `width ${pxMean} px within ${pxMin}–${pxMax} px`);
   assert.ok(Number.isFinite(await figure("#stat-width-ripple")), "a ripple in px");
@@ -167,9 +167,11 @@ try {
     .catch(() => {});
   const points = Number(await plot.getAttribute("data-points"));
   assert.equal(points, FRAMES, `every frame gave a width point (${points})`);
-  const width = Number(await live.locator("#stat-width").textContent());
+  // "5.82 ± 0.004" when the model carries its uncertainty, "5.82" when not.
+  const [width, u] = (await live.locator("#stat-width").textContent()).split("±").map(Number);
   const truth = JSON.parse(readFileSync(join(work, "bead", "truth.json"), "utf8"));
   assert.ok(Math.abs(width - truth[FRAMES - 1].width_mm) < 0.05, `last width ${width} vs ${truth[FRAMES - 1].width_mm}`);
+  assert.ok(u === undefined || (u >= 0 && u < 0.1), `the width's ± ${u} mm`);
   assert.equal(await live.locator("#stat-width-unit").textContent(), "mm", "with a pose the figures are in mm");
   assert.equal(await plot.getAttribute("data-y-label"), "width (mm)");
   await page.screenshot({ path: join(OUT, "live.png"), fullPage: true });

@@ -2,8 +2,9 @@
 //! `#[path]` in the e2e suite). Sets whose licence allows it are in the repository
 //! (`service/tests/data/`, e.g. the MIT udacity chessboard); sets that may not be redistributed
 //! are looked for in `$WELDVISION_TEST_DATA`, then in `shared/data` beside the repository. A test
-//! whose set is absent says so loudly on stderr (`SKIPPED <test>: <reason>`) and skips, except
-//! under CI (`CI` set), which has the data: there it fails.
+//! whose set is absent says so loudly on stderr (`SKIPPED <test>: <reason>`, also appended to
+//! `$WELDVISION_SKIP_LOG`, which scripts/test prints at the end) and skips, except under CI (`CI`
+//! set), which has the data: there it fails.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -54,5 +55,16 @@ pub fn real_data(test: &str, name: &str) -> Option<PathBuf> {
         "{test}: {reason} (CI is set, and CI must have every real set)"
     );
     eprintln!("SKIPPED {test}: {reason}");
+    // cargo test hides a passing test's stderr: scripts/test names the skips again at the end.
+    if let Some(log) = std::env::var_os("WELDVISION_SKIP_LOG") {
+        use std::io::Write;
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+        {
+            let _ = writeln!(f, "SKIPPED {test}: {reason}");
+        }
+    }
     None
 }
