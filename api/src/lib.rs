@@ -8,6 +8,7 @@ pub mod pose;
 pub mod position;
 pub mod problem;
 pub mod stream;
+pub mod weld;
 
 pub use laser::*;
 pub use model::*;
@@ -16,3 +17,4 @@ pub use pose::*;
 pub use position::*;
 pub use problem::Problem;
 pub use stream::*;
+pub use weld::*;

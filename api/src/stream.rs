@@ -143,11 +143,17 @@ pub struct MeasureRequest {
     /// Log every step of every frame to Rerun.
     #[serde(default)]
     pub rerun: bool,
+    /// Keep every measured frame as a weld record and judge it (streams only; API.md "Weld
+    /// records").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record: Option<crate::RecordRequest>,
 }
 
 /// Messages a client sends as text.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
+// Parsed once per message a client sends as text (a start, then a stop): its size is no cost.
+#[allow(clippy::large_enum_variant)]
 pub enum ClientMessage {
     Start(MeasureRequest),
     Stop,
@@ -229,6 +235,9 @@ pub enum ServerMessage {
         measured: u64,
         skipped: u64,
         errors: u64,
+        /// The stream's weld record, judged (when `start` carried one).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        record: Option<crate::RecordSummary>,
     },
 }
 

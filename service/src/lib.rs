@@ -19,5 +19,6 @@ pub mod telemetry;
 pub mod tool_pose;
 pub mod uncertainty;
 pub mod vision;
+pub mod weld;
 pub mod width_filter;
 pub mod width_profile;

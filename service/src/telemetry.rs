@@ -27,6 +27,12 @@ pub struct Metrics {
     pub cpu_seconds: prometheus::Gauge,
     pub resident_bytes: IntGauge,
     pub peak_resident_bytes: IntGauge,
+    pub weld_frames: IntCounter,
+    pub weld_write_errors: IntCounter,
+    pub weld_lag_frames: IntGauge,
+    pub mqtt_queued: IntGauge,
+    pub mqtt_sent: IntCounterVec,
+    pub mqtt_dropped: IntCounterVec,
 }
 
 fn build() -> Result<Metrics, prometheus::Error> {
@@ -117,6 +123,36 @@ fn build() -> Result<Metrics, prometheus::Error> {
             "weldvision_process_peak_resident_bytes",
             "Largest resident memory of the service process so far",
         )?,
+        weld_frames: IntCounter::new(
+            "weldvision_weld_frames_total",
+            "Frames stored with weld records",
+        )?,
+        weld_write_errors: IntCounter::new(
+            "weldvision_weld_write_errors_total",
+            "Weld-record batches the store refused (kept and retried)",
+        )?,
+        weld_lag_frames: IntGauge::new(
+            "weldvision_weld_lag_frames",
+            "Frames measured and not yet stored with their weld records",
+        )?,
+        mqtt_queued: IntGauge::new(
+            "weldvision_mqtt_queued_messages",
+            "MQTT messages waiting for the broker",
+        )?,
+        mqtt_sent: IntCounterVec::new(
+            Opts::new(
+                "weldvision_mqtt_sent_total",
+                "MQTT messages the broker took: QoS 1 acknowledged, QoS 0 written",
+            ),
+            &["qos"],
+        )?,
+        mqtt_dropped: IntCounterVec::new(
+            Opts::new(
+                "weldvision_mqtt_dropped_total",
+                "MQTT messages dropped because the queue was full, by kind",
+            ),
+            &["kind"],
+        )?,
         registry,
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
@@ -137,6 +173,12 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.resident_bytes.clone()))?;
     m.registry
         .register(Box::new(m.peak_resident_bytes.clone()))?;
+    m.registry.register(Box::new(m.weld_frames.clone()))?;
+    m.registry.register(Box::new(m.weld_write_errors.clone()))?;
+    m.registry.register(Box::new(m.weld_lag_frames.clone()))?;
+    m.registry.register(Box::new(m.mqtt_queued.clone()))?;
+    m.registry.register(Box::new(m.mqtt_sent.clone()))?;
+    m.registry.register(Box::new(m.mqtt_dropped.clone()))?;
     Ok(m)
 }
 

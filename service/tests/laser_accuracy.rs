@@ -324,6 +324,7 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
         }),
         mode: Default::default(),
         rerun: false,
+        record: None,
     };
     // The line runs down the torch's image (across a bead running along u), well away from the
     // arc glare ahead of the torch, so the gauge reads it row by row inside its window.
@@ -388,6 +389,7 @@ fn a_reference_line_removes_a_plate_that_is_not_where_the_pose_says() {
         position: None,
         mode: Default::default(),
         rerun: false,
+        record: None,
     };
     let depth_with = |reference: Option<String>| {
         let mut m = Measurer::new(model.clone(), request(reference)).unwrap();

@@ -29,6 +29,9 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/models/{id}/crosshair", &["post"]),
         ("/v1/models/{id}/scale", &["post"]),
         ("/v1/images/{sha256}", &["get"]),
+        ("/v1/welds", &["get"]),
+        ("/v1/welds/{weld_id}", &["get", "delete"]),
+        ("/v1/welds/{weld_id}/measurements", &["get"]),
         ("/healthz", &["get"]),
         ("/readyz", &["get"]),
     ] {
@@ -98,6 +101,66 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
             schemas[schema]["properties"][field].is_object(),
             "{schema}.{field}"
         );
+    }
+    // Weld records (API.md "Weld records").
+    for (schema, fields) in [
+        ("MeasureRequest", &["record"][..]),
+        (
+            "RecordRequest",
+            &[
+                "weld_id",
+                "part",
+                "tolerance",
+                "min_frames",
+                "min_confidence",
+                "append",
+            ],
+        ),
+        (
+            "Weld",
+            &[
+                "weld_id",
+                "part",
+                "model_id",
+                "model_revision",
+                "session_id",
+                "started_at",
+                "ended_at",
+                "status",
+                "frames",
+                "measured",
+                "doubtful",
+                "tolerance",
+                "stats",
+                "events",
+                "verdict",
+            ],
+        ),
+        (
+            "WeldEvent",
+            &[
+                "quantity",
+                "from_seq",
+                "to_seq",
+                "from_t_ms",
+                "to_t_ms",
+                "cnc_from",
+                "cnc_to",
+                "worst",
+            ],
+        ),
+        (
+            "QuantityStats",
+            &["mean", "min", "max", "std", "p05", "p95"],
+        ),
+        ("WeldList", &["items", "next"]),
+    ] {
+        for f in fields {
+            assert!(
+                schemas[schema]["properties"][*f].is_object(),
+                "{schema}.{f}"
+            );
+        }
     }
     let section = &schemas["WidthSection"]["properties"];
     for f in ["along_mm", "along_px", "mm", "px", "edges_px"] {

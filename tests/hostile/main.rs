@@ -34,8 +34,8 @@ static APP: LazyLock<App> = LazyLock::new(|| {
         .enable_all()
         .build()
         .unwrap();
-    let store: std::sync::Arc<dyn ModelStore> =
-        std::sync::Arc::new(rt.block_on(SqlStore::open_dir(dir.path())).unwrap());
+    let sql = std::sync::Arc::new(rt.block_on(SqlStore::open_dir(dir.path())).unwrap());
+    let store: std::sync::Arc<dyn ModelStore> = sql.clone();
     let state = AppState {
         store,
         images: ImageStore::new(dir.path()),
@@ -54,6 +54,10 @@ static APP: LazyLock<App> = LazyLock::new(|| {
         tokens: Default::default(),
         rate: RateLimit::new(0.0, 1.0),
         streams: StreamSlots::new(4),
+        records: weldvision::weld::Records {
+            store: sql,
+            mqtt: None,
+        },
     };
     let router = router(state);
     let mut app = App {

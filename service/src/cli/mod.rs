@@ -156,5 +156,6 @@ fn measure_request(
         }),
         mode,
         rerun: false,
+        record: None,
     })
 }

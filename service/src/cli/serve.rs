@@ -90,6 +90,13 @@ pub struct ServeArgs {
     /// change and delete models).
     #[arg(long, env = "WELDVISION_INSECURE_NO_AUTH")]
     insecure_no_auth: bool,
+    /// MQTT broker for weld records' events, verdicts and live feed: mqtt://HOST[:PORT]
+    /// (absent: records are stored and served over REST only).
+    #[arg(long, env = "WELDVISION_MQTT_URL")]
+    mqtt_url: Option<String>,
+    /// Topic prefix: PREFIX/welds/{weld_id}/event, …/verdict, …/live.
+    #[arg(long, env = "WELDVISION_MQTT_PREFIX", default_value = "weldvision")]
+    mqtt_prefix: String,
 }
 
 /// The configured tokens; refuses to expose an unauthenticated service beyond loopback.
@@ -141,8 +148,26 @@ async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
 /// store has no models yet.
 pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     let tokens = tokens_for(&args)?;
-    let store: Arc<dyn ModelStore> =
-        Arc::new(open_store(&args).await.context("opening the model store")?);
+    let mqtt = args
+        .mqtt_url
+        .as_deref()
+        .map(|url| weldvision::weld::mqtt::MqttConfig::parse(url, &args.mqtt_prefix))
+        .transpose()
+        .map_err(|e| anyhow::anyhow!(e))?;
+    let sql = Arc::new(open_store(&args).await.context("opening the model store")?);
+    let store: Arc<dyn ModelStore> = sql.clone();
+    // Records whose writer died with an earlier run are judged interrupted before anything else.
+    let settled = weldvision::weld::settle_stale(sql.as_ref()).await?;
+    if settled > 0 {
+        tracing::warn!(target: LOG, records = settled, "weld records left running by an earlier run are now interrupted");
+    }
+    let records = weldvision::weld::Records {
+        store: sql,
+        mqtt: mqtt.as_ref().map(weldvision::weld::mqtt::Mqtt::start),
+    };
+    if let Some(m) = &mqtt {
+        tracing::info!(target: LOG, broker = %format!("{}:{}", m.host, m.port), prefix = %m.prefix, "weld records published over MQTT");
+    }
     let images = if args.images_in_db {
         ImageStore::in_database(store.clone())
     } else {
@@ -177,6 +202,7 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         tokens,
         rate: weldvision::http::limits::RateLimit::new(args.rate_limit, args.rate_burst),
         streams: weldvision::http::limits::StreamSlots::new(args.max_streams),
+        records,
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
         .await

@@ -333,6 +333,7 @@ mod tests {
             }),
             mode: Default::default(),
             rerun: true,
+            record: None,
         };
         let dir = tempfile::tempdir().unwrap();
         let rerun = Rerun::new(RerunConfig {

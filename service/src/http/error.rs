@@ -95,6 +95,10 @@ impl From<StoreError> for ApiError {
             StoreError::RevisionNotFound { .. } => (S::NOT_FOUND, "revision_not_found"),
             StoreError::Conflict { .. } => (S::CONFLICT, "revision_conflict"),
             StoreError::ImageMissing(_) => (S::NOT_FOUND, "image_not_found"),
+            StoreError::WeldNotFound(_) => (S::NOT_FOUND, "weld_not_found"),
+            StoreError::WeldExists(_) => (S::CONFLICT, "weld_exists"),
+            StoreError::WeldRunning(_) => (S::CONFLICT, "weld_running"),
+            StoreError::BadCursor(_) => (S::BAD_REQUEST, "bad_cursor"),
             StoreError::NotRepresentable(_) => (S::UNPROCESSABLE_ENTITY, "not_finite"),
             StoreError::Database(_)
             | StoreError::Open(_)

@@ -41,6 +41,7 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
         rerun: state.rerun.clone(),
         watchers: state.watchers.clone(),
         max_fps: state.limits.max_stream_fps,
+        records: state.records.clone(),
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)
@@ -91,6 +92,11 @@ pub async fn measure_one(
         .ok_or_else(|| ApiError::invalid("the image field is missing: add -F image=@frame.png"))?;
     let request: MeasureRequest = serde_json::from_str(request.as_deref().unwrap_or(r#"{"measure":["width"]}"#))
         .map_err(|e| ApiError::invalid(format!("the request field is not valid ({e}); send JSON like {{\"measure\":[\"width\"],\"width\":{{\"seeds\":[[u1,v1],[u2,v2]]}}}}")))?;
+    if request.record.is_some() {
+        return Err(ApiError::invalid(
+            "record is for streams: a weld record keeps a stream's frames; leave it out of /measure, or measure over GET /v1/stream",
+        ));
+    }
     let model = state.store.get(&id, None).await?;
     let asked = request.rerun;
     let mut measurer =

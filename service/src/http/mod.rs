@@ -15,6 +15,7 @@ pub mod revise;
 pub mod scale;
 pub mod sessions;
 pub mod web;
+pub mod welds;
 
 use std::sync::Arc;
 
@@ -71,6 +72,8 @@ pub struct AppState {
     pub rate: limits::RateLimit,
     /// Concurrent stream sessions.
     pub streams: limits::StreamSlots,
+    /// Weld records: their store and the MQTT publisher.
+    pub records: crate::weld::Records,
 }
 
 const DESCRIPTION: &str = "Weld vision service: calibrates welding cameras and stores their models.\n\n\
@@ -191,6 +194,7 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
         (name = "laser", description = "The laser light plane (structured-light paper) for weld-pool depth"),
         (name = "positioning", description = "The teaching scale (laser-ranging paper) for robot positioning"),
         (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
+        (name = "welds", description = "Weld records: every frame of a stream started with a `record`, judged against its tolerances"),
         (name = "operations", description = "Health, readiness and the API document"),
     )
 )]
@@ -227,6 +231,9 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(sessions::list))
         .routes(routes!(sessions::watch))
         .routes(routes!(images::image))
+        .routes(routes!(welds::list))
+        .routes(routes!(welds::get, welds::delete))
+        .routes(routes!(welds::measurements))
         .routes(routes!(web::index))
 }
 

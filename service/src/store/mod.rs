@@ -1,9 +1,10 @@
-//! Persistence of camera models behind one trait (SQLite or PostgreSQL), and the content-addressed
-//! image store. Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
+//! Persistence of camera models and weld records behind traits (SQLite or PostgreSQL), and the
+//! content-addressed image store. Owns what is kept and how; knows nothing of HTTP or of how a model was computed.
 
 pub mod images;
 pub mod open;
 pub mod sql;
+pub mod welds;
 
 use std::future::Future;
 use std::pin::Pin;
@@ -12,6 +13,7 @@ use weldvision_api::{Model, ModelSummary, RevisionInfo};
 
 pub use images::ImageStore;
 pub use sql::{Backend, SqlStore};
+pub use welds::{WeldQuery, WeldStore};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -23,6 +25,14 @@ pub enum StoreError {
     Conflict { id: String, revision: u32 },
     #[error("the new revision of model {0:?} holds a number that is not finite (an input so large that the result overflowed, or a degenerate computation); nothing was stored: send inputs of a sane size")]
     NotRepresentable(String),
+    #[error("weld record {0:?} does not exist")]
+    WeldNotFound(String),
+    #[error("weld record {0:?} exists already: choose another weld_id, or set \"append\": true in the record to add to it")]
+    WeldExists(String),
+    #[error("weld record {0:?} is being written by another stream; wait for it to stop")]
+    WeldRunning(String),
+    #[error("cursor {0:?} is not one this service gave out: pass the `next` of the previous page, or leave it out for the first")]
+    BadCursor(String),
     #[error("stored image {0} is missing")]
     ImageMissing(String),
     #[error("database error: {0}")]

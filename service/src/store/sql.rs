@@ -143,6 +143,11 @@ impl SqlStore {
         self.backend
     }
 
+    /// The connection pool, for the other tables' SQL (welds.rs).
+    pub(super) fn pool(&self) -> &AnyPool {
+        &self.pool
+    }
+
     async fn insert_revision(
         tx: &mut sqlx::Transaction<'_, sqlx::Any>,
         model: &Model,
@@ -364,7 +369,7 @@ impl ModelStore for SqlStore {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use weldvision_api::ImageSize;
 
@@ -424,7 +429,8 @@ mod tests {
         (dir, url)
     }
 
-    async fn store() -> (tempfile::TempDir, SqlStore) {
+    /// A fresh store: SQLite in a temporary folder, or PostgreSQL (see [`fresh_postgres`]).
+    pub(crate) async fn store() -> (tempfile::TempDir, SqlStore) {
         let (dir, url) = store_url().await;
         let s = SqlStore::open_url(&url).await.unwrap();
         if std::env::var_os("WELDVISION_TEST_POSTGRES").is_some() {

@@ -17,9 +17,10 @@ use weldvision_api::{ClientMessage, MeasureRequest, ServerMessage};
 
 use crate::debug::{Recording, Rerun};
 use crate::measure::Measurer;
-use crate::store::ModelStore;
+use crate::store::{ModelStore, StoreError};
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
+use crate::weld::recorder::{FrameSink, Recorder};
 use frame::Incoming;
 
 /// Policy close code for a bad `start` (RFC 6455).
@@ -34,6 +35,8 @@ pub struct StreamContext {
     pub watchers: watch::Watchers,
     /// Frames per second one session may send (`--max-stream-fps`; 0: no limit).
     pub max_fps: f64,
+    /// Where a `start` with a `record` keeps it.
+    pub records: crate::weld::Records,
 }
 
 /// Counts a session reports in its summary.
@@ -46,14 +49,22 @@ pub struct Counts {
 }
 
 impl Counts {
-    fn summary(&self) -> ServerMessage {
+    fn summary(&self, record: Option<weldvision_api::RecordSummary>) -> ServerMessage {
         ServerMessage::Summary {
             frames: self.frames.load(Ordering::Relaxed),
             measured: self.measured.load(Ordering::Relaxed),
             skipped: self.skipped.load(Ordering::Relaxed),
             errors: self.errors.load(Ordering::Relaxed),
+            record,
         }
     }
+}
+
+/// What a session has open besides its measurer.
+struct Opened {
+    measurer: Measurer,
+    recording: Option<Recording>,
+    weld: Option<(Recorder, FrameSink)>,
 }
 
 fn text(msg: &ServerMessage) -> Message {
@@ -77,13 +88,13 @@ async fn refuse(mut socket: WebSocket, reason: String) {
         .await;
 }
 
-/// Reads the `start` message, pins the model revision and opens the session's recording;
-/// `Err` is the close reason.
+/// Reads the `start` message, pins the model revision and opens the session's recording and
+/// weld record; `Err` is the close reason.
 async fn start(
     socket: &mut WebSocket,
     ctx: &StreamContext,
     session_id: &str,
-) -> Result<(Measurer, Option<Recording>), String> {
+) -> Result<Opened, String> {
     let first = loop {
         match socket.recv().await {
             Some(Ok(Message::Text(t))) => break t,
@@ -100,21 +111,47 @@ async fn start(
     let id = request.model_id.clone().ok_or("start needs model_id")?;
     let model = ctx.store.get(&id, None).await.map_err(|e| e.to_string())?;
     let asked = request.rerun;
+    let record = request.record.clone();
+    if let Some(r) = &record {
+        r.validate()?;
+    }
     let measurer = Measurer::new(model, request).map_err(|e| e.to_string())?;
+    // The record last: nothing is stored for a start that fails.
     let recording = ctx
         .rerun
         .open(session_id, asked)
         .map_err(|e| format!("{e}; start with \"rerun\": false to measure without it"))?;
-    Ok((measurer, recording))
+    let weld = match &record {
+        None => None,
+        Some(r) => Some(
+            Recorder::open(&ctx.records, r, &measurer.model, session_id)
+                .await
+                .map_err(|e| match e {
+                    StoreError::WeldExists(_) => format!("weld_exists: {e}"),
+                    StoreError::WeldRunning(_) => format!("weld_running: {e}"),
+                    e => format!("record_failed: {e}"),
+                })?,
+        ),
+    };
+    Ok(Opened {
+        measurer,
+        recording,
+        weld,
+    })
 }
 
 /// Runs one stream session to its end.
 pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
     let session_id = crate::calibration::new_id();
-    let (measurer, recording) = match start(&mut socket, &ctx, &session_id).await {
+    let Opened {
+        measurer,
+        recording,
+        weld,
+    } = match start(&mut socket, &ctx, &session_id).await {
         Ok(m) => m,
         Err(reason) => return refuse(socket, reason).await,
     };
+    let (recorder, frames_sink) = weld.unzip();
     let recorded = recording.as_ref().map(|r| r.saved());
     let mode = measurer.request().mode;
     let started = ServerMessage::Started {
@@ -132,6 +169,10 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
     if socket.send(text(&started)).await.is_err() {
         if let Some(r) = recording {
             let _ = tokio::task::spawn_blocking(move || r.finish()).await;
+        }
+        drop(frames_sink);
+        if let Some(r) = recorder {
+            let _ = r.finish(false).await;
         }
         return;
     }
@@ -169,6 +210,7 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
         ctx.decode,
         counts.clone(),
         out_tx.clone(),
+        frames_sink,
     );
 
     let mut seq: u64 = 0;
@@ -237,10 +279,30 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
             Ok(Message::Ping(_) | Message::Pong(_)) => {}
         }
     }
-    // Let every frame already received be measured, then report.
+    // Let every frame already received be measured (and stored with the record), then report.
     input.close().await;
+    let record = match recorder {
+        None => None,
+        Some(r) => {
+            let id = r.weld_id().to_string();
+            match r.finish(stopped).await {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    tracing::warn!(%session_id, weld_id = %id, error = %e, "weld record not judged");
+                    let _ = out_tx
+                        .send(error(
+                            None,
+                            "record_failed",
+                            format!("weld record {id:?} could not be completed: {e}"),
+                        ))
+                        .await;
+                    None
+                }
+            }
+        }
+    };
     if stopped {
-        let _ = out_tx.send(counts.summary()).await;
+        let _ = out_tx.send(counts.summary(record)).await;
     }
     drop(out_tx);
     if let Ok(Some(sink)) = writer.await {

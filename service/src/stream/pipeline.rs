@@ -18,6 +18,7 @@ use crate::measure::Measurer;
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
 use crate::vision::decode::ImageFormat;
+use crate::weld::recorder::FrameSink;
 
 /// Frames decoding (or decoded, waiting to be measured) at once in lossless mode, each on its
 /// own blocking thread; beyond this the socket is not read. Three keep both cores busy with one
@@ -138,6 +139,8 @@ struct Worker {
     lossless: bool,
     counts: Arc<Counts>,
     out: mpsc::Sender<ServerMessage>,
+    /// The weld record's writer, when the session keeps one.
+    weld: Option<FrameSink>,
 }
 
 impl Worker {
@@ -146,6 +149,17 @@ impl Worker {
     fn answer(&mut self, d: Decoded) -> bool {
         let seq = d.incoming.seq;
         let (msg, trace) = answer(&mut self.measurer, &d, &self.counts);
+        if let (Some(sink), ServerMessage::Measurement(m)) = (&self.weld, &msg) {
+            let header = d
+                .incoming
+                .parsed
+                .as_ref()
+                .ok()
+                .and_then(|(h, _)| h.as_ref());
+            if !sink.push_blocking(m, header) {
+                self.weld = None;
+            }
+        }
         let record = self.recording.is_some().then(|| match &msg {
             ServerMessage::Measurement(m) => Some((**m).clone()),
             _ => None,
@@ -275,6 +289,7 @@ pub fn start(
     limits: DecodeLimits,
     counts: Arc<Counts>,
     out: mpsc::Sender<ServerMessage>,
+    weld: Option<FrameSink>,
 ) -> Input {
     let size = measurer.model.image_size;
     if let Some(rec) = &recording {
@@ -287,6 +302,7 @@ pub fn start(
         lossless: mode == StreamMode::Lossless,
         counts: counts.clone(),
         out,
+        weld,
     };
     match mode {
         StreamMode::Lossless => {
