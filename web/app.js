@@ -57,7 +57,7 @@ async function guarded(work) {
 }
 
 // ---- Tabs.
-const tabs = ["models", "calibrate", "pose", "live"];
+const tabs = ["models", "calibrate", "pose", "live", "welds"];
 function selectTab(name) {
   for (const t of tabs) {
     $(`#tab-${t}`).setAttribute("aria-selected", String(t === name));
@@ -65,6 +65,7 @@ function selectTab(name) {
   }
   if (name === "pose" || name === "live") refreshModelChoices();
   if (name === "live") guarded(refreshSessions);
+  if (name === "welds") guarded(() => loadWelds()); // welds.js
 }
 for (const t of tabs) $(`#tab-${t}`).addEventListener("click", () => selectTab(t));
 
@@ -543,6 +544,18 @@ $("#live-form").addEventListener("submit", (e) => {
       if (s.length !== 4 || s.some((x) => !Number.isFinite(x))) throw new Error("seeds need four numbers u1,v1,u2,v2 (px)");
       start.width = { seeds: [[s[0], s[1]], [s[2], s[3]]] };
     }
+    const weldId = $("#live-weld").value.trim();
+    if (weldId) {
+      start.record = { weld_id: weldId };
+      const part = $("#live-part").value.trim();
+      if (part) start.record.part = part;
+      const tol = $("#live-tol").value.trim();
+      if (tol) {
+        const t = tol.split(/[\s,;]+/).map(Number);
+        if (t.length !== 2 || t.some((x) => !Number.isFinite(x)) || t[0] > t[1]) throw new Error("the width tolerance needs two numbers lo,hi (mm) with lo ≤ hi");
+        start.record.tolerance = { width_mm: t };
+      }
+    }
     // A fresh status at once, so that the last run's "done" is never read as this one's.
     const status = $("#live-status");
     status.textContent = "starting…";
@@ -619,7 +632,8 @@ function runStream(start, files, model) {
       await sendNext();
     } else if (m.type === "summary") {
       $("#stat-skipped").textContent = String(m.skipped);
-      status.textContent = `done: ${m.measured} of ${m.frames} frames measured, ${m.skipped} skipped, ${m.errors} errors`;
+      const rec = m.record ? `; weld ${m.record.weld_id}: ${m.record.verdict}, ${m.record.events} events` : "";
+      status.textContent = `done: ${m.measured} of ${m.frames} frames measured, ${m.skipped} skipped, ${m.errors} errors${rec}`;
     }
   };
   socket.onclose = (ev) => {

@@ -176,6 +176,27 @@ try {
   assert.equal(await plot.getAttribute("data-y-label"), "width (mm)");
   await page.screenshot({ path: join(OUT, "live.png"), fullPage: true });
 
+  step("keep a stream as a weld record and read it in the Welds tab");
+  await live.getByLabel("Weld id").fill("P-1/seam-1");
+  await live.getByLabel("Part").fill("P-1");
+  // Every true width is above 5 mm: one event over the whole weld, verdict fail.
+  assert.ok(truth.every((t) => t.width_mm > 5.1), "the bead is wider than the band");
+  await live.getByLabel("Width tolerance lo,hi (mm)").fill("4,5");
+  await live.getByRole("button", { name: "Start" }).click();
+  await live.getByRole("status").filter({ hasText: "weld P-1/seam-1: fail, 1 events" }).waitFor({ timeout: 60000 });
+  await page.getByRole("tab", { name: "Welds" }).click();
+  const welds = page.getByRole("tabpanel", { name: "Welds" });
+  await welds.getByRole("button", { name: "P-1/seam-1" }).click();
+  const weldPlot = welds.getByRole("img", { name: "Width along the seam with its tolerance band" });
+  await page.waitForFunction(() => Number(document.querySelector("#weld-plot").dataset.points) > 0, null, { timeout: 10000 });
+  assert.equal(Number(await weldPlot.getAttribute("data-points")), FRAMES, "one point per frame");
+  assert.equal(await weldPlot.getAttribute("data-events"), "1", "the event shaded");
+  assert.match(await welds.getByRole("table", { name: "Weld statistics" }).textContent(), /width_mm/);
+  assert.equal(await welds.getByRole("table", { name: "Out-of-tolerance events" }).locator("tbody tr").count(), 1);
+  await page.screenshot({ path: join(OUT, "welds.png"), fullPage: true });
+  await page.getByRole("tab", { name: "Live" }).click();
+  for (const field of ["Weld id", "Part", "Width tolerance lo,hi (mm)"]) await live.getByLabel(field).fill("");
+
   step("watch a session another client feeds");
   const feeder = spawn(BIN, ["bench-stream", "--url", `ws://127.0.0.1:${port}/v1/stream`, "--model", torch.id,
     "--seeds", readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim(), "--count", "200", "--rate", "20", join(work, "bead")],
