@@ -3,7 +3,9 @@
 # calibration request every few seconds, on loopback, with the server's RSS, open file
 # descriptors and threads sampled every 10 s. Fails on any error, or when RSS or descriptors
 # keep growing after the warm-up. Prints the samples and a verdict.
-# Usage: WELDVISION_BIN=path/to/weldvision benches/soak.sh [MINUTES]
+# With SOAK_RECORD=1 every stream is also kept as a weld record (in the data dir's SQLite):
+# the store's growth per stored frame is printed.
+# Usage: WELDVISION_BIN=path/to/weldvision [SOAK_RECORD=1] benches/soak.sh [MINUTES]
 #        (without WELDVISION_BIN the release binary is built)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -28,6 +30,8 @@ for _ in $(seq 300); do curl -fs "$URL/readyz" >/dev/null && break; sleep 0.1; d
 ID=$(curl -fsS -H 'content-type: application/json' --data @"$WORK/frames/camera.json" \
   "$URL/v1/models" | python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
 SEEDS=$(cat "$WORK/frames/seeds.txt")
+RECORD_ARGS=()
+[[ -n "${SOAK_RECORD:-}" ]] && RECORD_ARGS=(--record soak)
 END=$(( $(date +%s) + MINUTES * 60 ))
 echo "== soak: ${MINUTES} min, server pid $PID, $(nproc) cores; model $ID"
 
@@ -35,7 +39,7 @@ echo "== soak: ${MINUTES} min, server pid $PID, $(nproc) cores; model $ID"
 (
   while [ "$(date +%s)" -lt "$END" ]; do
     if "$BIN" bench-stream --url "ws://127.0.0.1:$PORT/v1/stream" --model "$ID" --seeds "$SEEDS" \
-      --streams 4 --count 300 "$WORK/frames" >"$WORK/last-stream.out" 2>>"$WORK/streams.log"; then
+      --streams 4 --count 300 "${RECORD_ARGS[@]}" "$WORK/frames" >"$WORK/last-stream.out" 2>>"$WORK/streams.log"; then
       echo ok >>"$WORK/stream-runs"
     else
       echo "FAILED: $(tail -n 3 "$WORK/streams.log" | tr '\n' ' ')" >>"$WORK/stream-runs"
@@ -62,7 +66,7 @@ PIDS+=($!)
 PIDS+=($!)
 
 metric() { curl -fsS "$URL/metrics" | awk -v m="$1" '$1 == m { print $2 }'; }
-echo "   t_s   rss_MiB  fds  threads  frames  sessions"
+echo "   t_s   rss_MiB  fds  threads  frames  sessions  db_MiB"
 : >"$WORK/samples"
 T0=$(date +%s)
 while [ "$(date +%s)" -lt "$END" ]; do
@@ -72,7 +76,8 @@ while [ "$(date +%s)" -lt "$END" ]; do
   frames=$(metric weldvision_stream_frames_total)
   sessions=$(metric weldvision_stream_sessions_total)
   t=$(( $(date +%s) - T0 ))
-  printf "%6d %9s %4s %8s %7s %9s\n" "$t" "$rss" "$fds" "$thr" "${frames:-0}" "${sessions:-0}" | tee -a "$WORK/samples"
+  db=$(du -cb "$WORK/data"/weldvision.db* 2>/dev/null | awk 'END { printf "%.1f", $1 / 1048576 }')
+  printf "%6d %9s %4s %8s %7s %9s %7s\n" "$t" "$rss" "$fds" "$thr" "${frames:-0}" "${sessions:-0}" "$db" | tee -a "$WORK/samples"
   sleep 10
 done
 wait "${PIDS[@]}" 2>/dev/null || true
@@ -81,6 +86,12 @@ sleep 2
 frame_errors=$(curl -fsS "$URL/metrics" | awk '/^weldvision_stream_frame_errors_total/ { s += $2 } END { print s + 0 }')
 server_errors=$(curl -fsS "$URL/metrics" | awk '/^weldvision_http_requests_total/ && /status="5/ { s += $2 } END { print s + 0 }')
 alive=yes; kill -0 "$PID" 2>/dev/null || alive=no
+stored=$(metric weldvision_weld_frames_total)
+if [[ -n "${SOAK_RECORD:-}" ]]; then
+  welds=$(curl -fsS "$URL/v1/welds?limit=1000" | python3 -c 'import json,sys; w=json.load(sys.stdin)["items"]; print(len(w), sum(x["frames"] for x in w), sum(x["status"]=="done" for x in w))')
+  bytes=$(du -cb "$WORK/data"/weldvision.db* | awk 'END { print $1 }')
+  echo "== weld records: (count, frames, done) = ($welds); ${stored:-0} frames stored; store $bytes bytes: $(( bytes / (${stored:-0} + 1) )) bytes per stored frame"
+fi
 python3 - "$WORK" "$frame_errors" "$server_errors" "$alive" <<'PY'
 import sys
 work, frame_errors, server_errors, alive = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Stream throughput on loopback, as a client sees it: the release binary serving, a posed
 # virtual-torch camera, 800×600 JPEG bead frames encoded once, `weldvision bench-stream` with
-# 1 and 4 streams in both modes, one stream with Rerun off and on, width and depth at 800×600
+# 1 and 4 streams in both modes, one stream with Rerun off and on, with weld records off and on, width and depth at 800×600
 # PNG and at 1528×1200 JPEG; then the server's own per-stage costs from /metrics.
 # Usage: benches/stream_bench.sh [COUNT]   (frames per stream, default 2000). Needs a quiet machine.
 set -euo pipefail
@@ -22,6 +22,12 @@ bench --streams 1 --mode lossless
 bench --streams 1 --mode lossless --rerun
 bench --streams 1 --mode lossless --rate 300 --rerun
 echo "recordings: $(ls "$WORK/data/recordings" | wc -l) files, $(du -sh "$WORK/data/recordings" | cut -f1)"
+echo "== weld records: every frame stored (SQLite in the data dir, batches of 500 or 250 ms), against the same without"
+bench --streams 1 --mode lossless
+bench --streams 1 --mode lossless --record bench
+bench --streams 4 --mode lossless
+bench --streams 4 --mode lossless --record bench
+curl -fsS "http://127.0.0.1:$PORT/metrics" | grep -E '^weldvision_weld_(frames|write_errors)_total' || true
 # Width and depth on a torch scene from `synth laser` (DIR/torch): its posed model with the light
 # plane taught from its raises, then one lossless stream of FRAMES measuring width, then both.
 torch_bench() {

@@ -104,8 +104,13 @@ async fn a_weld_is_recorded_judged_and_served_as_its_frames_truth_says() {
                         "min_frames":MIN_FRAMES,"min_confidence":0.5});
 
     let mut ws = connect(&server).await;
-    send(&mut ws, start(&id, &scene, record.clone())).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    // Recorded to Rerun too: the events go on the frame timeline.
+    let mut first = start(&id, &scene, record.clone());
+    first["rerun"] = json!(true);
+    send(&mut ws, first).await;
+    let started = recv(&mut ws).await.unwrap();
+    assert_eq!(started["type"], "started");
+    let session = started["session_id"].as_str().unwrap().to_string();
     for i in 0..scene.frames.len() {
         ws.send(Message::Binary(envelope(&scene, i, i as u64).into()))
             .await
@@ -119,6 +124,8 @@ async fn a_weld_is_recorded_judged_and_served_as_its_frames_truth_says() {
         json!({"weld_id":weld_id,"verdict":"fail","events":expected.len()}),
         "{summary}"
     );
+
+    crate::recording::assert_session_entities(&server, &session, &["/weld/events"]).await;
 
     // The record over REST: the events where the truth puts them.
     let (status, body) = get(server.at(&weld_path(weld_id))).await;
@@ -344,4 +351,50 @@ async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_b
         (weld["status"].as_str(), weld["frames"].as_u64()),
         (Some("done"), Some(frames + 1))
     );
+}
+
+/// One stream with a record through `server`: the summary's record.
+async fn weld_through(server: &Server, id: &str, scene: &BeadScene, weld_id: &str) -> Value {
+    let mut ws = connect(server).await;
+    let record = json!({"weld_id":weld_id,"tolerance":{"width_mm":[5.0,7.0]}});
+    send(&mut ws, start(id, scene, record)).await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    for i in 0..scene.frames.len() {
+        ws.send(Message::Binary(envelope(scene, i, i as u64).into()))
+            .await
+            .unwrap();
+    }
+    send(&mut ws, json!({"type":"stop"})).await;
+    until_summary(&mut ws).await.1["record"].clone()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_replicas_on_one_database_write_their_own_welds() {
+    let a = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    // The replica shares the first's database (PostgreSQL when the suite runs on it).
+    let b = tokio::task::block_in_place(|| Server::start_sharing(&a, &[]));
+    let rig = TorchRig::paw_like(18.0);
+    let id = calibrated_and_posed(&a, &rig).await;
+    let scene = beads(20, 9);
+    let (ra, rb) = tokio::join!(
+        weld_through(&a, &id, &scene, "R-1/seam-1"),
+        weld_through(&b, &id, &scene, "R-2/seam-1")
+    );
+    assert_eq!(
+        (ra["verdict"].as_str(), rb["verdict"].as_str()),
+        (Some("pass"), Some("pass"))
+    );
+    for (server, other) in [(&a, "R-2/seam-1"), (&b, "R-1/seam-1")] {
+        let (status, body) = get(server.at(&weld_path(other))).await;
+        assert_eq!(status, 200, "{body}");
+        let w: Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(
+            (w["status"].as_str(), w["frames"].as_u64()),
+            (Some("done"), Some(20))
+        );
+    }
+    // One weld_id across replicas: the second is refused.
+    let mut ws = connect(&b).await;
+    send(&mut ws, start(&id, &scene, json!({"weld_id":"R-1/seam-1"}))).await;
+    assert!(refusal(&mut ws).await.starts_with("weld_exists"));
 }

@@ -42,6 +42,10 @@ pub struct BenchArgs {
     /// With position: the preset robot z, mm.
     #[arg(long)]
     z_mm: Option<f64>,
+    /// Keep each stream as a weld record: weld ids PREFIX-<run>-<stream>, a width band of
+    /// 0–100 mm (the cost of recording, not a judgement).
+    #[arg(long)]
+    record: Option<String>,
     /// API token (read role is enough), sent as `?token=`.
     #[arg(long, env = "WELDVISION_TOKEN", hide_env_values = true)]
     token: Option<String>,
@@ -67,9 +71,31 @@ pub async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     let cpu0 = weldvision::telemetry::process_cpu_seconds();
     let server0 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
     let t0 = std::time::Instant::now();
+    let run_id = &weldvision::calibration::new_id()[..8];
+    let requests: Vec<_> = (0..args.streams)
+        .map(|i| {
+            let mut r = request.clone();
+            r.record = args
+                .record
+                .as_ref()
+                .map(|prefix| weldvision_api::RecordRequest {
+                    weld_id: format!("{prefix}-{run_id}-{i}"),
+                    part: None,
+                    tolerance: weldvision_api::Tolerance {
+                        width_mm: Some([0.0, 100.0]),
+                        max_depth_mm: None,
+                    },
+                    min_frames: 3,
+                    min_confidence: 0.5,
+                    append: false,
+                });
+            r
+        })
+        .collect();
     let runs = futures_util::future::join_all(
-        (0..args.streams)
-            .map(|_| weldvision::client::run(&url, request.clone(), &frames, args.rate)),
+        requests
+            .into_iter()
+            .map(|r| weldvision::client::run(&url, r, &frames, args.rate)),
     )
     .await;
     let wall = t0.elapsed().as_secs_f64();

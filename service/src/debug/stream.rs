@@ -262,6 +262,35 @@ fn two_edges<P: Copy>(edges: Option<[&[P]; 2]>) -> (Vec<P>, Vec<rerun::Color>) {
     (points, colors)
 }
 
+/// A weld record's out-of-tolerance event opening or closing at frame `seq`: a text entry on the
+/// frame timeline (`weld/events`) and the quantity's band as scalars beside its value.
+pub fn weld_event_job(seq: u64, weld_id: String, change: &crate::weld::judge::Change) -> Job {
+    use crate::weld::judge::Change;
+    let (state, e) = match change {
+        Change::Opened(e) => ("opened", e.clone()),
+        Change::Closed(e) => ("closed", e.clone()),
+    };
+    Box::new(move |rec| {
+        rec.set_time_sequence("frame", seq as i64);
+        let span = match e.to_seq {
+            Some(to) => format!("frames {}–{to}", e.from_seq),
+            None => format!("from frame {}", e.from_seq),
+        };
+        rec.log(
+            "weld/events",
+            &TextLog::new(format!(
+                "weld {weld_id}: {} out of [{}, {}] {state} ({span}, worst {:.3})",
+                e.quantity, e.band[0], e.band[1], e.worst
+            ))
+            .with_level(if state == "opened" {
+                rerun::TextLogLevel::WARN
+            } else {
+                rerun::TextLogLevel::INFO
+            }),
+        )
+    })
+}
+
 /// A frame that could not be measured.
 pub fn error_job(seq: u64, code: String, message: String) -> Job {
     Box::new(move |rec| {

@@ -12,7 +12,7 @@ use weldvision_api::{ServerMessage, StreamMode};
 
 use super::frame::{self, FrameError, Incoming};
 use super::{error, Counts};
-use crate::debug::stream::{error_job, frame_job, model_job, FrameRecord};
+use crate::debug::stream::{error_job, frame_job, model_job, weld_event_job, FrameRecord};
 use crate::debug::Recording;
 use crate::measure::Measurer;
 use crate::telemetry::METRICS;
@@ -141,6 +141,8 @@ struct Worker {
     out: mpsc::Sender<ServerMessage>,
     /// The weld record's writer, when the session keeps one.
     weld: Option<FrameSink>,
+    /// The latest frame answered.
+    last_seq: u64,
 }
 
 impl Worker {
@@ -149,15 +151,28 @@ impl Worker {
     fn answer(&mut self, d: Decoded) -> bool {
         let seq = d.incoming.seq;
         let (msg, trace) = answer(&mut self.measurer, &d, &self.counts);
-        if let (Some(sink), ServerMessage::Measurement(m)) = (&self.weld, &msg) {
+        self.last_seq = seq;
+        if let (Some(sink), ServerMessage::Measurement(m)) = (self.weld.as_mut(), &msg) {
             let header = d
                 .incoming
                 .parsed
                 .as_ref()
                 .ok()
                 .and_then(|(h, _)| h.as_ref());
-            if !sink.push_blocking(m, header) {
-                self.weld = None;
+            match sink.push_blocking(m, header) {
+                None => self.weld = None,
+                Some(changes) => {
+                    if let Some(rec) = &self.recording {
+                        for c in &changes {
+                            let job = weld_event_job(seq, sink.weld_id().to_string(), c);
+                            if self.lossless {
+                                rec.send(job);
+                            } else {
+                                rec.offer(job);
+                            }
+                        }
+                    }
+                }
             }
         }
         let record = self.recording.is_some().then(|| match &msg {
@@ -216,8 +231,17 @@ impl Worker {
         }
     }
 
-    /// Closes the recording (waits for it to be written) and says what it lost.
+    /// Closes the weld record's open events (at the last frame, on the timeline too) and the
+    /// recording (waits for it to be written), and says what it lost.
     fn finish(self) {
+        if let Some(sink) = self.weld {
+            let id = sink.weld_id().to_string();
+            for c in &sink.finish_blocking() {
+                if let Some(rec) = &self.recording {
+                    rec.send(weld_event_job(self.last_seq, id.clone(), c));
+                }
+            }
+        }
         if let Some(rec) = self.recording {
             let (id, dropped) = (rec.id().to_string(), rec.dropped());
             match rec.finish() {
@@ -303,6 +327,7 @@ pub fn start(
         counts: counts.clone(),
         out,
         weld,
+        last_seq: 0,
     };
     match mode {
         StreamMode::Lossless => {

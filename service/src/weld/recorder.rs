@@ -1,7 +1,8 @@
-//! A stream's weld-record writer: frames from the measuring worker into the store in batches
-//! (one transaction each: at most `BATCH` frames or `FLUSH` old, so the record is never more
-//! than a second behind), the live judge's events and a decimated feed to MQTT, the judged
-//! record at the end. Owns the writer task and its batching; the rule is judge.rs'.
+//! A stream's weld-record writer: the measuring worker's end (frames judged live as they are
+//! measured) and the writer task (frames into the store in batches, one transaction each: at
+//! most `BATCH` frames or `FLUSH` old, so the record is never more than a second behind; events
+//! and a decimated feed to MQTT), the judged record at the end. Owns the batching and the hand-
+//! over; the rule is judge.rs'.
 
 use std::time::{Duration, Instant};
 
@@ -28,26 +29,56 @@ const QUEUE: usize = 4096;
 /// The MQTT live feed's most frequent message.
 const LIVE_EVERY: Duration = Duration::from_millis(100);
 
-/// The measuring worker's end: turns measurements into stored frames.
-#[derive(Clone)]
+/// What the measuring worker hands the writer.
+// Nearly every item is a frame: the rare end marker's unused bytes cost nothing.
+#[allow(clippy::large_enum_variant)]
+enum Item {
+    /// A stored frame and the events it opened or closed.
+    Frame(WeldFrame, Vec<Change>),
+    /// The stream's last frame was measured: the events still open, closed.
+    End(Vec<Change>),
+}
+
+/// The measuring worker's end: turns measurements into stored frames and judges them as they
+/// come (the events go to the writer for MQTT, and back to the worker for Rerun).
 pub struct FrameSink {
-    tx: mpsc::Sender<WeldFrame>,
+    tx: mpsc::Sender<Item>,
+    judge: Judge,
+    weld_id: String,
     min_confidence: f64,
 }
 
 impl FrameSink {
-    /// Hands a measured frame to the writer (blocking while the writer is `QUEUE` behind);
-    /// false when the writer has ended.
-    pub fn push_blocking(&self, m: &Measurement, header: Option<&FrameHeader>) -> bool {
+    pub fn weld_id(&self) -> &str {
+        &self.weld_id
+    }
+
+    /// Hands a measured frame to the writer (blocking while the writer is `QUEUE` behind); the
+    /// events it opened or closed, or `None` when the writer has ended.
+    pub fn push_blocking(
+        &mut self,
+        m: &Measurement,
+        header: Option<&FrameHeader>,
+    ) -> Option<Vec<Change>> {
+        let frame = super::frame_of(m, header, self.min_confidence);
+        let changes = self.judge.push(&frame);
         METRICS.weld_lag_frames.inc();
-        let ok = self
+        if self
             .tx
-            .blocking_send(super::frame_of(m, header, self.min_confidence))
-            .is_ok();
-        if !ok {
+            .blocking_send(Item::Frame(frame, changes.clone()))
+            .is_err()
+        {
             METRICS.weld_lag_frames.dec();
+            return None;
         }
-        ok
+        Some(changes)
+    }
+
+    /// After the last frame: closes the events still open (returned, and sent to the writer).
+    pub fn finish_blocking(self) -> Vec<Change> {
+        let (_, closing) = self.judge.finish();
+        let _ = self.tx.blocking_send(Item::End(closing.clone()));
+        closing
     }
 }
 
@@ -95,7 +126,6 @@ impl Recorder {
             records: records.clone(),
             weld_id: weld.weld_id.clone(),
             next: held,
-            judge: Judge::new(request),
             batch: Vec::with_capacity(BATCH),
             last_live: None,
             gone: false,
@@ -109,6 +139,8 @@ impl Recorder {
             },
             FrameSink {
                 tx,
+                judge: Judge::new(request),
+                weld_id: request.weld_id.clone(),
                 min_confidence: request.min_confidence,
             },
         ))
@@ -155,7 +187,6 @@ struct Writer {
     weld_id: String,
     /// The stored number of the next frame.
     next: u64,
-    judge: Judge,
     batch: Vec<WeldFrame>,
     last_live: Option<Instant>,
     /// The record was deleted while it was written: frames are no longer kept.
@@ -167,15 +198,17 @@ struct Writer {
 const HOLD: usize = 20 * BATCH;
 
 impl Writer {
-    async fn run(mut self, mut rx: mpsc::Receiver<WeldFrame>) -> Result<(), StoreError> {
+    async fn run(mut self, mut rx: mpsc::Receiver<Item>) -> Result<(), StoreError> {
         let mut tick = tokio::time::interval(FLUSH);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut beat = Instant::now();
         loop {
             tokio::select! {
-                frame = rx.recv() => match frame {
-                    Some(f) => {
+                item = rx.recv() => match item {
+                    Some(Item::End(closing)) => self.publish(&closing),
+                    Some(Item::Frame(f, changes)) => {
                         METRICS.weld_lag_frames.dec();
+                        self.publish(&changes);
                         self.take(f);
                         if self.batch.len() >= BATCH {
                             if !self.flush().await && self.batch.len() >= HOLD {
@@ -208,12 +241,6 @@ impl Writer {
                 tokio::time::sleep(Duration::from_millis(100 * (attempt + 1))).await;
             }
         }
-        let (_, closing) = self.judge.finish();
-        if let Some(m) = &self.records.mqtt {
-            for c in &closing {
-                m.event(&self.weld_id, c);
-            }
-        }
         if self.batch.is_empty() {
             Ok(())
         } else {
@@ -225,13 +252,18 @@ impl Writer {
         }
     }
 
-    /// Judges a frame live (events to MQTT at once) and queues it for the next batch.
-    fn take(&mut self, f: WeldFrame) {
-        let changes: Vec<Change> = self.judge.push(&f);
+    /// Events to MQTT at once.
+    fn publish(&self, changes: &[Change]) {
         if let Some(m) = &self.records.mqtt {
-            for c in &changes {
+            for c in changes {
                 m.event(&self.weld_id, c);
             }
+        }
+    }
+
+    /// A frame to the live feed (at most every `LIVE_EVERY`) and into the next batch.
+    fn take(&mut self, f: WeldFrame) {
+        if let Some(m) = &self.records.mqtt {
             if self.last_live.is_none_or(|t| t.elapsed() >= LIVE_EVERY) {
                 self.last_live = Some(Instant::now());
                 m.live(&self.weld_id, &f);
