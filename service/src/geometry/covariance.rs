@@ -386,18 +386,25 @@ mod tests {
             .collect()
     }
 
+    /// The views as the covariance takes them.
+    fn observations<'a>(
+        vs: &'a [(Rigid, Vec<Point2<f64>>)],
+        grid: &'a [[f64; 3]],
+    ) -> Vec<ViewObservations<'a>> {
+        vs.iter()
+            .map(|(pose, pts)| ViewObservations {
+                pose: *pose,
+                image: pts,
+                object: grid,
+            })
+            .collect()
+    }
+
     #[test]
     fn the_residual_sigma_and_the_intrinsics_marginal_are_sane() {
         let grid = grid();
         let vs = views(0.1, 3);
-        let obs: Vec<ViewObservations> = vs
-            .iter()
-            .map(|(pose, pts)| ViewObservations {
-                pose: *pose,
-                image: pts,
-                object: &grid,
-            })
-            .collect();
+        let obs = observations(&vs, &grid);
         let cov = calibration_covariance(&camera(), FreeIntrinsics::all(5), &obs).unwrap();
         // The noise added was 0.1 px per coordinate (at the true parameters: a little more).
         assert!((cov.sigma_px - 0.1).abs() < 0.02, "σ = {}", cov.sigma_px);
@@ -421,14 +428,7 @@ mod tests {
     fn fixed_parameters_have_no_variance() {
         let grid = grid();
         let vs = views(0.1, 4);
-        let obs: Vec<ViewObservations> = vs
-            .iter()
-            .map(|(pose, pts)| ViewObservations {
-                pose: *pose,
-                image: pts,
-                object: &grid,
-            })
-            .collect();
+        let obs = observations(&vs, &grid);
         let free = FreeIntrinsics {
             fix_principal_point: true,
             fix_k3: true,

@@ -546,25 +546,7 @@ mod tests {
 
     #[test]
     fn cursors_round_trip_and_garbage_is_refused() {
-        let w = Weld {
-            weld_id: "P-1/seam:3".into(),
-            part: None,
-            model_id: "m".into(),
-            model_revision: 1,
-            session_id: "s".into(),
-            started_at: "2026-12-17T10:00:00Z".into(),
-            ended_at: None,
-            status: WeldStatus::Running,
-            frames: 0,
-            measured: 0,
-            doubtful: 0,
-            tolerance: Default::default(),
-            min_frames: 3,
-            min_confidence: 0.5,
-            stats: Default::default(),
-            events: vec![],
-            verdict: None,
-        };
+        let w = weld("P-1/seam:3", "P-1", "2026-12-17T10:00:00Z");
         let c = cursor_of(&w);
         assert_eq!(
             parse_cursor(&c).unwrap(),

@@ -18,6 +18,7 @@ use crate::measure::Measurer;
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
 use crate::vision::decode::ImageFormat;
+use crate::weld::judge::Change;
 use crate::weld::recorder::FrameSink;
 
 /// Frames decoding (or decoded, waiting to be measured) at once in lossless mode, each on its
@@ -28,6 +29,17 @@ const QUEUED_FRAMES: usize = 6;
 struct Decoded {
     incoming: Incoming,
     frame: Result<opencv::core::Mat, FrameError>,
+}
+
+impl Decoded {
+    /// The frame's envelope header, when it came in one.
+    fn header(&self) -> Option<&weldvision_api::FrameHeader> {
+        self.incoming
+            .parsed
+            .as_ref()
+            .ok()
+            .and_then(|(h, _)| h.as_ref())
+    }
 }
 
 /// The newest frame waiting in live mode.
@@ -152,27 +164,10 @@ impl Worker {
         let seq = d.incoming.seq;
         let (msg, trace) = answer(&mut self.measurer, &d, &self.counts);
         self.last_seq = seq;
-        if let (Some(sink), ServerMessage::Measurement(m)) = (self.weld.as_mut(), &msg) {
-            let header = d
-                .incoming
-                .parsed
-                .as_ref()
-                .ok()
-                .and_then(|(h, _)| h.as_ref());
-            match sink.push_blocking(m, header) {
-                None => self.weld = None,
-                Some(changes) => {
-                    if let Some(rec) = &self.recording {
-                        for c in &changes {
-                            let job = weld_event_job(seq, sink.weld_id().to_string(), c);
-                            if self.lossless {
-                                rec.send(job);
-                            } else {
-                                rec.offer(job);
-                            }
-                        }
-                    }
-                }
+        let changes = self.keep_weld_frame(&d, &msg);
+        if let (Some(rec), Some(sink)) = (&self.recording, &self.weld) {
+            for c in &changes {
+                self.record(rec, weld_event_job(seq, sink.weld_id().to_string(), c));
             }
         }
         let record = self.recording.is_some().then(|| match &msg {
@@ -209,6 +204,19 @@ impl Worker {
             }
         }
         sent
+    }
+
+    /// Hands a measured frame to the weld record (when the session keeps one): the events it
+    /// opened or closed.
+    fn keep_weld_frame(&mut self, d: &Decoded, msg: &ServerMessage) -> Vec<Change> {
+        let (Some(sink), ServerMessage::Measurement(m)) = (self.weld.as_mut(), msg) else {
+            return Vec::new();
+        };
+        sink.push_blocking(m, d.header()).unwrap_or_else(|| {
+            // The writer ended (its task failed): the stream goes on without the record.
+            self.weld = None;
+            Vec::new()
+        })
     }
 
     /// Answers a frame whose decode ended without a result; false when the client is gone.
@@ -270,13 +278,7 @@ fn answer(
         }
         Ok(gray) => {
             let t = Instant::now();
-            let header = d
-                .incoming
-                .parsed
-                .as_ref()
-                .ok()
-                .and_then(|(h, _)| h.as_ref());
-            let result = measurer.measure(seq, gray, header, d.incoming.arrived);
+            let result = measurer.measure(seq, gray, d.header(), d.incoming.arrived);
             METRICS
                 .stage_seconds
                 .with_label_values(&["measure"])
