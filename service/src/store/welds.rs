@@ -120,52 +120,43 @@ impl WeldStore for SqlStore {
         Box::pin(async move {
             use sqlx::Row;
             let body = body_of(weld)?;
+            // Every transaction here writes first: SQLite takes its write lock at once then
+            // (waiting out another writer), where a read upgraded to a write would fail.
             let mut tx = self.pool().begin().await?;
-            let existing = sqlx::query("SELECT status, frames FROM welds WHERE weld_id = $1")
+            let inserted = sqlx::query(
+                "INSERT INTO welds (weld_id, part, status, verdict, started_at, heartbeat_ms, frames, body) \
+                 VALUES ($1, $2, 'running', NULL, $3, $4, 0, $5) ON CONFLICT (weld_id) DO NOTHING",
+            )
+            .bind(&weld.weld_id)
+            .bind(&weld.part)
+            .bind(&weld.started_at)
+            .bind(now_ms)
+            .bind(&body)
+            .execute(&mut *tx)
+            .await?;
+            let held = if inserted.rows_affected() == 1 {
+                0
+            } else if !append {
+                return Err(StoreError::WeldExists(weld.weld_id.clone()));
+            } else {
+                // Reopened: the body is the new session's; the frames stay.
+                let updated = sqlx::query(
+                    "UPDATE welds SET status = 'running', verdict = NULL, heartbeat_ms = $1, body = $2 \
+                     WHERE weld_id = $3 AND status <> 'running'",
+                )
+                .bind(now_ms)
+                .bind(&body)
                 .bind(&weld.weld_id)
-                .fetch_optional(&mut *tx)
+                .execute(&mut *tx)
                 .await?;
-            let held = match existing {
-                None => {
-                    let res = sqlx::query(
-                        "INSERT INTO welds (weld_id, part, status, verdict, started_at, heartbeat_ms, frames, body) \
-                         VALUES ($1, $2, 'running', NULL, $3, $4, 0, $5)",
-                    )
-                    .bind(&weld.weld_id)
-                    .bind(&weld.part)
-                    .bind(&weld.started_at)
-                    .bind(now_ms)
-                    .bind(&body)
-                    .execute(&mut *tx)
-                    .await;
-                    match res {
-                        Err(sqlx::Error::Database(e)) if e.is_unique_violation() => {
-                            return Err(StoreError::WeldExists(weld.weld_id.clone()))
-                        }
-                        r => r?,
-                    };
-                    0
+                if updated.rows_affected() != 1 {
+                    return Err(StoreError::WeldRunning(weld.weld_id.clone()));
                 }
-                Some(_) if !append => return Err(StoreError::WeldExists(weld.weld_id.clone())),
-                Some(row) => {
-                    if row.try_get::<String, _>("status")? == "running" {
-                        return Err(StoreError::WeldRunning(weld.weld_id.clone()));
-                    }
-                    // Reopened: the body is the new session's; the frames stay.
-                    let updated = sqlx::query(
-                        "UPDATE welds SET status = 'running', verdict = NULL, heartbeat_ms = $1, body = $2 \
-                         WHERE weld_id = $3 AND status <> 'running'",
-                    )
-                    .bind(now_ms)
-                    .bind(&body)
+                let row = sqlx::query("SELECT frames FROM welds WHERE weld_id = $1")
                     .bind(&weld.weld_id)
-                    .execute(&mut *tx)
+                    .fetch_one(&mut *tx)
                     .await?;
-                    if updated.rows_affected() != 1 {
-                        return Err(StoreError::WeldRunning(weld.weld_id.clone()));
-                    }
-                    row.try_get::<i64, _>("frames")?.max(0) as u64
-                }
+                row.try_get::<i64, _>("frames")?.max(0) as u64
             };
             tx.commit().await?;
             Ok(held)
