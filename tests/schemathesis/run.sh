@@ -152,6 +152,12 @@ values = ["$SESSION"]
 [dictionaries.image_ids]
 values = ["$IMAGE_PNG", "$IMAGE_JPG"]
 
+# No links inferred from Location headers: schemathesis 4.32.5 pairs /v1/models/{id}'s Location
+# with /v1/welds/{weld_id} (a parameter it does not have) and then refuses the whole stateful
+# phase; the links from the response schemas (dependency analysis) stay.
+[phases.stateful]
+inference.algorithms = ["dependency-analysis"]
+
 # DELETE only ever gets the throw-away ids (generated ones are tried by the coverage phase):
 # with the resource pool on, schemathesis feeds it ids seen in other responses, i.e. the
 # fixtures, and the rest of the run would then test 404s only.

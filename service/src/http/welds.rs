@@ -26,7 +26,8 @@ pub struct ListParams {
     pub verdict: Option<Verdict>,
     /// RFC 3339 (or a date, `2026-12-17`): records started at or after it.
     pub since: Option<String>,
-    /// Records per page (1–1000, default 100).
+    /// Records per page (default 100).
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<u32>,
     /// The `next` of the previous page.
     pub cursor: Option<String>,
@@ -44,6 +45,12 @@ pub async fn list(
     State(state): State<AppState>,
     ApiQuery(p): ApiQuery<ListParams>,
 ) -> Result<Json<WeldList>, ApiError> {
+    let limit = p.limit.unwrap_or(100);
+    if !(1..=1000).contains(&limit) {
+        return Err(ApiError::invalid(format!(
+            "limit must be 1 to 1000 (it is {limit}); page with next"
+        )));
+    }
     let store = state.records.store.as_ref();
     settle_stale(store).await?;
     let (rows, next) = store
@@ -51,7 +58,7 @@ pub async fn list(
             part: p.part,
             verdict: p.verdict,
             since: p.since,
-            limit: p.limit.unwrap_or(100),
+            limit,
             cursor: p.cursor,
         })
         .await?;
@@ -114,8 +121,10 @@ pub struct FramesParams {
     #[param(inline)]
     pub format: Option<FramesFormat>,
     /// Frames with `seq` at or after this one.
-    pub from_seq: Option<u64>,
-    /// Frames at most (JSON: 1–10000, default 1000).
+    #[param(minimum = 0)]
+    pub from_seq: Option<i64>,
+    /// Frames at most (JSON default 1000; CSV default all).
+    #[param(minimum = 1, maximum = 10000)]
     pub limit: Option<u32>,
 }
 
@@ -167,15 +176,17 @@ pub async fn measurements(
     let store = state.records.store.clone();
     // 404 for a record that does not exist (an empty page is a record without frames).
     store.get_weld(&id).await?;
-    let from_seq = p.from_seq.unwrap_or(0);
+    let from_seq = u64::try_from(p.from_seq.unwrap_or(0)).map_err(|_| {
+        ApiError::invalid("from_seq must be 0 or more: the first frame's seq to return")
+    })?;
+    if let Some(limit) = p.limit.filter(|l| !(1..=10_000).contains(l)) {
+        return Err(ApiError::invalid(format!(
+            "limit must be 1 to 10000 (it is {limit}); page with next_seq, or leave it out of a CSV for every frame"
+        )));
+    }
     match p.format.unwrap_or_default() {
         FramesFormat::Json => {
             let limit = p.limit.unwrap_or(1000);
-            if !(1..=10_000).contains(&limit) {
-                return Err(ApiError::invalid(format!(
-                    "limit must be 1 to 10000 (it is {limit}); page with next_seq"
-                )));
-            }
             let items: Vec<WeldFrame> = store
                 .weld_frames(&id, from_seq, None, limit)
                 .await?
