@@ -17,7 +17,7 @@ use tokio_tungstenite::tungstenite::Message;
 use weldvision::synth::torch::TorchRig;
 
 use crate::harness::Server;
-use crate::stream::{beads, calibrated_and_posed, connect, recv, seeds, send};
+use crate::stream::{beads, calibrated_and_posed, seeds, started};
 use crate::welds::{band_and_events, envelope, weld_path, MIN_FRAMES};
 
 /// A mosquitto of our own: config, persistence and port in a temporary folder.
@@ -154,10 +154,8 @@ async fn events_and_the_verdict_reach_mqtt_through_a_broker_outage() {
     let truth: Vec<f64> = scene.frames.iter().map(|f| f.width_mm).collect();
     let (high, expected) = band_and_events(&truth);
     let weld_id = "P-9/seam-2";
-    let mut ws = connect(&server).await;
-    send(&mut ws, json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)},
+    let (ws, _) = started(&server, json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)},
         "mode":"lossless","record":{"weld_id":weld_id,"part":"P-9","tolerance":{"width_mm":[5.0,high]},"min_frames":MIN_FRAMES}})).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
     let (mut tx, mut rx) = ws.split();
     let reader = tokio::spawn(async move {
         let mut measured = 0;

@@ -87,6 +87,15 @@ pub(crate) async fn connect(server: &Server) -> Ws {
         .0
 }
 
+/// Connects, sends `start` and waits for `started`: the socket and that message.
+pub(crate) async fn started(server: &Server, start: Value) -> (Ws, Value) {
+    let mut ws = connect(server).await;
+    send(&mut ws, start).await;
+    let m = recv(&mut ws).await.expect("an answer to start");
+    assert_eq!(m["type"], "started", "{m}");
+    (ws, m)
+}
+
 pub(crate) async fn send(ws: &mut Ws, v: Value) {
     ws.send(Message::Text(v.to_string().into())).await.unwrap();
 }

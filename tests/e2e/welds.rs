@@ -14,7 +14,7 @@ use weldvision_api::{encode_envelope, FrameHeader};
 
 use crate::harness::Server;
 use crate::stream::{
-    beads, calibrated_and_posed, connect, png, recv, refusal, seeds, send, until_summary,
+    beads, calibrated_and_posed, connect, png, recv, refusal, seeds, send, started, until_summary,
 };
 
 /// Consecutive frames out of band that open an event.
@@ -108,9 +108,9 @@ async fn a_weld_is_recorded_judged_and_served_as_its_frames_truth_says() {
     let mut first = start(&id, &scene, record.clone());
     first["rerun"] = json!(true);
     send(&mut ws, first).await;
-    let started = recv(&mut ws).await.unwrap();
-    assert_eq!(started["type"], "started");
-    let session = started["session_id"].as_str().unwrap().to_string();
+    let first_answer = recv(&mut ws).await.unwrap();
+    assert_eq!(first_answer["type"], "started");
+    let session = first_answer["session_id"].as_str().unwrap().to_string();
     for i in 0..scene.frames.len() {
         ws.send(Message::Binary(envelope(&scene, i, i as u64).into()))
             .await
@@ -226,9 +226,7 @@ async fn a_weld_is_recorded_judged_and_served_as_its_frames_truth_says() {
     assert!(reason.starts_with("weld_exists"), "{reason}");
     let mut appended = record.clone();
     appended["append"] = json!(true);
-    let mut ws = connect(&server).await;
-    send(&mut ws, start(&id, &scene, appended)).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    let (mut ws, _) = started(&server, start(&id, &scene, appended)).await;
     for i in 0..5 {
         ws.send(Message::Binary(envelope(&scene, i, 100 + i as u64).into()))
             .await
@@ -274,9 +272,7 @@ async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_b
     let scene = beads(12, 5);
     let weld_id = "P-7/seam-1";
     let record = json!({"weld_id":weld_id,"tolerance":{"width_mm":[5.0,7.0]}});
-    let mut ws = connect(&server).await;
-    send(&mut ws, start(&id, &scene, record.clone())).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    let (mut ws, _) = started(&server, start(&id, &scene, record.clone())).await;
     for i in 0..30u64 {
         ws.send(Message::Binary(envelope(&scene, i as usize, i).into()))
             .await
@@ -336,9 +332,7 @@ async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_b
     // Appending after the restart continues the record.
     let mut appended = record.clone();
     appended["append"] = json!(true);
-    let mut ws = connect(&server).await;
-    send(&mut ws, start(&id, &scene, appended)).await;
-    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    let (mut ws, _) = started(&server, start(&id, &scene, appended)).await;
     ws.send(Message::Binary(envelope(&scene, 0, 1000).into()))
         .await
         .unwrap();
