@@ -4,7 +4,7 @@
 FROM rust:1.95-bookworm AS build
 # build-packages: the same list as PACKAGES in scripts/install-deps
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
-      libopencv-dev clang libclang-dev pkg-config curl python3 ca-certificates nodejs npm \
+      libopencv-dev libjpeg62-turbo-dev clang libclang-dev pkg-config curl python3 ca-certificates nodejs npm \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .

@@ -1,10 +1,22 @@
-//! Build step of the dashboard's front-end: the npm packages in web/ (uPlot) are installed from
-//! the lock file when missing, so the binary can embed them and serve them with no CDN.
+//! Build steps: the JPEG decoder's C side (csrc/jpeg_gray.c, against the system's libjpeg-turbo),
+//! and the dashboard's front-end: the npm packages in web/ (uPlot) are installed from the lock
+//! file when missing, so the binary can embed them and serve them with no CDN.
 
 use std::path::Path;
 use std::process::Command;
 
 fn main() {
+    println!("cargo:rerun-if-changed=csrc/jpeg_gray.c");
+    cc::Build::new()
+        .file("csrc/jpeg_gray.c")
+        .opt_level(2)
+        .warnings(true)
+        .compile("wv_jpeg_gray");
+    println!("cargo:rustc-link-lib=jpeg");
+    web_packages();
+}
+
+fn web_packages() {
     // At run time, not `env!`: the compiled build script is reused by clones at other paths.
     let manifest = std::env::var("CARGO_MANIFEST_DIR").unwrap_or_else(|_| ".".into());
     let web = Path::new(&manifest).join("../web");

@@ -15,6 +15,7 @@ use crate::depth::DepthGauge;
 use crate::positioning::PositionGauge;
 use crate::tool_pose::PoseError;
 use crate::uncertainty::Spread;
+use crate::vision::region::{Coverage, Region};
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
 use crate::width_filter::WidthFilter;
@@ -153,6 +154,15 @@ impl Measurer {
         }
     }
 
+    /// The rows and columns of the next frames that are measured, when that is less than the
+    /// whole frame: the width tracker's, while it tracks and nothing else reads the frame.
+    pub fn region(&self) -> Option<Region> {
+        if self.depth.is_some() || self.position.is_some() {
+            return None;
+        }
+        self.width.as_ref().and_then(|g| g.tracker.region())
+    }
+
     /// Measures one decoded grey frame (already checked to be the model's size).
     pub fn measure(
         &mut self,
@@ -161,11 +171,28 @@ impl Measurer {
         header: Option<&FrameHeader>,
         arrived: Instant,
     ) -> Result<(Measurement, FrameTrace), VisionError> {
+        self.measure_covered(seq, gray, None, header, arrived)
+    }
+
+    /// As [`Self::measure`], of a frame of which only `coverage` was decoded (`None`: all);
+    /// [`VisionError::PartialFrame`], nothing changed, when that is not enough: measure the
+    /// whole frame then.
+    pub fn measure_covered(
+        &mut self,
+        seq: u64,
+        gray: &Mat,
+        coverage: Option<&Coverage>,
+        header: Option<&FrameHeader>,
+        arrived: Instant,
+    ) -> Result<(Measurement, FrameTrace), VisionError> {
+        if coverage.is_some() && (self.depth.is_some() || self.position.is_some()) {
+            return Err(VisionError::PartialFrame);
+        }
         let mut warnings = Vec::new();
         let mut width_out = None;
         let mut trace = FrameTrace::default();
         if let Some(gauge) = self.width.as_mut() {
-            let frame = gauge.tracker.measure(gray)?;
+            let frame = gauge.tracker.measure_covered(gray, coverage)?;
             for (code, message) in &frame.warnings {
                 warnings.push(Warning::new(code, message.clone()));
             }

@@ -15,6 +15,7 @@ pub struct Metrics {
     pub frames: IntCounter,
     pub frame_errors: IntCounterVec,
     pub skipped_frames: IntCounter,
+    pub decodes: IntCounterVec,
     pub sessions_active: IntGauge,
     pub sessions: IntCounter,
     pub stage_seconds: HistogramVec,
@@ -70,6 +71,13 @@ fn build() -> Result<Metrics, prometheus::Error> {
         skipped_frames: IntCounter::new(
             "weldvision_stream_skipped_frames_total",
             "Frames dropped in live mode because a newer one arrived",
+        )?,
+        decodes: IntCounterVec::new(
+            Opts::new(
+                "weldvision_stream_decodes_total",
+                "Stream frames decoded: whole, partial (only the measured rows and columns), or redone (a partial decode the measurement could not use, decoded again whole)",
+            ),
+            &["kind"],
         )?,
         sessions_active: IntGauge::new("weldvision_stream_sessions", "Stream sessions open now")?,
         sessions: IntCounter::new(
@@ -160,6 +168,7 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.frames.clone()))?;
     m.registry.register(Box::new(m.frame_errors.clone()))?;
     m.registry.register(Box::new(m.skipped_frames.clone()))?;
+    m.registry.register(Box::new(m.decodes.clone()))?;
     m.registry.register(Box::new(m.sessions_active.clone()))?;
     m.registry.register(Box::new(m.sessions.clone()))?;
     m.registry.register(Box::new(m.stage_seconds.clone()))?;

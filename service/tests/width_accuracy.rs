@@ -277,16 +277,6 @@ fn read_grey(path: &std::path::Path) -> Mat {
     .unwrap()
 }
 
-fn jpgs(dir: &std::path::Path) -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
-        .collect();
-    files.sort();
-    files
-}
-
 #[test]
 fn frames_with_no_bead_answer_no_width_with_a_warning() {
     let Some(dir) = common::real_data(
@@ -295,7 +285,7 @@ fn frames_with_no_bead_answer_no_width_with_a_warning() {
     ) else {
         return;
     };
-    let files = jpgs(&dir);
+    let files = common::jpgs(&dir);
     assert_eq!(files.len(), 10);
     let mut sequence = WidthTracker::new(WidthConfig::default(), 512, 512).unwrap();
     for p in &files {
@@ -366,7 +356,7 @@ fn xiris_run(
     seeds: Option<[[f64; 2]; 2]>,
     turned: bool,
 ) -> (f64, Vec<Option<f64>>) {
-    let files = jpgs(dir);
+    let files = common::jpgs(dir);
     assert_eq!(files.len(), 150);
     let reference = xiris_reference();
     let (w, h) = (640u32, 480u32);

@@ -81,7 +81,9 @@ impl From<VisionError> for ApiError {
             VisionError::TooFewViews(_) => (S::UNPROCESSABLE_ENTITY, "too_few_views"),
             VisionError::InvalidParameter(_) => (S::BAD_REQUEST, "invalid_parameter"),
             VisionError::SolveFailed(_) => (S::UNPROCESSABLE_ENTITY, "calibration_failed"),
-            VisionError::Internal(_) => (S::INTERNAL_SERVER_ERROR, "internal"),
+            VisionError::Internal(_) | VisionError::PartialFrame => {
+                (S::INTERNAL_SERVER_ERROR, "internal")
+            }
         };
         Self::new(status, code, e.to_string())
     }

@@ -7,7 +7,8 @@ use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 use weldvision_api::{decode_envelope, FrameHeader, ImageSize};
 
-use crate::vision::decode::{decode_gray, DecodeLimits};
+use crate::vision::decode::{decode_gray_frame, DecodeLimits};
+use crate::vision::region::{Coverage, Region};
 use crate::vision::VisionError;
 
 /// A frame as it arrived, its envelope already read.
@@ -84,6 +85,22 @@ pub fn decode(
     size: ImageSize,
     limits: &DecodeLimits,
 ) -> Result<Mat, FrameError> {
+    let mut mat = Mat::default();
+    decode_into(seq, header, payload, size, limits, None, &mut mat)?;
+    Ok(mat)
+}
+
+/// As [`decode`] into `out` (reused when it already is a Mat of the frame's size), a JPEG only
+/// in `region` when one is given: the coverage says what was decoded (`None`: all of it).
+pub fn decode_into(
+    seq: u64,
+    header: Option<&FrameHeader>,
+    payload: &[u8],
+    size: ImageSize,
+    limits: &DecodeLimits,
+    region: Option<&Region>,
+    out: &mut Mat,
+) -> Result<Option<Coverage>, FrameError> {
     let mismatch = |w: u32, h: u32| {
         FrameError {
         code: "frame_size_mismatch",
@@ -106,25 +123,23 @@ pub fn decode(
                 ),
             });
         }
-        let flat = Mat::from_slice(payload).map_err(|e| FrameError {
+        let failed = |e: opencv::Error| FrameError {
             code: "measurement_failed",
             message: e.message,
-        })?;
-        let mat = flat
-            .reshape(1, raw.height as i32)
-            .and_then(|m| m.try_clone())
-            .map_err(|e| FrameError {
-                code: "measurement_failed",
-                message: e.message,
-            })?;
-        debug_assert_eq!(mat.typ(), CV_8UC1);
-        return Ok(mat);
+        };
+        let flat = Mat::from_slice(payload).map_err(failed)?;
+        // Into `out`'s own buffer when it already has the size: no allocation per frame.
+        flat.reshape(1, raw.height as i32)
+            .and_then(|m| m.copy_to(out))
+            .map_err(failed)?;
+        debug_assert_eq!(out.typ(), CV_8UC1);
+        return Ok(None);
     }
-    let mat = decode_gray(&format!("frame {seq}"), payload, limits)?;
-    if (mat.cols() as u32, mat.rows() as u32) != (size.width, size.height) {
-        return Err(mismatch(mat.cols() as u32, mat.rows() as u32));
+    let coverage = decode_gray_frame(&format!("frame {seq}"), payload, limits, region, out)?;
+    if (out.cols() as u32, out.rows() as u32) != (size.width, size.height) {
+        return Err(mismatch(out.cols() as u32, out.rows() as u32));
     }
-    Ok(mat)
+    Ok(coverage)
 }
 
 #[cfg(test)]

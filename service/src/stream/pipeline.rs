@@ -1,6 +1,8 @@
 //! A session's frame pipeline off the async runtime: lossless (the next frames decode in parallel
 //! while this one is measured, answered in order; a bounded queue pushes back on the client) or
-//! live (newest frame wins).
+//! live (newest frame wins). A JPEG is decoded only in the rows and columns its measurement read
+//! of the frames before (again whole when that was not enough), into buffers reused frame to
+//! frame.
 
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Condvar, Mutex};
@@ -18,6 +20,8 @@ use crate::measure::Measurer;
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
 use crate::vision::decode::ImageFormat;
+use crate::vision::region::{Coverage, Region};
+use crate::vision::VisionError;
 use crate::weld::judge::Change;
 use crate::weld::recorder::FrameSink;
 
@@ -29,6 +33,48 @@ const QUEUED_FRAMES: usize = 6;
 struct Decoded {
     incoming: Incoming,
     frame: Result<opencv::core::Mat, FrameError>,
+    /// What a partial decode holds (`None`: the whole frame).
+    coverage: Option<Coverage>,
+}
+
+/// What a session's decoders and its measuring worker share: the region the measurement reads
+/// (the decoders decode only that of a JPEG), and the frame buffers, reused frame to frame.
+#[derive(Default)]
+struct Shared {
+    region: Mutex<Option<Arc<Region>>>,
+    buffers: Mutex<Vec<opencv::core::Mat>>,
+}
+
+impl Shared {
+    fn region(&self) -> Option<Arc<Region>> {
+        self.region.lock().ok().and_then(|r| r.clone())
+    }
+
+    /// Publishes the measurement's region for the next frames (when it changed).
+    fn set_region(&self, next: Option<Region>) {
+        if let Ok(mut r) = self.region.lock() {
+            if r.as_deref() != next.as_ref() {
+                *r = next.map(Arc::new);
+            }
+        }
+    }
+
+    fn buffer(&self) -> opencv::core::Mat {
+        self.buffers
+            .lock()
+            .ok()
+            .and_then(|mut b| b.pop())
+            .unwrap_or_default()
+    }
+
+    /// Takes a frame's buffer back for a later frame.
+    fn give_back(&self, mat: opencv::core::Mat) {
+        if let Ok(mut b) = self.buffers.lock() {
+            if b.len() < QUEUED_FRAMES + 2 {
+                b.push(mat);
+            }
+        }
+    }
 }
 
 impl Decoded {
@@ -58,6 +104,7 @@ enum Feed {
         queue: mpsc::Sender<Pending>,
         size: weldvision_api::ImageSize,
         limits: DecodeLimits,
+        shared: Arc<Shared>,
     },
     Live(Arc<Slot>),
 }
@@ -79,15 +126,16 @@ impl Input {
                 queue,
                 size,
                 limits,
+                shared,
             } => {
                 let Ok(permit) = queue.reserve().await else {
                     return false;
                 };
                 let (tx, rx) = oneshot::channel();
-                let (seq, size, limits) = (incoming.seq, *size, *limits);
+                let (seq, size, limits, shared) = (incoming.seq, *size, *limits, shared.clone());
                 tokio::task::spawn_blocking(move || {
                     // The measuring worker may have ended (client gone): nothing to hand on.
-                    let _ = tx.send(decode(incoming, size, &limits));
+                    let _ = tx.send(decode(incoming, size, &limits, &shared));
                 });
                 permit.send((seq, rx));
                 true
@@ -123,23 +171,73 @@ impl Input {
     }
 }
 
-fn decode(incoming: Incoming, size: weldvision_api::ImageSize, limits: &DecodeLimits) -> Decoded {
+/// Decodes a frame into a reused buffer: of a JPEG only the region the measurement reads, when
+/// it has published one.
+fn decode(
+    incoming: Incoming,
+    size: weldvision_api::ImageSize,
+    limits: &DecodeLimits,
+    shared: &Shared,
+) -> Decoded {
     let t = Instant::now();
-    let frame = match &incoming.parsed {
-        Ok((header, offset)) => frame::decode(
+    let region = shared.region();
+    let mut mat = shared.buffer();
+    let (frame, coverage) = match &incoming.parsed {
+        Ok((header, offset)) => match frame::decode_into(
             incoming.seq,
             header.as_ref(),
             &incoming.bytes[*offset..],
             size,
             limits,
-        ),
-        Err(e) => Err(e.clone()),
+            region.as_deref(),
+            &mut mat,
+        ) {
+            Ok(coverage) => (Ok(mat), coverage),
+            Err(e) => (Err(e), None),
+        },
+        Err(e) => (Err(e.clone()), None),
     };
     METRICS
         .stage_seconds
         .with_label_values(&["decode"])
         .observe(t.elapsed().as_secs_f64());
-    Decoded { incoming, frame }
+    if frame.is_ok() {
+        let kind = if coverage.is_some() {
+            "partial"
+        } else {
+            "whole"
+        };
+        METRICS.decodes.with_label_values(&[kind]).inc();
+    }
+    Decoded {
+        incoming,
+        frame,
+        coverage,
+    }
+}
+
+/// Decodes a partly decoded frame again, whole (its measurement needed more of it).
+fn decode_whole(d: &mut Decoded, size: weldvision_api::ImageSize, limits: &DecodeLimits) {
+    let t = Instant::now();
+    if let (Ok((header, offset)), Ok(mat)) = (&d.incoming.parsed, d.frame.as_mut()) {
+        if let Err(e) = frame::decode_into(
+            d.incoming.seq,
+            header.as_ref(),
+            &d.incoming.bytes[*offset..],
+            size,
+            limits,
+            None,
+            mat,
+        ) {
+            d.frame = Err(e);
+        }
+    }
+    d.coverage = None;
+    METRICS
+        .stage_seconds
+        .with_label_values(&["decode"])
+        .observe(t.elapsed().as_secs_f64());
+    METRICS.decodes.with_label_values(&["redone"]).inc();
 }
 
 /// What a session's measuring worker owns.
@@ -155,14 +253,18 @@ struct Worker {
     weld: Option<FrameSink>,
     /// The latest frame answered.
     last_seq: u64,
+    /// The region and buffers shared with the decoders.
+    shared: Arc<Shared>,
+    size: weldvision_api::ImageSize,
+    limits: DecodeLimits,
 }
 
 impl Worker {
     /// Measures a decoded frame, sends its answer, then hands the frame to the recording (after
     /// the answer, so Rerun never delays it); false when the client is gone.
-    fn answer(&mut self, d: Decoded) -> bool {
+    fn answer(&mut self, mut d: Decoded) -> bool {
         let seq = d.incoming.seq;
-        let (msg, trace) = answer(&mut self.measurer, &d, &self.counts);
+        let (msg, trace) = self.measure(&mut d);
         self.last_seq = seq;
         let changes = self.keep_weld_frame(&d, &msg);
         if let (Some(rec), Some(sink)) = (&self.recording, &self.weld) {
@@ -192,7 +294,15 @@ impl Worker {
                     );
                     let job = frame_job(FrameRecord {
                         seq,
-                        gray: if encoded { None } else { d.frame.ok() },
+                        // A copy: the frame's buffer goes back to the decoders.
+                        gray: if encoded {
+                            None
+                        } else {
+                            d.frame
+                                .as_ref()
+                                .ok()
+                                .and_then(|m| opencv::prelude::MatTraitConst::try_clone(m).ok())
+                        },
                         image,
                         trace: trace.unwrap_or_default(),
                         measurement,
@@ -203,7 +313,34 @@ impl Worker {
                 (None, None) => {}
             }
         }
+        if let Ok(mat) = d.frame {
+            self.shared.give_back(mat);
+        }
         sent
+    }
+
+    /// Measures a decoded frame (a partly decoded one again whole when its measurement needs
+    /// more of it), then publishes the region the next frames need.
+    fn measure(&mut self, d: &mut Decoded) -> (ServerMessage, Option<crate::measure::FrameTrace>) {
+        let answered = match answer(&mut self.measurer, d, &self.counts) {
+            Some(a) => a,
+            None => {
+                decode_whole(d, self.size, &self.limits);
+                // A whole frame is never refused for being partial.
+                answer(&mut self.measurer, d, &self.counts).unwrap_or_else(|| {
+                    (
+                        error(
+                            Some(d.incoming.seq),
+                            "internal",
+                            "the frame could not be measured whole; the stream goes on".into(),
+                        ),
+                        None,
+                    )
+                })
+            }
+        };
+        self.shared.set_region(self.measurer.region());
+        answered
     }
 
     /// Hands a measured frame to the weld record (when the session keeps one): the events it
@@ -262,12 +399,13 @@ impl Worker {
     }
 }
 
-/// Measures a decoded frame: its answer and, when measured, what a debug view draws of it.
+/// Measures a decoded frame: its answer and, when measured, what a debug view draws of it;
+/// `None`, nothing counted, when a partly decoded frame is not enough (decode it whole).
 fn answer(
     measurer: &mut Measurer,
     d: &Decoded,
     counts: &Counts,
-) -> (ServerMessage, Option<crate::measure::FrameTrace>) {
+) -> Option<(ServerMessage, Option<crate::measure::FrameTrace>)> {
     let seq = d.incoming.seq;
     let mut trace = None;
     let msg = match &d.frame {
@@ -278,12 +416,19 @@ fn answer(
         }
         Ok(gray) => {
             let t = Instant::now();
-            let result = measurer.measure(seq, gray, d.header(), d.incoming.arrived);
+            let result = measurer.measure_covered(
+                seq,
+                gray,
+                d.coverage.as_ref(),
+                d.header(),
+                d.incoming.arrived,
+            );
             METRICS
                 .stage_seconds
                 .with_label_values(&["measure"])
                 .observe(t.elapsed().as_secs_f64());
             match result {
+                Err(VisionError::PartialFrame) if d.coverage.is_some() => return None,
                 Ok((m, t)) => {
                     trace = Some(t);
                     counts.measured.fetch_add(1, Ordering::Relaxed);
@@ -304,7 +449,7 @@ fn answer(
             }
         }
     };
-    (msg, trace)
+    Some((msg, trace))
 }
 
 /// Starts the workers of one session; with a recording, every step of every frame is logged.
@@ -330,10 +475,14 @@ pub fn start(
         out,
         weld,
         last_seq: 0,
+        shared: Arc::new(Shared::default()),
+        size,
+        limits,
     };
     match mode {
         StreamMode::Lossless => {
             let (queue, mut pending) = mpsc::channel::<Pending>(QUEUED_FRAMES);
+            let shared = worker.shared.clone();
             let measuring = tokio::task::spawn_blocking(move || {
                 while let Some((seq, rx)) = pending.blocking_recv() {
                     let sent = match rx.blocking_recv() {
@@ -353,6 +502,7 @@ pub fn start(
                     queue,
                     size,
                     limits,
+                    shared,
                 },
                 counts,
                 workers: vec![measuring],
@@ -382,7 +532,8 @@ pub fn start(
                 let Some(incoming) = next else {
                     return worker.finish();
                 };
-                if !worker.answer(decode(incoming, size, &limits)) {
+                let decoded = decode(incoming, size, &limits, &worker.shared);
+                if !worker.answer(decoded) {
                     return worker.finish();
                 }
             });

@@ -1,11 +1,14 @@
 //! Image bytes to OpenCV Mats: format by magic bytes, size from the header before any pixel is
-//! decoded (decompression bombs), then libjpeg/libpng via imdecode. Owns nothing beyond decoding.
+//! decoded (decompression bombs), then libjpeg/libpng via imdecode (stream JPEGs via [`super::jpeg`], whole or a region).
+//! Owns nothing beyond decoding.
 
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
 use super::error::VisionError;
+use super::jpeg;
+use super::region::{Coverage, Region};
 
 /// The image formats the service reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -134,7 +137,12 @@ pub fn decode_color(file: &str, bytes: &[u8], limits: &DecodeLimits) -> Result<M
     decode(file, bytes, limits, imgcodecs::IMREAD_COLOR)
 }
 
-fn decode(file: &str, bytes: &[u8], limits: &DecodeLimits, flags: i32) -> Result<Mat, VisionError> {
+/// The format and size of an image, checked against the limits before any pixel is decoded.
+fn check(
+    file: &str,
+    bytes: &[u8],
+    limits: &DecodeLimits,
+) -> Result<(ImageFormat, u32, u32), VisionError> {
     let unsupported = |reason: String| VisionError::UnsupportedImage {
         file: file.to_string(),
         reason,
@@ -179,6 +187,47 @@ fn decode(file: &str, bytes: &[u8], limits: &DecodeLimits, flags: i32) -> Result
             "the JPEG has no end-of-image marker: the file was cut short",
         ));
     }
+    Ok((format, w, h))
+}
+
+/// A stream frame to 8-bit grey in `out` (reused when it is already a Mat of the frame's size):
+/// JPEGs through libjpeg-turbo directly, and with a region only its rows and columns (the
+/// coverage says what was decoded; `None`: all of it); other formats through OpenCV.
+pub fn decode_gray_frame(
+    file: &str,
+    bytes: &[u8],
+    limits: &DecodeLimits,
+    region: Option<&Region>,
+    out: &mut Mat,
+) -> Result<Option<Coverage>, VisionError> {
+    let (format, w, h) = check(file, bytes, limits)?;
+    if format == ImageFormat::Jpeg {
+        if let jpeg::Decoded::Done(coverage) =
+            jpeg::decode_gray_into(file, bytes, w, h, region, out)?
+        {
+            return Ok(coverage);
+        }
+    }
+    *out = imdecode_checked(file, bytes, w, h, imgcodecs::IMREAD_GRAYSCALE)?;
+    Ok(None)
+}
+
+fn decode(file: &str, bytes: &[u8], limits: &DecodeLimits, flags: i32) -> Result<Mat, VisionError> {
+    let (_, w, h) = check(file, bytes, limits)?;
+    imdecode_checked(file, bytes, w, h, flags)
+}
+
+fn imdecode_checked(
+    file: &str,
+    bytes: &[u8],
+    w: u32,
+    h: u32,
+    flags: i32,
+) -> Result<Mat, VisionError> {
+    let corrupt = |reason: &str| VisionError::CorruptImage {
+        file: file.to_string(),
+        reason: reason.to_string(),
+    };
     let buf = Vector::<u8>::from_slice(bytes);
     let mat = imgcodecs::imdecode(&buf, flags)
         .map_err(|e| corrupt(&format!("the decoder failed: {}", e.message)))?;

@@ -46,6 +46,11 @@ pub enum VisionError {
 
     #[error("image processing failed: {0}")]
     Internal(String),
+
+    /// A measurement needs pixels a partial decode of its frame does not hold (or the whole
+    /// frame): the frame is decoded whole and measured again. Never reaches a client.
+    #[error("image processing failed: the frame was decoded in part and its measurement needs the whole of it")]
+    PartialFrame,
 }
 
 fn list_sizes(odd: &[(String, ImageSize)]) -> String {

@@ -10,9 +10,11 @@ pub mod decode;
 pub mod detect;
 pub mod error;
 pub mod grid_order;
+pub mod jpeg;
 pub mod laser;
 pub mod marks;
 pub mod pose;
+pub mod region;
 pub mod width;
 
 pub use error::VisionError;

@@ -68,3 +68,14 @@ pub fn real_data(test: &str, name: &str) -> Option<PathBuf> {
     }
     None
 }
+
+/// The `.jpg` files of a folder, sorted by name.
+pub fn jpgs(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .collect();
+    files.sort();
+    files
+}

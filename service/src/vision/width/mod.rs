@@ -25,6 +25,7 @@ use opencv::prelude::*;
 use self::coarse::Prior;
 use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
 use self::pixels::{GrayView, V2};
+use crate::vision::region::{Coverage, Reads, Region};
 use crate::vision::VisionError;
 
 /// How to start: two pixels, one on each bead edge (the PAW paper's two clicks); `None` finds
@@ -80,10 +81,16 @@ pub struct WidthTracker {
     fresh: bool,
     /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
     capture: bool,
+    /// What the last frame's measurement read (the next frames' decode region).
+    reads: Reads,
 }
 
 /// Side of the coarse window, pixels (grows while an edge is lost).
 const WINDOW: i32 = 128;
+/// Rows the decode region reaches beyond what the last frame read, above and below: what the
+/// edges and the pool move between frames (a frame that needs more is decoded whole). On the
+/// Xiris footage 8 rows had 23–29 of 150 frames decoded again, 24 rows 9–14, 32 rows 8–12.
+const REGION_MARGIN: usize = 24;
 /// Frames with an edge lost after which an automatic tracker looks for the bead afresh.
 const REACQUIRE_AFTER: u32 = 3;
 
@@ -199,6 +206,7 @@ impl WidthTracker {
             edges,
             fresh: true,
             capture: false,
+            reads: Reads::new(height as usize),
         })
     }
 
@@ -306,6 +314,10 @@ impl WidthTracker {
                 }
             }
         }
+        // The coarse search filters a window of the frame as an image: a partial frame has none.
+        if view.partial() {
+            return Err(VisionError::PartialFrame);
+        }
         let seg = self.coarse_line(mat, e, debug)?;
         let found = refine_edge(view, e, seg.as_ref(), knot, false)
             .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false)));
@@ -323,9 +335,50 @@ impl WidthTracker {
 
     /// Measures one raw grey frame (8-bit; colour frames are turned grey).
     pub fn measure(&mut self, gray: &Mat) -> Result<WidthFrame, VisionError> {
+        self.measure_covered(gray, None)
+    }
+
+    /// Whether the next frame can be measured from part of it: the edges are being tracked
+    /// (no search for the bead or for a lost edge, which filter whole windows).
+    fn tracking(&self) -> bool {
+        !self.fresh
+            && self
+                .edges
+                .as_ref()
+                .is_some_and(|e| e.iter().all(|e| e.lost == 0 && e.curve.is_some()))
+    }
+
+    /// The rows the next frames should decode (every column): the rows this frame read and
+    /// [`REGION_MARGIN`] around them; `None` (decode whole) unless tracking. Columns are not
+    /// cropped: how far an edge is traced along changes frame to frame, so on the real Xiris
+    /// footage a column crop had 22–41 of 150 frames decoded again whole against 9–14 without,
+    /// and a row's entropy decoding is paid whole anyway.
+    pub fn region(&self) -> Option<Region> {
+        if !self.tracking() {
+            return None;
+        }
+        let mut r = self
+            .reads
+            .region(self.width as usize, self.height as usize, REGION_MARGIN)?;
+        (r.x0, r.x1) = (0, self.width);
+        Some(r)
+    }
+
+    /// As [`Self::measure`], of a frame of which only `coverage` was decoded (`None`: all of
+    /// it). [`VisionError::PartialFrame`], the tracker unchanged, when the measurement needs
+    /// pixels it lacks: measure the whole frame then. Otherwise the result is a whole frame's.
+    pub fn measure_covered(
+        &mut self,
+        gray: &Mat,
+        coverage: Option<&Coverage>,
+    ) -> Result<WidthFrame, VisionError> {
+        if coverage.is_some() && !self.tracking() {
+            return Err(VisionError::PartialFrame);
+        }
         let converted = self.grey_frame(gray)?;
         let mat = converted.as_ref().unwrap_or(gray);
-        let view = GrayView::of(mat)?;
+        self.reads.clear();
+        let view = GrayView::covered(mat, coverage, Some(&self.reads))?;
         let mut out = WidthFrame {
             edges: None,
             curves: None,
@@ -384,6 +437,9 @@ impl WidthTracker {
                     ];
                 }
             }
+        }
+        if self.reads.missed() {
+            return Err(VisionError::PartialFrame);
         }
         let mut next = prev;
         for i in 0..2 {

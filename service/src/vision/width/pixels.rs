@@ -1,10 +1,12 @@
 //! Pixel access for the width tracker: a borrowed grey image with bilinear sampling (checked and unchecked), line
-//! clipping to the image, a median. Never undistorts, picks lines or keeps state.
+//! clipping to the image, a median. A view of a partly decoded frame refuses reads outside what was decoded (and
+//! says so); every read is tallied for the next frame's decode region. Never undistorts, picks lines or keeps state.
 
 use nalgebra::Vector2;
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
+use crate::vision::region::{Coverage, Reads};
 use crate::vision::VisionError;
 
 pub(crate) type V2 = Vector2<f64>;
@@ -15,11 +17,25 @@ pub(crate) struct GrayView<'a> {
     step: usize,
     pub w: usize,
     pub h: usize,
+    /// What a partial decode holds (`None`: the whole frame).
+    coverage: Option<&'a Coverage>,
+    /// Where the reads are tallied.
+    reads: Option<&'a Reads>,
 }
 
 impl<'a> GrayView<'a> {
-    /// A view of a continuous CV_8UC1 Mat.
+    /// A view of a continuous CV_8UC1 Mat, decoded whole.
     pub fn of(mat: &'a Mat) -> Result<Self, VisionError> {
+        Self::covered(mat, None, None)
+    }
+
+    /// A view of a frame of which `coverage` was decoded (`None`: all), its reads tallied in
+    /// `reads`.
+    pub fn covered(
+        mat: &'a Mat,
+        coverage: Option<&'a Coverage>,
+        reads: Option<&'a Reads>,
+    ) -> Result<Self, VisionError> {
         if mat.typ() != CV_8UC1 || !mat.is_continuous() {
             return Err(VisionError::Internal(
                 "a grey view needs a continuous 8-bit single-channel image".into(),
@@ -37,7 +53,54 @@ impl<'a> GrayView<'a> {
             step: w,
             w,
             h,
+            coverage,
+            reads,
         })
+    }
+
+    /// Whether only part of the frame was decoded.
+    pub fn partial(&self) -> bool {
+        self.coverage.is_some()
+    }
+
+    /// Tallies a read of columns x_lo..=x_hi, rows y_lo..=y_hi (inside the image); false, and
+    /// the miss noted, when the partial decode does not hold them all.
+    #[inline]
+    fn note(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) -> bool {
+        if let Some(r) = self.reads {
+            r.note(x_lo, x_hi, y_lo, y_hi);
+        }
+        match self.coverage {
+            Some(c) if !c.holds(x_lo, x_hi, y_lo, y_hi) => {
+                if let Some(r) = self.reads {
+                    r.miss();
+                }
+                false
+            }
+            _ => true,
+        }
+    }
+
+    /// Whether [`Self::bilinear_inside`] may read at every point of the parallelogram (or any
+    /// convex set) with these corners: all inside the image (as [`Self::inside`]) and, of a
+    /// partial frame, decoded. Tallies the read.
+    #[inline]
+    pub(crate) fn readable(&self, corners: &[V2]) -> bool {
+        if !corners.iter().all(|&q| self.inside(q)) {
+            return false;
+        }
+        let (mut lo, mut hi) = (corners[0], corners[0]);
+        for q in corners {
+            lo = lo.inf(q);
+            hi = hi.sup(q);
+        }
+        // Inside: 0 <= lo and hi < size - 1, so the casts floor and +1 stays in the image.
+        self.note(
+            lo.x as usize,
+            hi.x as usize + 1,
+            lo.y as usize,
+            hi.y as usize + 1,
+        )
     }
 
     /// Bilinear grey at (x, y), pixel centres at integers; `None` unless all four neighbours exist.
@@ -47,7 +110,7 @@ impl<'a> GrayView<'a> {
             return None;
         }
         let (x0, y0) = (x as usize, y as usize);
-        if x0 + 1 >= self.w || y0 + 1 >= self.h {
+        if x0 + 1 >= self.w || y0 + 1 >= self.h || !self.note(x0, x0 + 1, y0, y0 + 1) {
             return None;
         }
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
@@ -75,11 +138,10 @@ impl<'a> GrayView<'a> {
         let (x0, y0) = (x as usize, y as usize);
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
         let i = y0 * self.step + x0;
-        let (a, b) = (self.data[i] as f64, self.data[i + 1] as f64);
-        let (c, d) = (
-            self.data[i + self.step] as f64,
-            self.data[i + self.step + 1] as f64,
-        );
+        // One bounds check for the four neighbours (the hot loop of tracing).
+        let q = &self.data[i..i + self.step + 2];
+        let (a, b) = (q[0] as f64, q[1] as f64);
+        let (c, d) = (q[self.step] as f64, q[self.step + 1] as f64);
         let top = a + (b - a) * fx;
         let bottom = c + (d - c) * fx;
         top + (bottom - top) * fy
@@ -134,6 +196,8 @@ mod tests {
             step: w,
             w,
             h,
+            coverage: None,
+            reads: None,
         };
         let mut inside = 0;
         for k in 0..4000 {
@@ -148,6 +212,43 @@ mod tests {
             }
         }
         assert!(inside > 2000, "{inside}");
+    }
+
+    #[test]
+    fn a_partly_decoded_view_refuses_and_tallies_reads_outside_its_rows() {
+        let (w, h) = (40usize, 40usize);
+        let data = vec![100u8; w * h];
+        let mut rows = vec![0u8; h];
+        rows[8..24].iter_mut().for_each(|r| *r = 1);
+        let coverage = Coverage::new(&rows, 0, w);
+        let reads = Reads::new(h);
+        let view = GrayView {
+            data: &data,
+            step: w,
+            w,
+            h,
+            coverage: Some(&coverage),
+            reads: Some(&reads),
+        };
+        assert!(view.partial());
+        assert_eq!(view.bilinear(5.5, 10.5), Some(100.0));
+        assert!(view.readable(&[V2::new(3.0, 9.0), V2::new(30.0, 22.5)]));
+        assert!(!reads.missed());
+        // Row 23.5 needs row 24, which was not decoded.
+        assert_eq!(view.bilinear(5.5, 23.5), None);
+        assert!(reads.missed());
+        reads.clear();
+        assert!(!view.readable(&[V2::new(3.0, 4.0), V2::new(3.0, 12.0)]));
+        assert!(reads.missed());
+        // Outside the image is no miss: the whole frame has nothing there either.
+        reads.clear();
+        assert!(!view.readable(&[V2::new(-1.0, 10.0), V2::new(3.0, 12.0)]));
+        assert_eq!(view.bilinear(39.5, 10.0), None);
+        assert!(!reads.missed());
+        assert_eq!(reads.region(w, h, 0), None, "nothing inside was read");
+        assert_eq!(view.bilinear(5.5, 10.5), Some(100.0));
+        let region = reads.region(w, h, 0).expect("reads");
+        assert!(!region.rows[0] && region.rows[8] && !region.rows[24]);
     }
 
     #[test]

@@ -57,10 +57,7 @@ fn derivative(img: &GrayView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<
     out.clear();
     let c = f.at(s, tc);
     let (first, last) = (c + f.n * (-(r as f64) - 1.0), c + f.n * (r as f64 + 1.0));
-    if ![first, last]
-        .iter()
-        .all(|&q| img.inside(q - f.d) && img.inside(q + f.d))
-    {
+    if !img.readable(&[first - f.d, first + f.d, last - f.d, last + f.d]) {
         return false;
     }
     let grey = |j: i32| {

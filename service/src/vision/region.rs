@@ -1,0 +1,203 @@
+//! Which pixels of a frame are measured: the rows and columns a measurement asks to have decoded
+//! (a [`Region`], from what it read of the frames before), what a partial decode holds (a
+//! [`Coverage`]), and the tally of a measurement's reads ([`Reads`]) that turns into the next
+//! frame's region. Never decodes and never measures.
+
+use std::cell::Cell;
+
+/// Rows of a band of the read tally: libjpeg decodes rows in groups of 8 or 16.
+const BAND: usize = 8;
+
+/// The rows and columns to decode of the next frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    /// One flag per image row: true to decode it.
+    pub rows: Vec<bool>,
+    /// The columns to decode, [x0, x1).
+    pub x0: u32,
+    pub x1: u32,
+}
+
+impl Region {
+    /// The share of a `width`-pixel-wide image's pixels the region asks for, 0..1.
+    pub fn share(&self, width: u32) -> f64 {
+        let rows = self.rows.iter().filter(|&&r| r).count() as f64;
+        let cols = self.x1.saturating_sub(self.x0) as f64;
+        rows / self.rows.len().max(1) as f64 * cols / width.max(1) as f64
+    }
+}
+
+/// What a partial decode holds: the rows decoded and one column range for all of them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coverage {
+    /// `prefix[y]`: rows decoded above row y (len = height + 1), for O(1) span checks.
+    prefix: Vec<u32>,
+    pub x0: usize,
+    pub x1: usize,
+}
+
+impl Coverage {
+    /// From one flag per row (non-zero: decoded) and the decoded columns [x0, x1).
+    pub fn new(decoded: &[u8], x0: usize, x1: usize) -> Self {
+        let mut prefix = Vec::with_capacity(decoded.len() + 1);
+        let mut n = 0u32;
+        prefix.push(0);
+        for &d in decoded {
+            n += (d != 0) as u32;
+            prefix.push(n);
+        }
+        Self { prefix, x0, x1 }
+    }
+
+    /// Whether every pixel of columns x_lo..=x_hi and rows y_lo..=y_hi was decoded.
+    #[inline]
+    pub fn holds(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) -> bool {
+        x_lo >= self.x0
+            && x_hi < self.x1
+            && y_hi + 1 < self.prefix.len()
+            && y_lo <= y_hi
+            && (self.prefix[y_hi + 1] - self.prefix[y_lo]) as usize == y_hi + 1 - y_lo
+    }
+
+    /// Rows decoded.
+    pub fn rows_decoded(&self) -> usize {
+        self.prefix.last().copied().unwrap_or(0) as usize
+    }
+
+    /// Whether the whole `width`×`height` image was decoded.
+    pub fn is_whole(&self, width: usize, height: usize) -> bool {
+        self.x0 == 0 && self.x1 >= width && self.rows_decoded() >= height
+    }
+}
+
+/// The pixels one measurement read, in bands of [`BAND`] rows and a column span, and whether it
+/// wanted one a partial decode did not hold. Kept by a tracker and cleared per frame (no
+/// allocation per frame); written through `&self` as the image views that read are shared.
+#[derive(Debug, Default)]
+pub struct Reads {
+    bands: Vec<Cell<bool>>,
+    x_lo: Cell<usize>,
+    x_hi: Cell<usize>,
+    missed: Cell<bool>,
+}
+
+impl Clone for Reads {
+    fn clone(&self) -> Self {
+        Self {
+            bands: self.bands.iter().map(|b| Cell::new(b.get())).collect(),
+            x_lo: Cell::new(self.x_lo.get()),
+            x_hi: Cell::new(self.x_hi.get()),
+            missed: Cell::new(self.missed.get()),
+        }
+    }
+}
+
+impl Reads {
+    /// An empty tally for an image `height` rows high.
+    pub fn new(height: usize) -> Self {
+        let r = Self {
+            bands: (0..height.div_ceil(BAND))
+                .map(|_| Cell::new(false))
+                .collect(),
+            ..Default::default()
+        };
+        r.clear();
+        r
+    }
+
+    /// Forgets every read.
+    pub fn clear(&self) {
+        for b in &self.bands {
+            b.set(false);
+        }
+        self.x_lo.set(usize::MAX);
+        self.x_hi.set(0);
+        self.missed.set(false);
+    }
+
+    /// Notes a read of columns x_lo..=x_hi, rows y_lo..=y_hi (inside the image).
+    #[inline]
+    pub fn note(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) {
+        for band in (y_lo / BAND)..=(y_hi / BAND).min(self.bands.len().saturating_sub(1)) {
+            self.bands[band].set(true);
+        }
+        if x_lo < self.x_lo.get() {
+            self.x_lo.set(x_lo);
+        }
+        if x_hi > self.x_hi.get() {
+            self.x_hi.set(x_hi);
+        }
+    }
+
+    /// Notes that a read fell outside what the frame's partial decode holds.
+    pub fn miss(&self) {
+        self.missed.set(true);
+    }
+
+    /// Whether a read fell outside the frame's partial decode (its measurement is not a full
+    /// decode's and must be redone on the whole frame).
+    pub fn missed(&self) -> bool {
+        self.missed.get()
+    }
+
+    /// The region the next frames should decode: the bands read, `margin` pixels more on every
+    /// side (for what moves between frames); `None` when nothing was read.
+    pub fn region(&self, width: usize, height: usize, margin: usize) -> Option<Region> {
+        if self.x_lo.get() > self.x_hi.get() {
+            return None;
+        }
+        let mut rows = vec![false; height];
+        for (i, b) in self.bands.iter().enumerate() {
+            if b.get() {
+                let lo = (i * BAND).saturating_sub(margin);
+                let hi = ((i + 1) * BAND + margin).min(height);
+                rows[lo..hi].iter_mut().for_each(|r| *r = true);
+            }
+        }
+        Some(Region {
+            rows,
+            x0: self.x_lo.get().saturating_sub(margin) as u32,
+            x1: (self.x_hi.get() + 1 + margin).min(width) as u32,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coverage_holds_only_decoded_spans() {
+        let mut rows = vec![0u8; 40];
+        rows[8..24].iter_mut().for_each(|r| *r = 1);
+        let c = Coverage::new(&rows, 16, 64);
+        assert!(c.holds(16, 63, 8, 23));
+        assert!(!c.holds(15, 20, 8, 9), "a column left of the decoded ones");
+        assert!(!c.holds(20, 64, 8, 9), "a column right of them");
+        assert!(!c.holds(20, 30, 7, 9), "a row above");
+        assert!(!c.holds(20, 30, 22, 24), "a row below");
+        assert!(!c.holds(20, 30, 39, 40), "past the image");
+        assert_eq!(c.rows_decoded(), 16);
+        assert!(!c.is_whole(64, 40));
+        assert!(Coverage::new(&[1; 40], 0, 64).is_whole(64, 40));
+    }
+
+    #[test]
+    fn reads_become_a_region_with_a_margin() {
+        let r = Reads::new(100);
+        assert_eq!(r.region(200, 100, 8), None, "nothing read");
+        r.note(50, 60, 20, 21);
+        r.note(40, 45, 70, 75);
+        let g = r.region(200, 100, 8).unwrap();
+        assert_eq!((g.x0, g.x1), (32, 69));
+        let wanted: Vec<usize> = (0..100).filter(|&y| g.rows[y]).collect();
+        // Bands 2 (16..24) and 8, 9 (64..80), each 8 rows wider on both sides.
+        assert_eq!(wanted, (8..32).chain(56..88).collect::<Vec<_>>());
+        assert!(!r.missed());
+        r.miss();
+        assert!(r.missed());
+        r.clear();
+        assert!(!r.missed());
+        assert_eq!(r.region(200, 100, 8), None);
+    }
+}

@@ -1,0 +1,314 @@
+//! Decoding only what is measured gives a full decode's answers: JPEG pixels through the direct
+//! libjpeg path against OpenCV's imdecode (whole, and inside a region), and the width tracker fed
+//! frames decoded as the stream pipeline decodes them (the region the last frame read, whole
+//! again when that was not enough) against the same tracker fed whole frames, on rendered beads
+//! and real weld footage. Owns only these tests.
+
+use opencv::core::{Mat, Vector};
+use opencv::imgcodecs;
+use opencv::prelude::*;
+use weldvision::synth::bead::{BeadOptions, BeadScene};
+use weldvision::vision::decode::{decode_gray, decode_gray_frame, DecodeLimits};
+use weldvision::vision::region::Region;
+use weldvision::vision::width::{WidthConfig, WidthFrame, WidthTracker};
+use weldvision::vision::VisionError;
+
+mod common;
+
+fn encode(img: &Mat, params: &[i32]) -> Vec<u8> {
+    let mut buf = Vector::<u8>::new();
+    imgcodecs::imencode(".jpg", img, &mut buf, &Vector::from_slice(params)).unwrap();
+    buf.to_vec()
+}
+
+/// The pixels of `a` and `b` in rows `rows` (all when `None`) and columns x0..x1 differ nowhere.
+fn same_pixels(a: &Mat, b: &Mat, rows: Option<&[bool]>, x0: usize, x1: usize) -> bool {
+    let (w, h) = (a.cols() as usize, a.rows() as usize);
+    let (pa, pb) = (a.data_bytes().unwrap(), b.data_bytes().unwrap());
+    (0..h)
+        .filter(|&y| rows.is_none_or(|r| r[y]))
+        .all(|y| pa[y * w + x0..y * w + x1] == pb[y * w + x0..y * w + x1])
+}
+
+#[test]
+fn the_direct_decode_gives_imdecodes_pixels_whole_and_in_a_region() {
+    let lim = DecodeLimits::default();
+    let scene = BeadScene::generate(1, 3, 0.0, &BeadOptions::default()).unwrap();
+    let grey = &scene.frames[0].image;
+    let mut colour = Mat::default();
+    opencv::imgproc::cvt_color(grey, &mut colour, opencv::imgproc::COLOR_GRAY2BGR, 0).unwrap();
+    let mut files: Vec<(String, Vec<u8>)> = vec![
+        (
+            "grey q92".into(),
+            encode(grey, &[imgcodecs::IMWRITE_JPEG_QUALITY, 92]),
+        ),
+        (
+            "grey progressive".into(),
+            encode(grey, &[imgcodecs::IMWRITE_JPEG_PROGRESSIVE, 1]),
+        ),
+        // OpenCV 4.6 writes colour as YCbCr 4:2:0 (row groups of 16).
+        ("colour 4:2:0".into(), encode(&colour, &[])),
+        (
+            "colour with restart markers".into(),
+            encode(&colour, &[imgcodecs::IMWRITE_JPEG_RST_INTERVAL, 4]),
+        ),
+    ];
+    // Real photos: the udacity chessboards (colour, 1280×720) kept in the repository.
+    for p in common::jpgs(&common::udacity()).into_iter().take(4) {
+        files.push((p.display().to_string(), std::fs::read(&p).unwrap()));
+    }
+    if let Some(dir) = common::real_data("direct JPEG decode (Xiris)", "weld-bead-xiris") {
+        for p in common::jpgs(&dir).into_iter().step_by(30) {
+            files.push((p.display().to_string(), std::fs::read(&p).unwrap()));
+        }
+    }
+    for (name, bytes) in &files {
+        let reference = decode_gray(name, bytes, &lim).unwrap();
+        let (w, h) = (reference.cols() as usize, reference.rows() as usize);
+        let mut whole = Mat::default();
+        let coverage = decode_gray_frame(name, bytes, &lim, None, &mut whole).unwrap();
+        assert!(coverage.is_none(), "{name}: a whole decode");
+        assert!(same_pixels(&whole, &reference, None, 0, w), "{name}: whole");
+        // Two bands of rows and a middle run of columns; into a buffer holding another image.
+        let mut rows = vec![false; h];
+        rows[h / 5..h / 5 + 20].iter_mut().for_each(|r| *r = true);
+        rows[3 * h / 5..3 * h / 5 + 9]
+            .iter_mut()
+            .for_each(|r| *r = true);
+        let region = Region {
+            rows: rows.clone(),
+            x0: (w / 4) as u32,
+            x1: (3 * w / 4) as u32,
+        };
+        let mut part =
+            Mat::new_rows_cols_with_default(h as i32, w as i32, opencv::core::CV_8UC1, 255.into())
+                .unwrap();
+        let c = decode_gray_frame(name, bytes, &lim, Some(&region), &mut part)
+            .unwrap()
+            .unwrap_or_else(|| panic!("{name}: a partial decode"));
+        assert!(
+            c.x0 <= w / 4 && c.x1 >= 3 * w / 4 && c.x1 <= w,
+            "{name}: columns"
+        );
+        assert!(
+            c.rows_decoded() >= 29 && c.rows_decoded() < h / 2,
+            "{name}: {} rows decoded",
+            c.rows_decoded()
+        );
+        let decoded: Vec<bool> = (0..h).map(|y| c.holds(c.x0, c.x1 - 1, y, y)).collect();
+        assert!(
+            (0..h).all(|y| !rows[y] || decoded[y]),
+            "{name}: a wanted row left out"
+        );
+        assert!(
+            same_pixels(&part, &reference, Some(&decoded), c.x0, c.x1),
+            "{name}: the region's pixels"
+        );
+        assert!(
+            !same_pixels(&part, &reference, None, 0, w),
+            "{name}: the rest was not decoded"
+        );
+    }
+}
+
+/// How a run of frames was decoded.
+#[derive(Debug, Default)]
+struct Decodes {
+    partial: usize,
+    redone: usize,
+    whole: usize,
+    /// Pixels decoded over pixels in the frames.
+    share: f64,
+}
+
+/// Tracks `frames` twice: from whole decodes, and as the pipeline decodes (the region the last
+/// frame read; whole again on [`VisionError::PartialFrame`]). Asserts the answers agree.
+fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) -> Decodes {
+    let lim = DecodeLimits::default();
+    let mut whole_t = WidthTracker::new(config, w, h).unwrap();
+    let mut part_t = WidthTracker::new(config, w, h).unwrap();
+    let (mut a, mut b) = (Mat::default(), Mat::default());
+    let mut d = Decodes::default();
+    let mut pixels = 0.0;
+    let mut measured = 0;
+    for (k, bytes) in frames.iter().enumerate() {
+        decode_gray_frame("f", bytes, &lim, None, &mut a).unwrap();
+        let fa = whole_t.measure(&a).unwrap();
+        let region = part_t.region();
+        let coverage = decode_gray_frame("f", bytes, &lim, region.as_ref(), &mut b).unwrap();
+        let fb = match part_t.measure_covered(&b, coverage.as_ref()) {
+            Err(VisionError::PartialFrame) => {
+                assert!(
+                    coverage.is_some(),
+                    "{name} {k}: PartialFrame of a whole frame"
+                );
+                d.redone += 1;
+                pixels += 1.0
+                    + coverage.as_ref().map_or(1.0, |c| {
+                        c.rows_decoded() as f64 / h as f64 * (c.x1 - c.x0) as f64 / w as f64
+                    });
+                decode_gray_frame("f", bytes, &lim, None, &mut b).unwrap();
+                part_t.measure(&b).unwrap()
+            }
+            Ok(f) => {
+                match &coverage {
+                    Some(c) => {
+                        d.partial += 1;
+                        pixels +=
+                            c.rows_decoded() as f64 / h as f64 * (c.x1 - c.x0) as f64 / w as f64;
+                    }
+                    None => {
+                        d.whole += 1;
+                        pixels += 1.0;
+                    }
+                }
+                f
+            }
+            Err(e) => panic!("{name} {k}: {e}"),
+        };
+        measured += fa.curves.is_some() as usize;
+        agree(name, k, &fa, &fb);
+    }
+    d.share = pixels / frames.len() as f64;
+    eprintln!(
+        "{name}: {} frames ({measured} with a width): {} decoded in part, {} in part then whole, {} whole; \
+         {:.0} % of the pixels decoded",
+        frames.len(),
+        d.partial,
+        d.redone,
+        d.whole,
+        100.0 * d.share
+    );
+    d
+}
+
+/// Two trackers' answers for frame `k` are the same to 0.001 px (curves and edge points) and in
+/// everything else.
+fn agree(name: &str, k: usize, a: &WidthFrame, b: &WidthFrame) {
+    let close = |p: &[[f64; 2]], q: &[[f64; 2]]| {
+        p.len() == q.len()
+            && p.iter()
+                .zip(q)
+                .all(|(x, y)| (x[0] - y[0]).abs() <= 1e-3 && (x[1] - y[1]).abs() <= 1e-3)
+    };
+    match (&a.curves, &b.curves) {
+        (None, None) => {}
+        (Some(ca), Some(cb)) => {
+            assert!(
+                close(&ca[0], &cb[0]) && close(&ca[1], &cb[1]),
+                "{name} frame {k}: curves differ"
+            )
+        }
+        _ => panic!("{name} frame {k}: one decode gave a width, the other none"),
+    }
+    if let (Some(ea), Some(eb)) = (&a.edges, &b.edges) {
+        assert!(
+            close(&ea[0], &eb[0]) && close(&ea[1], &eb[1]),
+            "{name} frame {k}: edge points differ"
+        );
+    }
+    assert!(
+        (a.confidence - b.confidence).abs() <= 1e-9 && (a.u_px - b.u_px).abs() <= 1e-9,
+        "{name} frame {k}: confidence or u differ"
+    );
+    let codes = |f: &WidthFrame| f.warnings.iter().map(|w| w.0).collect::<Vec<_>>();
+    assert_eq!(codes(a), codes(b), "{name} frame {k}: warnings differ");
+}
+
+fn scene_jpegs(scene: &BeadScene) -> Vec<Vec<u8>> {
+    scene
+        .frames
+        .iter()
+        .map(|f| encode(&f.image, &[imgcodecs::IMWRITE_JPEG_QUALITY, 92]))
+        .collect()
+}
+
+#[test]
+fn rendered_beads_decoded_in_part_are_measured_as_decoded_whole() {
+    // The least share of the frames decoded in part: a bead across the frame at a slant is read
+    // on every row (all of it decoded, nothing gained, nothing lost).
+    for (name, seed, angle, opts, seeded, least) in [
+        (
+            "easy, seeded, 0°",
+            11u64,
+            0.0,
+            BeadOptions::default(),
+            true,
+            50,
+        ),
+        (
+            "easy, seeded, 10°",
+            13,
+            10.0,
+            BeadOptions::default(),
+            true,
+            50,
+        ),
+        (
+            "easy, seeded, 60°",
+            23,
+            60.0,
+            BeadOptions::default(),
+            true,
+            0,
+        ),
+        (
+            "easy, automatic, −25°",
+            5,
+            -25.0,
+            BeadOptions::default(),
+            false,
+            0,
+        ),
+        (
+            "harder, seeded, 0°",
+            31,
+            0.0,
+            BeadOptions::harder(),
+            true,
+            50,
+        ),
+        (
+            "harder, automatic, −20°",
+            53,
+            -20.0,
+            BeadOptions::harder(),
+            false,
+            0,
+        ),
+    ] {
+        let scene = BeadScene::generate(60, seed, angle, &opts).unwrap();
+        let config = WidthConfig {
+            seeds: seeded.then(|| scene.edge_midpoints_px(0).expect("edges in view")),
+        };
+        let (w, h) = (scene.rig.width as u32, scene.rig.height as u32);
+        let d = compare(name, &scene_jpegs(&scene), config, w, h);
+        // Tracking, nearly every frame is decoded in part and used as it is.
+        assert!(
+            d.partial >= least,
+            "{name}: only {} of 60 frames used a partial decode",
+            d.partial
+        );
+        assert!(d.redone <= 3, "{name}: {} partial decodes redone", d.redone);
+    }
+}
+
+#[test]
+fn real_weld_footage_decoded_in_part_is_measured_as_decoded_whole() {
+    let Some(dir) = common::real_data("real_weld_footage decoded in part", "weld-bead-xiris")
+    else {
+        return;
+    };
+    let frames: Vec<Vec<u8>> = common::jpgs(&dir)
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    let seeds = Some([[500.0, 120.0], [500.0, 150.7]]);
+    for (name, config) in [
+        ("Xiris, seeded", WidthConfig { seeds }),
+        ("Xiris, automatic", WidthConfig { seeds: None }),
+    ] {
+        let d = compare(name, &frames, config, 640, 480);
+        assert!(d.partial > 0, "{name}: no partial decode was used");
+    }
+}
