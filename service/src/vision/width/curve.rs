@@ -118,27 +118,40 @@ fn solve_band(a: &mut [[f64; 4]], b: &mut [f64]) -> Option<()> {
     b.iter().all(|v| v.is_finite()).then_some(())
 }
 
+/// Each point's interval and basis values, as [`Curve::eval`] computes them: worked out once
+/// per fit, used by every reweighting round.
+fn point_bases(s: &[f64], s0: f64, h: f64, m: usize) -> Vec<(usize, [f64; 4])> {
+    s.iter()
+        .map(|&s| {
+            let u = (s - s0) / h;
+            let j = (u.floor().max(0.0) as usize).min(m - 1);
+            (j, basis(u - j as f64).0)
+        })
+        .collect()
+}
+
+/// The curve with coefficients `coef` at a point of [`point_bases`].
+#[inline]
+fn eval_at(coef: &[f64], (j, b): &(usize, [f64; 4])) -> f64 {
+    (0..4).map(|k| b[k] * coef[j + k]).sum()
+}
+
 /// Weighted P-spline: minimises Σ wᵢ (tᵢ − c(sᵢ))² + λ Σ (Δ²c)² with knots every `h` over
-/// [s0, s0 + m·h].
+/// [s0, s0 + m·h], the points given by their [`point_bases`].
 fn fit_weighted(
-    s: &[f64],
+    bases: &[(usize, [f64; 4])],
     t: &[f64],
     w: &[f64],
-    s0: f64,
-    h: f64,
     m: usize,
     lambda: f64,
 ) -> Option<Vec<f64>> {
     let n = m + 3;
     let mut a = vec![[0.0f64; 4]; n];
     let mut b = vec![0.0f64; n];
-    for ((&s, &t), &w) in s.iter().zip(t).zip(w) {
+    for ((&(j, bf), &t), &w) in bases.iter().zip(t).zip(w) {
         if w <= 0.0 {
             continue;
         }
-        let u = (s - s0) / h;
-        let j = (u.floor().max(0.0) as usize).min(m - 1);
-        let (bf, _) = basis(u - j as f64);
         for p in 0..4 {
             b[j + p] += w * bf[p] * t;
             for q in 0..=p {
@@ -198,8 +211,9 @@ pub(crate) fn fit(s: &[f64], t: &[f64], knot: f64) -> Option<Curve> {
     // noise, the penalty only decides gaps (where it bridges linearly) and sparse knots.
     let per_knot = n as f64 / m as f64;
     let lambda = 1e-3 * per_knot;
+    let bases = point_bases(s, lo, h, m);
     let mut w = vec![1.0; n];
-    let mut coef = fit_weighted(s, t, &w, lo, h, m, lambda)?;
+    let mut coef = fit_weighted(&bases, t, &w, m, lambda)?;
     let mut curve = Curve {
         s0: lo,
         h,
@@ -209,9 +223,12 @@ pub(crate) fn fit(s: &[f64], t: &[f64], knot: f64) -> Option<Curve> {
         sigma: 0.0,
     };
     let mut sigma = 0.0;
+    let (mut r, mut abs) = (vec![0.0; n], vec![0.0; n]);
     for round in 0..6 {
-        let r: Vec<f64> = s.iter().zip(t).map(|(&s, &t)| t - curve.eval(s)).collect();
-        let mut abs: Vec<f64> = r.iter().map(|v| v.abs()).collect();
+        for (i, (pb, &t)) in bases.iter().zip(t).enumerate() {
+            r[i] = t - eval_at(&curve.coef, pb);
+            abs[i] = r[i].abs();
+        }
         sigma = (1.4826 * median(&mut abs)?).max(MIN_SIGMA);
         // Tukey's biweight: a wide start (the first fit is pulled by outliers), tighter after.
         let c = if round == 0 { 6.0 } else { 4.685 } * sigma;
@@ -226,14 +243,14 @@ pub(crate) fn fit(s: &[f64], t: &[f64], knot: f64) -> Option<Curve> {
         if w.iter().filter(|&&x| x > 0.0).count() < 8 {
             return None;
         }
-        coef = fit_weighted(s, t, &w, lo, h, m, lambda)?;
+        coef = fit_weighted(&bases, t, &w, m, lambda)?;
         curve.coef.clone_from(&coef);
     }
     let cut = (CUT_SIGMAS * sigma).max(MIN_CUT_PX);
     let mut sum2 = 0.0;
     let mut k = 0usize;
-    for (i, (&s, &t)) in s.iter().zip(t).enumerate() {
-        let r = t - curve.eval(s);
+    for (i, (pb, &t)) in bases.iter().zip(t).enumerate() {
+        let r = t - eval_at(&curve.coef, pb);
         let keep = r.abs() < cut;
         curve.inliers[i] = keep;
         if keep {

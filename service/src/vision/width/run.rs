@@ -51,6 +51,16 @@ fn at_axis(c: &EdgeCurve, o: V2, a: V2, x: f64) -> Option<(f64, V2)> {
 
 /// The mean grey over `n` points from `a` to `b`, those inside the image.
 fn mean_along(img: &GrayView, a: V2, b: V2, n: usize) -> Option<f64> {
+    if img.readable(&[a, b]) {
+        // The whole segment is readable (one check for all its points; the same values).
+        let sum: f64 = (0..n)
+            .map(|i| {
+                let p = a + (b - a) * (i as f64 / (n - 1).max(1) as f64);
+                img.bilinear_inside(p.x, p.y)
+            })
+            .sum();
+        return Some(sum / n as f64);
+    }
     let (mut sum, mut k) = (0.0, 0usize);
     for i in 0..n {
         let p = a + (b - a) * (i as f64 / (n - 1).max(1) as f64);
