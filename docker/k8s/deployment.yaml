@@ -1,0 +1,167 @@
+# weldvision: the HTTP/WebSocket service, stateless per stream; every replica shares one
+# PostgreSQL (models, revisions, weld records and, with --images-in-db, calibration images).
+# Checked offline by tests/manifests (cargo test -p weldvision --test manifests): labels,
+# probes, ports, every flag and env var against the real binary's `serve --help`, and a run
+# of the binary with these arguments.
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: weldvision
+  labels:
+    app.kubernetes.io/name: weldvision
+    app.kubernetes.io/component: server
+spec:
+  # No `replicas:` here: hpa.yaml owns the count (2-10); a fixed number would be reset on
+  # every `kubectl apply`.
+  revisionHistoryLimit: 5
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: weldvision
+      app.kubernetes.io/component: server
+  strategy:
+    type: RollingUpdate
+    rollingUpdate:
+      # A new pod is ready before an old one starts draining: capacity never drops in a rollout.
+      maxSurge: 1
+      maxUnavailable: 0
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: weldvision
+        app.kubernetes.io/component: server
+    spec:
+      # What the binary does on SIGTERM (service/src/cli/serve.rs, `shutdown_signal`): axum's
+      # graceful shutdown. It stops accepting connections and finishes the plain HTTP requests
+      # in flight (a calibration, a /measure), but it does NOT wait for WebSocket streams: once
+      # the HTTP requests are done the process exits and every open /v1/stream session is cut
+      # (the client sees a connection reset, no `summary`; an open weld record reads
+      # `interrupted` 5 s later, and the batch not yet written, up to 250 ms or 500 frames,
+      # can be lost). Measured: SIGTERM with a stream open, the process is gone in ~0.1 s.
+      # So the preStop hook below does the draining: it runs before SIGTERM is sent, while the
+      # pod is already out of the Service's endpoints, and waits until the pod's own
+      # `weldvision_stream_sessions` gauge (/metrics) reads 0. This grace period bounds that
+      # wait plus the HTTP drain: set it above your longest weld (a stream still open when it
+      # runs out is killed).
+      terminationGracePeriodSeconds: 900
+      securityContext:
+        # The Dockerfile's `weldvision` user.
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
+      containers:
+        - name: weldvision
+          # docker build -f docker/Dockerfile -t weldvision:0.1.0 . (compose builds the same
+          # image); kustomization.yaml's `images:` points it at your registry.
+          image: weldvision:0.1.0
+          imagePullPolicy: IfNotPresent
+          # The Dockerfile's ENTRYPOINT, spelled out so the arguments below are the whole command.
+          command: ["weldvision"]
+          args:
+            - serve
+            # All interfaces, the port the Dockerfile EXPOSEs. The binary refuses to listen
+            # beyond loopback without API tokens: WELDVISION_TOKENS below gives them.
+            - --addr=0.0.0.0:8080
+            # Rerun recordings only (DATA/recordings): an emptyDir, lost with the pod. Models,
+            # revisions, weld records and images are in PostgreSQL.
+            - --data=/var/lib/weldvision
+            # Calibration images in the database too, so any replica serves any model's images.
+            - --images-in-db
+            - --log-format=json
+            # --rate-limit (default 50 requests/s per client IP) counts the TCP peer: behind an
+            # ingress or proxy that is the proxy, so all clients share one budget. Raise it or
+            # pass --rate-limit=0 there and limit at the ingress.
+          env:
+            # The store: `postgres://USER:PASSWORD@HOST:5432/DB`, the SAME database for every
+            # replica (SQLite would give each pod its own store in its emptyDir). Never logged.
+            - name: DATABASE_URL
+              valueFrom:
+                secretKeyRef:
+                  name: weldvision
+                  key: database-url
+            # API tokens, `role:token[:name]` separated by commas (role read or admin).
+            - name: WELDVISION_TOKENS
+              valueFrom:
+                secretKeyRef:
+                  name: weldvision
+                  key: tokens
+          ports:
+            - name: http
+              containerPort: 8080
+              protocol: TCP
+          # /readyz asks the store to answer (503 `store_unavailable` when PostgreSQL does not);
+          # /healthz only says the process serves. The port opens after the store is open and
+          # migrated, so the startup probe allows for a slow first migration.
+          startupProbe:
+            httpGet:
+              path: /healthz
+              port: http
+            periodSeconds: 2
+            failureThreshold: 60
+          readinessProbe:
+            httpGet:
+              path: /readyz
+              port: http
+            periodSeconds: 5
+            timeoutSeconds: 3
+            failureThreshold: 2
+          livenessProbe:
+            httpGet:
+              path: /healthz
+              port: http
+            periodSeconds: 10
+            timeoutSeconds: 3
+            failureThreshold: 3
+          lifecycle:
+            preStop:
+              exec:
+                # Wait 10 s for the endpoints and load balancers to stop sending new streams,
+                # then until no stream session is open on this pod. curl, grep and sh are in the
+                # runtime image (the Dockerfile's healthcheck uses curl).
+                command:
+                  - sh
+                  - -c
+                  - >-
+                    sleep 10;
+                    while curl -fsS http://127.0.0.1:8080/metrics |
+                    grep -Eq '^weldvision_stream_sessions [1-9]'; do sleep 2; done
+          # sized in PERFORMANCE.md, "Sizing"
+          # From the measured server CPU per frame (PERFORMANCE.md, "Streams" and "The width on
+          # real beads"): 2.6-3.1 ms per 800x600 JPEG width frame, 8.5-9.7 ms at 1528x1200.
+          # 1500m is one stream sending as fast as it can (1.56-1.64 cores at 520-630 frames/s),
+          # or about five 100 frames/s cameras at 800x600 (0.26-0.31 core each). Peak RSS was
+          # 99-123 MiB for 1-4 streams at 800x600, 204-211 MiB at 1528x1200 or with Rerun, 163
+          # MiB over a 10-minute soak with calibrations. The memory limit leaves room for one
+          # large calibration upload; bodies up to --max-body-mb (256 MiB) are accepted, so
+          # lower that flag or raise the limit if you upload sets that large.
+          # No CPU limit on purpose: throttling adds latency to every frame; the request is what
+          # the scheduler and the HPA (70 % of it) go by.
+          resources:
+            requests:
+              cpu: "1500m"
+              memory: "256Mi"
+            limits:
+              memory: "512Mi"
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
+          volumeMounts:
+            - name: data
+              mountPath: /var/lib/weldvision
+            - name: tmp
+              mountPath: /tmp
+      volumes:
+        # The Dockerfile's VOLUME; Kubernetes ignores image volumes, so it is mounted here.
+        # Rerun recordings (streams started with "rerun": true) grow at up to ~35 MB/s of
+        # recorded stream and are kept 50 at a time (--rerun-keep): going over sizeLimit
+        # evicts the pod and cuts its streams, so lower --rerun-keep rather than raise this.
+        - name: data
+          emptyDir:
+            sizeLimit: 8Gi
+        - name: tmp
+          emptyDir:
+            sizeLimit: 256Mi
