@@ -128,12 +128,13 @@ spec:
                     while curl -fsS http://127.0.0.1:8080/metrics |
                     grep -Eq '^weldvision_stream_sessions [1-9]'; do sleep 2; done
           # sized in PERFORMANCE.md, "Sizing"
-          # From the measured server CPU per frame (PERFORMANCE.md, "Streams" and "The width on
-          # real beads"): 2.6-3.1 ms per 800x600 JPEG width frame, 8.5-9.7 ms at 1528x1200.
-          # 1500m is one stream sending as fast as it can (1.56-1.64 cores at 520-630 frames/s),
-          # or about five 100 frames/s cameras at 800x600 (0.26-0.31 core each). Peak RSS was
-          # 99-123 MiB for 1-4 streams at 800x600, 204-211 MiB at 1528x1200 or with Rerun, 163
-          # MiB over a 10-minute soak with calibrations. The memory limit leaves room for one
+          # From the measured server CPU per frame (PERFORMANCE.md, "Sizing"): 1.5-1.7 ms per
+          # 800x600 JPEG width frame, 2.5-2.7 ms with depth, 6.5-7.7 ms at 1528x1200.
+          # 1500m is one stream sending as fast as it can (1.5 cores at about 1000 frames/s), or
+          # about eight 100 frames/s width cameras at 800x600 (0.17 core each), five with depth
+          # (0.27 core each), or two 1528x1200 width + depth cameras at 100 frames/s. Peak RSS was
+          # 87-103 MiB for 1-4 streams at 800x600, 114-120 MiB at 1528x1200, 162 MiB with Rerun,
+          # 163 MiB over a 10-minute soak with calibrations. The memory limit leaves room for one
           # large calibration upload; bodies up to --max-body-mb (256 MiB) are accepted, so
           # lower that flag or raise the limit if you upload sets that large.
           # No CPU limit on purpose: throttling adds latency to every frame; the request is what

@@ -1,5 +1,6 @@
 //! Per-stage costs at the front of every frame and calibration (criterion): decoding an 800×600
-//! bead frame from PNG, JPEG and a raw gray8 envelope, and finding a 9×6 chessboard in one view.
+//! bead frame from PNG, JPEG (imdecode; the stream's direct path whole and in the rows a tracker
+//! reads) and a raw gray8 envelope, and finding a 9×6 chessboard in one view.
 //! Owns only this bench; touches no service code.
 
 use std::hint::black_box;
@@ -10,8 +11,9 @@ use opencv::prelude::*;
 use weldvision::stream::frame;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
-use weldvision::vision::decode::{decode_gray, DecodeLimits};
+use weldvision::vision::decode::{decode_gray, decode_gray_frame, DecodeLimits};
 use weldvision::vision::detect::detect;
+use weldvision::vision::width::{WidthConfig, WidthTracker};
 use weldvision_api::{encode_envelope, FrameHeader, ImageSize, Pattern, RawFormat};
 
 fn encode(img: &opencv::core::Mat, ext: &str, params: &[i32]) -> Vec<u8> {
@@ -50,6 +52,29 @@ fn bench_decode(c: &mut Criterion) {
     });
     group.bench_function("jpeg", |b| {
         b.iter(|| decode_gray("frame", black_box(&jpeg), &limits).expect("jpeg"))
+    });
+    // The stream's path: libjpeg-turbo directly into a reused buffer, whole, and only the rows
+    // a tracking width tracker reads (its region after measuring this frame once).
+    let mut out = opencv::core::Mat::default();
+    group.bench_function("jpeg_direct_whole", |b| {
+        b.iter(|| {
+            decode_gray_frame("frame", black_box(&jpeg), &limits, None, &mut out).expect("jpeg")
+        })
+    });
+    let seeds = scene.edge_midpoints_px(0).expect("edges in view");
+    let mut tracker =
+        WidthTracker::new(WidthConfig { seeds: Some(seeds) }, size.width, size.height)
+            .expect("tracker");
+    for _ in 0..2 {
+        tracker.measure(img).expect("measured");
+    }
+    let region = tracker.region().expect("a tracking tracker's region");
+    let share = region.share(size.width);
+    group.bench_function(format!("jpeg_tracked_rows_{:.0}pct", 100.0 * share), |b| {
+        b.iter(|| {
+            decode_gray_frame("frame", black_box(&jpeg), &limits, Some(&region), &mut out)
+                .expect("jpeg")
+        })
     });
     group.bench_function("raw_gray8_envelope", |b| {
         b.iter(|| {
