@@ -20,6 +20,9 @@ services:
       WELDVISION_TOKENS: admin:${WELDVISION_ADMIN_TOKEN:?set WELDVISION_ADMIN_TOKEN}
       WELDVISION_RERUN_URL: rerun+http://rerun:9876/proxy
       WELDVISION_LOG_FORMAT: json
+    # `docker compose stop` sends SIGTERM: the service waits for open streams up to its
+    # --drain-seconds (60 by default) before it exits; give it that long before SIGKILL.
+    stop_grace_period: 75s
     volumes:
       # Rerun recordings (.rrd) only; the models are in PostgreSQL.
       - weldvision-data:/var/lib/weldvision

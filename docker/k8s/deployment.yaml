@@ -30,18 +30,15 @@ spec:
         app.kubernetes.io/name: weldvision
         app.kubernetes.io/component: server
     spec:
-      # What the binary does on SIGTERM (service/src/cli/serve.rs, `shutdown_signal`): axum's
-      # graceful shutdown. It stops accepting connections and finishes the plain HTTP requests
-      # in flight (a calibration, a /measure), but it does NOT wait for WebSocket streams: once
-      # the HTTP requests are done the process exits and every open /v1/stream session is cut
-      # (the client sees a connection reset, no `summary`; an open weld record reads
-      # `interrupted` 5 s later, and the batch not yet written, up to 250 ms or 500 frames,
-      # can be lost). Measured: SIGTERM with a stream open, the process is gone in ~0.1 s.
-      # So the preStop hook below does the draining: it runs before SIGTERM is sent, while the
-      # pod is already out of the Service's endpoints, and waits until the pod's own
-      # `weldvision_stream_sessions` gauge (/metrics) reads 0. This grace period bounds that
-      # wait plus the HTTP drain: set it above your longest weld (a stream still open when it
-      # runs out is killed).
+      # What the binary does on SIGTERM (service/src/cli/serve.rs, `shutdown_signal`): while
+      # stream sessions are open it goes on serving (each stream ends as its client ends it,
+      # with its `summary` and its weld record judged), for at most --drain-seconds (840 below);
+      # then, or once no stream is open, axum's graceful shutdown finishes the plain HTTP
+      # requests in flight. The preStop hook below runs first: 10 s for the endpoints to drop
+      # the pod, then until the pod's own `weldvision_stream_sessions` gauge (/metrics) reads 0,
+      # so SIGTERM usually finds no stream open. This grace period bounds both: set it (and
+      # --drain-seconds below it) above your longest weld; a stream still open when it runs out
+      # is killed (its client sees a reset, its weld record reads `interrupted`).
       terminationGracePeriodSeconds: 900
       securityContext:
         # The Dockerfile's `weldvision` user.
@@ -70,6 +67,7 @@ spec:
             # Calibration images in the database too, so any replica serves any model's images.
             - --images-in-db
             - --log-format=json
+            - --drain-seconds=840
             # --rate-limit (default 50 requests/s per client IP) counts the TCP peer: behind an
             # ingress or proxy that is the proxy, so all clients share one budget. Raise it or
             # pass --rate-limit=0 there and limit at the ingress.

@@ -19,6 +19,7 @@ mod pose;
 mod position;
 mod recording;
 mod replicas;
+mod shutdown;
 mod store_open;
 mod stream;
 mod uncertainty;

@@ -424,7 +424,10 @@ pub(crate) fn check_prestop(m: &Manifests) -> Vec<String> {
     let mut problems = vec![];
     let command = strings(&m.container()["lifecycle"]["preStop"]["exec"]["command"]);
     if command.is_empty() {
-        return vec!["no lifecycle.preStop.exec.command: SIGTERM does not wait for streams".into()];
+        return vec![
+            "no lifecycle.preStop.exec.command: nothing waits for open streams before SIGTERM"
+                .into(),
+        ];
     }
     let script = command.join(" ");
     let local = format!("127.0.0.1:{}/", DOCKERFILE.expose);

@@ -86,6 +86,11 @@ pub struct ServeArgs {
     /// Stream sessions running at once; more: 429 `too_many_streams` at the upgrade.
     #[arg(long, env = "WELDVISION_MAX_STREAMS", default_value_t = 16)]
     max_streams: usize,
+    /// On SIGTERM or Ctrl-C, seconds to keep serving while stream sessions are open (each ends
+    /// with its client's `stop`: its summary sent, its weld record judged); then, or at a second
+    /// signal, the service stops. 0: stop at once.
+    #[arg(long, env = "WELDVISION_DRAIN_SECONDS", default_value_t = 60)]
+    drain_seconds: u64,
     /// Serve without tokens on an address other than loopback (anyone who reaches the port can
     /// change and delete models).
     #[arg(long, env = "WELDVISION_INSECURE_NO_AUTH")]
@@ -193,6 +198,7 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         keep: args.rerun_keep,
     })
     .context("setting up the Rerun sink")?;
+    let slots = weldvision::http::limits::StreamSlots::new(args.max_streams);
     let state = AppState {
         store,
         images,
@@ -201,7 +207,7 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         watchers: Default::default(),
         tokens,
         rate: weldvision::http::limits::RateLimit::new(args.rate_limit, args.rate_burst),
-        streams: weldvision::http::limits::StreamSlots::new(args.max_streams),
+        streams: slots.clone(),
         records,
     };
     let listener = tokio::net::TcpListener::bind(&args.addr)
@@ -212,25 +218,76 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         listener,
         http::router(state).into_make_service_with_connect_info::<std::net::SocketAddr>(),
     )
-    .with_graceful_shutdown(shutdown_signal())
+    .with_graceful_shutdown(shutdown_signal(
+        slots,
+        std::time::Duration::from_secs(args.drain_seconds),
+    ))
     .await?;
     Ok(())
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// SIGTERM and Ctrl-C, each time one comes.
+struct Signals {
     #[cfg(unix)]
-    let term = async {
-        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        {
-            s.recv().await;
+    term: Option<tokio::signal::unix::Signal>,
+}
+
+impl Signals {
+    fn new() -> Self {
+        Self {
+            #[cfg(unix)]
+            term: tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok(),
         }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    }
+
+    async fn next(&mut self) {
+        let ctrl_c = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        #[cfg(unix)]
+        let term = async {
+            match self.term.as_mut() {
+                Some(s) => {
+                    s.recv().await;
+                }
+                None => std::future::pending::<()>().await,
+            }
+        };
+        #[cfg(not(unix))]
+        let term = std::future::pending::<()>();
+        tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    }
+}
+
+/// Resolves when the service should stop taking requests: at a signal once no stream session
+/// is open, or when `drain` has passed since the signal, or at a second signal. While it waits
+/// everything is served as before (a load balancer stops sending new clients to a pod it is
+/// stopping), so open streams end as their clients end them, summaries and weld records whole.
+async fn shutdown_signal(slots: weldvision::http::limits::StreamSlots, drain: std::time::Duration) {
+    let mut signals = Signals::new();
+    signals.next().await;
+    let open = slots.open();
+    if open > 0 && !drain.is_zero() {
+        tracing::info!(target: LOG, open, drain_seconds = drain.as_secs(), "stopping: waiting for open streams to end (a second signal stops at once)");
+        let deadline = tokio::time::Instant::now() + drain;
+        loop {
+            tokio::select! {
+                _ = signals.next() => {
+                    tracing::warn!(target: LOG, open = slots.open(), "second signal: stopping with streams open");
+                    break;
+                }
+                _ = tokio::time::sleep_until(deadline) => {
+                    tracing::warn!(target: LOG, open = slots.open(), "drain time over: stopping with streams open");
+                    break;
+                }
+                _ = tokio::time::sleep(std::time::Duration::from_millis(100)) => {
+                    if slots.open() == 0 {
+                        break;
+                    }
+                }
+            }
+        }
+    }
     tracing::info!(target: LOG, "shutting down: finishing requests in flight");
 }
 

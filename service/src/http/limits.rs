@@ -116,6 +116,11 @@ impl StreamSlots {
         }
     }
 
+    /// Stream sessions open now (upgraded and not yet ended).
+    pub fn open(&self) -> usize {
+        self.used.load(Ordering::Acquire)
+    }
+
     /// A slot, or the 429 that says why there is none.
     pub fn acquire(&self) -> Result<Slot, ApiError> {
         let taken = self
