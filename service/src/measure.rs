@@ -157,10 +157,15 @@ impl Measurer {
     /// The rows and columns of the next frames that are measured, when that is less than the
     /// whole frame: the width tracker's, while it tracks and nothing else reads the frame.
     pub fn region(&self) -> Option<Region> {
-        if self.depth.is_some() || self.position.is_some() {
+        if self.reads_whole_frames() {
             return None;
         }
         self.width.as_ref().and_then(|g| g.tracker.region())
+    }
+
+    /// Depth (its stripe search) and position (the largest mark in the frame) read whole frames.
+    fn reads_whole_frames(&self) -> bool {
+        self.depth.is_some() || self.position.is_some()
     }
 
     /// Measures one decoded grey frame (already checked to be the model's size).
@@ -185,7 +190,7 @@ impl Measurer {
         header: Option<&FrameHeader>,
         arrived: Instant,
     ) -> Result<(Measurement, FrameTrace), VisionError> {
-        if coverage.is_some() && (self.depth.is_some() || self.position.is_some()) {
+        if coverage.is_some() && self.reads_whole_frames() {
             return Err(VisionError::PartialFrame);
         }
         let mut warnings = Vec::new();

@@ -144,9 +144,9 @@ fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) 
                 );
                 d.redone += 1;
                 pixels += 1.0
-                    + coverage.as_ref().map_or(1.0, |c| {
-                        c.rows_decoded() as f64 / h as f64 * (c.x1 - c.x0) as f64 / w as f64
-                    });
+                    + coverage
+                        .as_ref()
+                        .map_or(1.0, |c| c.share(w as usize, h as usize));
                 decode_gray_frame("f", bytes, &lim, None, &mut b).unwrap();
                 part_t.measure(&b).unwrap()
             }
@@ -154,8 +154,7 @@ fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) 
                 match &coverage {
                     Some(c) => {
                         d.partial += 1;
-                        pixels +=
-                            c.rows_decoded() as f64 / h as f64 * (c.x1 - c.x0) as f64 / w as f64;
+                        pixels += c.share(w as usize, h as usize);
                     }
                     None => {
                         d.whole += 1;

@@ -106,6 +106,17 @@ impl Server {
         &self.data
     }
 
+    /// The Prometheus text of `/metrics`.
+    pub async fn metrics(&self) -> String {
+        reqwest::get(self.at("/metrics"))
+            .await
+            .and_then(|r| r.error_for_status())
+            .expect("/metrics answers")
+            .text()
+            .await
+            .expect("/metrics has a body")
+    }
+
     /// Sends the process a signal by name (`TERM`, `INT`), as an operator or a kubelet would.
     pub fn signal(&self, name: &str) {
         let ok = Command::new("kill")

@@ -129,14 +129,7 @@ async fn a_stream_over_its_frame_rate_is_slowed_and_loses_nothing() {
     assert_eq!(answered, n, "every frame measured: {summary}");
     assert_eq!(summary["measured"], n as u64);
     assert_eq!(summary["errors"], 0);
-    let metrics = http
-        .get(server.at("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     let paced: u64 = metrics
         .lines()
         .find_map(|l| l.strip_prefix("weldvision_stream_paced_frames_total "))

@@ -293,12 +293,7 @@ async fn events_and_the_verdict_reach_mqtt_through_a_broker_outage() {
     };
     assert!(late.0, "retained");
     assert_eq!(late.1["weld_id"], weld_id);
-    let metrics = reqwest::get(server.at("/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     assert!(
         metrics.contains("weldvision_mqtt_sent_total{qos=\"qos1\"}"),
         "{metrics}"

@@ -347,12 +347,7 @@ async fn a_stream_survives_bad_frames_bad_messages_and_vanishing_clients() {
     tokio::time::sleep(Duration::from_millis(200)).await;
     let health = reqwest::get(server.at("/healthz")).await.unwrap();
     assert_eq!(health.status(), 200);
-    let metrics = reqwest::get(server.at("/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     assert!(
         metrics.contains("weldvision_stream_frame_errors_total{code=\"corrupt_image\"} 1"),
         "{metrics}"

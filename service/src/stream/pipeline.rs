@@ -182,21 +182,11 @@ fn decode(
     let t = Instant::now();
     let region = shared.region();
     let mut mat = shared.buffer();
-    let (frame, coverage) = match &incoming.parsed {
-        Ok((header, offset)) => match frame::decode_into(
-            incoming.seq,
-            header.as_ref(),
-            &incoming.bytes[*offset..],
-            size,
-            limits,
-            region.as_deref(),
-            &mut mat,
-        ) {
+    let (frame, coverage) =
+        match decode_payload(&incoming, size, limits, region.as_deref(), &mut mat) {
             Ok(coverage) => (Ok(mat), coverage),
             Err(e) => (Err(e), None),
-        },
-        Err(e) => (Err(e.clone()), None),
-    };
+        };
     METRICS
         .stage_seconds
         .with_label_values(&["decode"])
@@ -216,19 +206,31 @@ fn decode(
     }
 }
 
+/// The frame's payload into `mat` (a JPEG only in `region`), or why its envelope is bad.
+fn decode_payload(
+    incoming: &Incoming,
+    size: weldvision_api::ImageSize,
+    limits: &DecodeLimits,
+    region: Option<&Region>,
+    mat: &mut opencv::core::Mat,
+) -> Result<Option<Coverage>, FrameError> {
+    let (header, offset) = incoming.parsed.as_ref().map_err(Clone::clone)?;
+    frame::decode_into(
+        incoming.seq,
+        header.as_ref(),
+        &incoming.bytes[*offset..],
+        size,
+        limits,
+        region,
+        mat,
+    )
+}
+
 /// Decodes a partly decoded frame again, whole (its measurement needed more of it).
 fn decode_whole(d: &mut Decoded, size: weldvision_api::ImageSize, limits: &DecodeLimits) {
     let t = Instant::now();
-    if let (Ok((header, offset)), Ok(mat)) = (&d.incoming.parsed, d.frame.as_mut()) {
-        if let Err(e) = frame::decode_into(
-            d.incoming.seq,
-            header.as_ref(),
-            &d.incoming.bytes[*offset..],
-            size,
-            limits,
-            None,
-            mat,
-        ) {
+    if let Ok(mat) = d.frame.as_mut() {
+        if let Err(e) = decode_payload(&d.incoming, size, limits, None, mat) {
             d.frame = Err(e);
         }
     }

@@ -64,20 +64,27 @@ impl Coverage {
         self.prefix.last().copied().unwrap_or(0) as usize
     }
 
+    /// The share of a `width`×`height` image's pixels decoded, 0..1.
+    pub fn share(&self, width: usize, height: usize) -> f64 {
+        let cols = self.x1.saturating_sub(self.x0) as f64 / width.max(1) as f64;
+        self.rows_decoded() as f64 / height.max(1) as f64 * cols
+    }
+
     /// Whether the whole `width`×`height` image was decoded.
     pub fn is_whole(&self, width: usize, height: usize) -> bool {
         self.x0 == 0 && self.x1 >= width && self.rows_decoded() >= height
     }
 }
 
-/// The pixels one measurement read, in bands of [`BAND`] rows and a column span, and whether it
-/// wanted one a partial decode did not hold. Kept by a tracker and cleared per frame (no
+/// The rows one measurement read, in bands of [`BAND`] rows, and whether it wanted a pixel a
+/// partial decode did not hold. Columns are not tallied: a region is every column (how far an
+/// edge is traced along changes frame to frame, so on the real Xiris footage a column crop had
+/// 22–41 of 150 frames decoded again whole against 9–14 without, and a row's entropy decoding
+/// is paid whole anyway). Kept by a tracker and cleared per frame (no
 /// allocation per frame); written through `&self` as the image views that read are shared.
 #[derive(Debug, Default)]
 pub struct Reads {
     bands: Vec<Cell<bool>>,
-    x_lo: Cell<usize>,
-    x_hi: Cell<usize>,
     missed: Cell<bool>,
 }
 
@@ -85,8 +92,6 @@ impl Clone for Reads {
     fn clone(&self) -> Self {
         Self {
             bands: self.bands.iter().map(|b| Cell::new(b.get())).collect(),
-            x_lo: Cell::new(self.x_lo.get()),
-            x_hi: Cell::new(self.x_hi.get()),
             missed: Cell::new(self.missed.get()),
         }
     }
@@ -110,22 +115,14 @@ impl Reads {
         for b in &self.bands {
             b.set(false);
         }
-        self.x_lo.set(usize::MAX);
-        self.x_hi.set(0);
         self.missed.set(false);
     }
 
-    /// Notes a read of columns x_lo..=x_hi, rows y_lo..=y_hi (inside the image).
+    /// Notes a read of rows y_lo..=y_hi (inside the image).
     #[inline]
-    pub fn note(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) {
+    pub fn note(&self, y_lo: usize, y_hi: usize) {
         for band in (y_lo / BAND)..=(y_hi / BAND).min(self.bands.len().saturating_sub(1)) {
             self.bands[band].set(true);
-        }
-        if x_lo < self.x_lo.get() {
-            self.x_lo.set(x_lo);
-        }
-        if x_hi > self.x_hi.get() {
-            self.x_hi.set(x_hi);
         }
     }
 
@@ -140,10 +137,11 @@ impl Reads {
         self.missed.get()
     }
 
-    /// The region the next frames should decode: the bands read, `margin` pixels more on every
-    /// side (for what moves between frames); `None` when nothing was read.
+    /// The region the next frames should decode: every column of the bands read, and `margin`
+    /// rows more above and below each (for what moves between frames); `None` when nothing
+    /// was read.
     pub fn region(&self, width: usize, height: usize, margin: usize) -> Option<Region> {
-        if self.x_lo.get() > self.x_hi.get() {
+        if !self.bands.iter().any(|b| b.get()) {
             return None;
         }
         let mut rows = vec![false; height];
@@ -156,8 +154,8 @@ impl Reads {
         }
         Some(Region {
             rows,
-            x0: self.x_lo.get().saturating_sub(margin) as u32,
-            x1: (self.x_hi.get() + 1 + margin).min(width) as u32,
+            x0: 0,
+            x1: width as u32,
         })
     }
 }
@@ -178,6 +176,7 @@ mod tests {
         assert!(!c.holds(20, 30, 22, 24), "a row below");
         assert!(!c.holds(20, 30, 39, 40), "past the image");
         assert_eq!(c.rows_decoded(), 16);
+        assert!((c.share(64, 40) - 0.75 * 0.4).abs() < 1e-12);
         assert!(!c.is_whole(64, 40));
         assert!(Coverage::new(&[1; 40], 0, 64).is_whole(64, 40));
     }
@@ -186,10 +185,10 @@ mod tests {
     fn reads_become_a_region_with_a_margin() {
         let r = Reads::new(100);
         assert_eq!(r.region(200, 100, 8), None, "nothing read");
-        r.note(50, 60, 20, 21);
-        r.note(40, 45, 70, 75);
+        r.note(20, 21);
+        r.note(70, 75);
         let g = r.region(200, 100, 8).unwrap();
-        assert_eq!((g.x0, g.x1), (32, 69));
+        assert_eq!((g.x0, g.x1), (0, 200), "every column");
         let wanted: Vec<usize> = (0..100).filter(|&y| g.rows[y]).collect();
         // Bands 2 (16..24) and 8, 9 (64..80), each 8 rows wider on both sides.
         assert_eq!(wanted, (8..32).chain(56..88).collect::<Vec<_>>());

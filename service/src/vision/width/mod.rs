@@ -349,19 +349,13 @@ impl WidthTracker {
     }
 
     /// The rows the next frames should decode (every column): the rows this frame read and
-    /// [`REGION_MARGIN`] around them; `None` (decode whole) unless tracking. Columns are not
-    /// cropped: how far an edge is traced along changes frame to frame, so on the real Xiris
-    /// footage a column crop had 22–41 of 150 frames decoded again whole against 9–14 without,
-    /// and a row's entropy decoding is paid whole anyway.
+    /// [`REGION_MARGIN`] around them; `None` (decode whole) unless tracking.
     pub fn region(&self) -> Option<Region> {
         if !self.tracking() {
             return None;
         }
-        let mut r = self
-            .reads
-            .region(self.width as usize, self.height as usize, REGION_MARGIN)?;
-        (r.x0, r.x1) = (0, self.width);
-        Some(r)
+        self.reads
+            .region(self.width as usize, self.height as usize, REGION_MARGIN)
     }
 
     /// As [`Self::measure`], of a frame of which only `coverage` was decoded (`None`: all of
