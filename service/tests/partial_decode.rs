@@ -57,9 +57,16 @@ fn the_direct_decode_gives_imdecodes_pixels_whole_and_in_a_region() {
     for p in common::jpgs(&common::udacity()).into_iter().take(4) {
         files.push((p.display().to_string(), std::fs::read(&p).unwrap()));
     }
-    if let Some(dir) = common::real_data("direct JPEG decode (Xiris)", "weld-bead-xiris") {
-        for p in common::jpgs(&dir).into_iter().step_by(30) {
-            files.push((p.display().to_string(), std::fs::read(&p).unwrap()));
+    // The other real sets: weld-camera footage, high-speed pool frames, the laser-plane photos.
+    for (set, step) in [
+        ("weld-bead-xiris", 30),
+        ("weld-pool-highspeed", 1),
+        ("laser-plane-board", 1),
+    ] {
+        if let Some(dir) = common::real_data(&format!("direct JPEG decode ({set})"), set) {
+            for p in common::jpgs(&dir).into_iter().step_by(step) {
+                files.push((p.display().to_string(), std::fs::read(&p).unwrap()));
+            }
         }
     }
     for (name, bytes) in &files {
