@@ -3,7 +3,7 @@
 //! heights above the work surface. Stores nothing, keeps no state between frames.
 
 use nalgebra::{Point2, Vector3};
-use opencv::core::{Mat, Rect};
+use opencv::core::Mat;
 use opencv::prelude::*;
 use weldvision_api::{DepthMeasurement, Model};
 
@@ -11,7 +11,10 @@ use crate::geometry::covariance::sigma_points;
 use crate::geometry::{intersect, CameraModel, Plane, Rigid};
 use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
 use crate::uncertainty::{self, Spread};
-use crate::vision::laser::{stripe_pixels_with, Along, StripeFound, StripeOptions};
+use crate::vision::laser::{
+    stripe_pixels_in, stripe_pixels_with, Along, StripeFound, StripeOptions,
+};
+use crate::vision::region::{Coverage, Region};
 use crate::vision::VisionError;
 
 /// A model revision's camera, pose and light plane, ready for frames.
@@ -173,6 +176,17 @@ impl DepthGauge {
         self.window
     }
 
+    /// The pixels [`Self::measure`] reads of a frame `height` rows high: the stripe window
+    /// (`None`: the whole frame, when there is no window).
+    pub fn region(&self, height: usize) -> Option<Region> {
+        Region::rect(self.window?.rect, height)
+    }
+
+    /// Whether a partial decode holds every pixel [`Self::measure`] reads.
+    pub fn covered_by(&self, coverage: &Coverage) -> bool {
+        self.window.is_some_and(|w| coverage.holds_rect(w.rect))
+    }
+
     /// Height above the work surface of a nozzle-frame point, mm (negative below).
     pub fn height(&self, p: &Vector3<f64>) -> f64 {
         -self.surface.distance(p)
@@ -313,18 +327,7 @@ impl DepthGauge {
         if gray.cols() < x + width || gray.rows() < y + height {
             return stripe_pixels_with(gray, Some(w.along), &opts);
         }
-        let roi = Mat::roi(gray, Rect::new(x, y, width, height))?.try_clone()?;
-        let mut found = stripe_pixels_with(&roi, Some(w.along), &opts)?;
-        let (dx, dy) = (x as f64, y as f64);
-        for p in &mut found.points {
-            p[0] += dx;
-            p[1] += dy;
-        }
-        for p in &mut found.result.points {
-            p.u += dx;
-            p.v += dy;
-        }
-        Ok(found)
+        stripe_pixels_in(gray, Some(w.rect), Some(w.along), &opts)
     }
 }
 

@@ -21,6 +21,9 @@ use crate::vision::VisionError;
 use crate::width_filter::WidthFilter;
 use crate::width_profile::{self, ProfileOptions};
 
+/// The largest share of a frame's pixels decoded as a region; more is decoded whole.
+const MOST_OF_A_FRAME: f64 = 0.875;
+
 /// Why a measuring session cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -155,17 +158,34 @@ impl Measurer {
     }
 
     /// The rows and columns of the next frames that are measured, when that is less than the
-    /// whole frame: the width tracker's, while it tracks and nothing else reads the frame.
+    /// whole frame: the width tracker's (while it tracks) and the depth gauge's stripe window
+    /// together. Position picks the largest mark anywhere in the frame, so it reads all of it.
     pub fn region(&self) -> Option<Region> {
-        if self.reads_whole_frames() {
+        if self.position.is_some() {
             return None;
         }
-        self.width.as_ref().and_then(|g| g.tracker.region())
+        let height = self.model.image_size.height as usize;
+        let width = match &self.width {
+            Some(g) => Some(g.tracker.region()?),
+            None => None,
+        };
+        let depth = match &self.depth {
+            Some(g) => Some(g.region(height)?),
+            None => None,
+        };
+        // A region of nearly the whole frame is decoded whole: it saves less than the whole
+        // decode more that a miss costs (misses redo 6–9 % of the real Xiris frames).
+        match (width, depth) {
+            (Some(w), Some(d)) => Some(w.union(&d)),
+            (w, d) => w.or(d),
+        }
+        .filter(|r| r.share(self.model.image_size.width) <= MOST_OF_A_FRAME)
     }
 
-    /// Depth (its stripe search) and position (the largest mark in the frame) read whole frames.
-    fn reads_whole_frames(&self) -> bool {
-        self.depth.is_some() || self.position.is_some()
+    /// Whether a partial decode holds what depth and position read (the width tracker checks
+    /// its own reads as it makes them).
+    fn covered_by(&self, coverage: &Coverage) -> bool {
+        self.position.is_none() && self.depth.as_ref().is_none_or(|g| g.covered_by(coverage))
     }
 
     /// Measures one decoded grey frame (already checked to be the model's size).
@@ -190,7 +210,7 @@ impl Measurer {
         header: Option<&FrameHeader>,
         arrived: Instant,
     ) -> Result<(Measurement, FrameTrace), VisionError> {
-        if coverage.is_some() && self.reads_whole_frames() {
+        if coverage.is_some_and(|c| !self.covered_by(c)) {
             return Err(VisionError::PartialFrame);
         }
         let mut warnings = Vec::new();

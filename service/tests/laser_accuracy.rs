@@ -1,24 +1,12 @@
 //! Light-plane accuracy against rendered truth at the structured-light paper's geometry: the
 //! line on the flat surface at known tool raises, through the exact lens, back to a plane.
 
-use weldvision::laser_plane::{plane_from_offsets, LaserError, LaserImage};
+use weldvision::laser_plane::{plane_from_offsets, LaserError};
 use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
 
 mod common;
 
-fn images(rig: &LaserRig, offsets: &[f64], look: &LaserLook) -> Vec<LaserImage> {
-    offsets
-        .iter()
-        .enumerate()
-        .map(|(i, h)| LaserImage {
-            file: format!("raise{i}.png"),
-            sha256: String::new(),
-            gray: render(rig, &HeightField::Level(-h), look, 40 + i as u64)
-                .unwrap()
-                .image,
-        })
-        .collect()
-}
+use common::laser::{calibrated_model, calibrated_model_with, images};
 
 #[test]
 fn the_light_plane_from_known_raises_is_within_five_hundredths_of_a_degree() {
@@ -85,24 +73,6 @@ fn one_height_or_mismatched_offsets_are_refused_with_a_reason() {
         plane_from_offsets(&model, &images(&rig, &offsets, &dark), &offsets),
         Err(LaserError::Degenerate(_))
     ));
-}
-
-/// The rig's model with its light plane calibrated from rendered raises (as a user would).
-fn calibrated_model(rig: &LaserRig) -> weldvision_api::Model {
-    calibrated_model_with(rig, &[0.0, 1.5, 3.0, 4.5, 6.0])
-}
-
-fn calibrated_model_with(rig: &LaserRig, offsets: &[f64]) -> weldvision_api::Model {
-    let mut model = rig.posed_model().unwrap();
-    model.laser_plane = Some(
-        plane_from_offsets(
-            &model,
-            &images(rig, offsets, &LaserLook::default()),
-            offsets,
-        )
-        .unwrap(),
-    );
-    model
 }
 
 #[test]

@@ -7,11 +7,15 @@
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use std::time::Instant;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
 use weldvision::vision::decode::{decode_gray, decode_gray_frame, DecodeLimits};
-use weldvision::vision::region::Region;
+
+use weldvision::measure::Measurer;
+use weldvision::vision::region::{Coverage, Region};
 use weldvision::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use weldvision::vision::VisionError;
+use weldvision_api::Measurement;
 
 mod common;
 
@@ -128,22 +132,62 @@ struct Decodes {
     share: f64,
 }
 
-/// Tracks `frames` twice: from whole decodes, and as the pipeline decodes (the region the last
-/// frame read; whole again on [`VisionError::PartialFrame`]). Asserts the answers agree.
-fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) -> Decodes {
+/// What is measured of a frame, as the stream pipeline drives it: the region its reads ask
+/// for, a whole frame measured, a partly decoded one measured (or refused).
+trait Measures {
+    type Out;
+    fn region(&self) -> Option<Region>;
+    fn whole(&mut self, frame: &Mat) -> Self::Out;
+    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<Self::Out, VisionError>;
+}
+
+impl Measures for WidthTracker {
+    type Out = WidthFrame;
+    fn region(&self) -> Option<Region> {
+        WidthTracker::region(self)
+    }
+    fn whole(&mut self, frame: &Mat) -> WidthFrame {
+        self.measure(frame).unwrap()
+    }
+    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<WidthFrame, VisionError> {
+        self.measure_covered(frame, c)
+    }
+}
+
+impl Measures for Measurer {
+    type Out = Measurement;
+    fn region(&self) -> Option<Region> {
+        Measurer::region(self)
+    }
+    fn whole(&mut self, frame: &Mat) -> Measurement {
+        self.measure(0, frame, None, Instant::now()).unwrap().0
+    }
+    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<Measurement, VisionError> {
+        self.measure_covered(0, frame, c, None, Instant::now())
+            .map(|m| m.0)
+    }
+}
+
+/// Measures `frames` twice: from whole decodes (`whole_m`), and as the pipeline decodes
+/// (`part_m`: the region the last frame read; whole again on [`VisionError::PartialFrame`]).
+/// `agree` asserts frame k's two answers agree.
+fn compare<M: Measures>(
+    name: &str,
+    frames: &[Vec<u8>],
+    (mut whole_m, mut part_m): (M, M),
+    (w, h): (u32, u32),
+    agree: impl Fn(usize, &M::Out, &M::Out),
+) -> Decodes {
     let lim = DecodeLimits::default();
-    let mut whole_t = WidthTracker::new(config, w, h).unwrap();
-    let mut part_t = WidthTracker::new(config, w, h).unwrap();
     let (mut a, mut b) = (Mat::default(), Mat::default());
     let mut d = Decodes::default();
     let mut pixels = 0.0;
-    let mut measured = 0;
     for (k, bytes) in frames.iter().enumerate() {
         decode_gray_frame("f", bytes, &lim, None, &mut a).unwrap();
-        let fa = whole_t.measure(&a).unwrap();
-        let region = part_t.region();
+        let fa = whole_m.whole(&a);
+        let region = part_m.region();
         let coverage = decode_gray_frame("f", bytes, &lim, region.as_ref(), &mut b).unwrap();
-        let fb = match part_t.measure_covered(&b, coverage.as_ref()) {
+        let fb = match part_m.covered(&b, coverage.as_ref()) {
             Err(VisionError::PartialFrame) => {
                 assert!(
                     coverage.is_some(),
@@ -155,7 +199,7 @@ fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) 
                         .as_ref()
                         .map_or(1.0, |c| c.share(w as usize, h as usize));
                 decode_gray_frame("f", bytes, &lim, None, &mut b).unwrap();
-                part_t.measure(&b).unwrap()
+                part_m.whole(&b)
             }
             Ok(f) => {
                 match &coverage {
@@ -172,12 +216,11 @@ fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) 
             }
             Err(e) => panic!("{name} {k}: {e}"),
         };
-        measured += fa.curves.is_some() as usize;
-        agree(name, k, &fa, &fb);
+        agree(k, &fa, &fb);
     }
     d.share = pixels / frames.len() as f64;
     eprintln!(
-        "{name}: {} frames ({measured} with a width): {} decoded in part, {} in part then whole, {} whole; \
+        "{name}: {} frames: {} decoded in part, {} in part then whole, {} whole; \
          {:.0} % of the pixels decoded",
         frames.len(),
         d.partial,
@@ -186,6 +229,14 @@ fn compare(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) 
         100.0 * d.share
     );
     d
+}
+
+/// Tracks `frames` with the width tracker alone, decoded whole and as the pipeline decodes.
+fn compare_width(name: &str, frames: &[Vec<u8>], config: WidthConfig, w: u32, h: u32) -> Decodes {
+    let tracker = || WidthTracker::new(config, w, h).unwrap();
+    compare(name, frames, (tracker(), tracker()), (w, h), |k, a, b| {
+        agree(name, k, a, b)
+    })
 }
 
 /// Two trackers' answers for frame `k` are the same to 0.001 px (curves and edge points) and in
@@ -288,7 +339,7 @@ fn rendered_beads_decoded_in_part_are_measured_as_decoded_whole() {
             seeds: seeded.then(|| scene.edge_midpoints_px(0).expect("edges in view")),
         };
         let (w, h) = (scene.rig.width as u32, scene.rig.height as u32);
-        let d = compare(name, &scene_jpegs(&scene), config, w, h);
+        let d = compare_width(name, &scene_jpegs(&scene), config, w, h);
         // Tracking, nearly every frame is decoded in part and used as it is.
         assert!(
             d.partial >= least,
@@ -314,7 +365,120 @@ fn real_weld_footage_decoded_in_part_is_measured_as_decoded_whole() {
         ("Xiris, seeded", WidthConfig { seeds }),
         ("Xiris, automatic", WidthConfig { seeds: None }),
     ] {
-        let d = compare(name, &frames, config, 640, 480);
+        let d = compare_width(name, &frames, config, 640, 480);
         assert!(d.partial > 0, "{name}: no partial decode was used");
     }
+}
+
+/// The depth gauge reads only its stripe window, so it is decoded with the width tracker's rows
+/// (the two together) or alone; its answers and the width's are a whole decode's. On the torch
+/// camera the line runs down the image, its window is a band of columns over every row; on the
+/// structured-light paper's rig it runs across, a band of rows.
+#[test]
+fn depth_decoded_in_its_stripe_window_is_measured_as_decoded_whole() {
+    use weldvision::synth::laser::{overlay, render, HeightField, LaserLook, LaserRig};
+    use weldvision_api::{MeasureRequest, Quantity, WidthRequest};
+
+    let jpeg = |img: &Mat| encode(img, &[imgcodecs::IMWRITE_JPEG_QUALITY, 92]);
+    let request = |measure: Vec<Quantity>, seeds| MeasureRequest {
+        depth: None,
+        position: None,
+        model_id: None,
+        measure,
+        width: Some(WidthRequest {
+            seeds,
+            ..Default::default()
+        }),
+        mode: Default::default(),
+        rerun: false,
+        record: None,
+    };
+    let pool = |cy: f64, radius: f64, depth: f64| HeightField::Pool {
+        cx: 0.0,
+        cy,
+        radius,
+        depth,
+    };
+    // Frames with a depth (a test of nothing if there were none).
+    let depths = std::cell::Cell::new(0usize);
+    let same = |name: &str| {
+        let name = name.to_string();
+        depths.set(0);
+        let depths = &depths;
+        move |k: usize, a: &Measurement, b: &Measurement| {
+            let json = |m: &Measurement| {
+                let mut v = serde_json::to_value(m).unwrap();
+                v["latency_ms"] = 0.into();
+                v
+            };
+            if a.depth.as_ref().is_some_and(|d| d.is_some()) {
+                depths.set(depths.get() + 1);
+            }
+            assert_eq!(json(a), json(b), "{name} frame {k}");
+        }
+    };
+    // The torch camera: bead and line, the line 4 mm behind the image centre over a 0.3 mm pool.
+    let scene = BeadScene::generate(40, 17, 0.0, &BeadOptions::default()).unwrap();
+    let torch = LaserRig::on_torch(&scene, -4.0);
+    let model = common::laser::calibrated_model_with(&torch, &[0.0, 1.0, 2.0, 3.0]);
+    let look = LaserLook {
+        amplitude: 80.0,
+        ..Default::default()
+    };
+    let field = pool(0.3 / 25f64.to_radians().tan(), 2.0, 0.3);
+    let frames: Vec<Vec<u8>> = scene
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            jpeg(
+                &overlay(&torch, &field, &look, &f.image, 70 + k as u64)
+                    .unwrap()
+                    .image,
+            )
+        })
+        .collect();
+    let size = (scene.rig.width as u32, scene.rig.height as u32);
+    let seeds = Some(scene.edge_midpoints_px(0).unwrap());
+    // With width, the window's columns over every row and the bead's rows over every column
+    // are the whole frame: decoded whole, the same answers.
+    let m = |measure: &[Quantity]| {
+        Measurer::new(model.clone(), request(measure.to_vec(), seeds)).unwrap()
+    };
+    let both = [Quantity::Width, Quantity::Depth];
+    let name = "torch, width + depth";
+    let d = compare(name, &frames, (m(&both), m(&both)), size, same(name));
+    assert_eq!(d.whole, frames.len(), "{name}: {d:?}");
+    assert!(depths.get() >= 36, "{name}: {} depths", depths.get());
+    let name = "torch, depth";
+    let d = compare(
+        name,
+        &frames,
+        (m(&both[1..]), m(&both[1..])),
+        size,
+        same(name),
+    );
+    assert!(d.partial >= 39 && d.redone == 0, "{name}: {d:?}");
+    assert!(depths.get() >= 36, "{name}: {} depths", depths.get());
+    assert!(d.share <= 0.5, "{name}: {d:?}");
+    // The paper's rig: the line across a 1528×1200 image, over pools of different depths.
+    let paper = LaserRig::paper_like();
+    let model = common::laser::calibrated_model(&paper);
+    let frames: Vec<Vec<u8>> = (0..12)
+        .map(|k| {
+            let depth = 0.05 * k as f64;
+            let field = pool(depth / 25f64.to_radians().tan(), 3.0, depth);
+            jpeg(
+                &render(&paper, &field, &LaserLook::default(), 80 + k)
+                    .unwrap()
+                    .image,
+            )
+        })
+        .collect();
+    let m = || Measurer::new(model.clone(), request(vec![Quantity::Depth], None)).unwrap();
+    let name = "paper rig, depth";
+    let d = compare(name, &frames, (m(), m()), (1528, 1200), same(name));
+    assert!(d.partial >= 11 && d.redone == 0, "{name}: {d:?}");
+    assert_eq!(depths.get(), frames.len(), "{name}");
+    assert!(d.share <= 0.5, "{name}: {d:?}");
 }

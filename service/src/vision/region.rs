@@ -25,6 +25,33 @@ impl Region {
         let cols = self.x1.saturating_sub(self.x0) as f64;
         rows / self.rows.len().max(1) as f64 * cols / width.max(1) as f64
     }
+
+    /// The rectangle `[x, y, width, height]` of an image `height` rows high (clipped to it);
+    /// `None` when nothing of it is inside.
+    pub fn rect([x, y, w, h]: [i32; 4], height: usize) -> Option<Region> {
+        let (y0, y1) = (
+            y.max(0) as usize,
+            (y.max(0) as usize + h.max(0) as usize).min(height),
+        );
+        let (x0, x1) = (x.max(0) as u32, (x.max(0) + w.max(0)) as u32);
+        if y0 >= y1 || x0 >= x1 {
+            return None;
+        }
+        let mut rows = vec![false; height];
+        rows[y0..y1].iter_mut().for_each(|r| *r = true);
+        Some(Region { rows, x0, x1 })
+    }
+
+    /// What two measurements need together: the rows of both, and the columns from the
+    /// leftmost to the rightmost of either (one column range serves every row).
+    pub fn union(mut self, other: &Region) -> Region {
+        for (r, o) in self.rows.iter_mut().zip(&other.rows) {
+            *r |= *o;
+        }
+        self.x0 = self.x0.min(other.x0);
+        self.x1 = self.x1.max(other.x1);
+        self
+    }
 }
 
 /// What a partial decode holds: the rows decoded and one column range for all of them.
@@ -57,6 +84,20 @@ impl Coverage {
             && y_hi + 1 < self.prefix.len()
             && y_lo <= y_hi
             && (self.prefix[y_hi + 1] - self.prefix[y_lo]) as usize == y_hi + 1 - y_lo
+    }
+
+    /// Whether every pixel of the rectangle `[x, y, width, height]` was decoded.
+    pub fn holds_rect(&self, [x, y, w, h]: [i32; 4]) -> bool {
+        x >= 0
+            && y >= 0
+            && w > 0
+            && h > 0
+            && self.holds(
+                x as usize,
+                (x + w - 1) as usize,
+                y as usize,
+                (y + h - 1) as usize,
+            )
     }
 
     /// Rows decoded.
@@ -179,6 +220,34 @@ mod tests {
         assert!((c.share(64, 40) - 0.75 * 0.4).abs() < 1e-12);
         assert!(!c.is_whole(64, 40));
         assert!(Coverage::new(&[1; 40], 0, 64).is_whole(64, 40));
+    }
+
+    #[test]
+    fn a_rectangle_and_a_union_of_regions() {
+        let r = Region::rect([10, 5, 20, 10], 40).unwrap();
+        let wanted: Vec<usize> = (0..40).filter(|&y| r.rows[y]).collect();
+        assert_eq!(wanted, (5..15).collect::<Vec<_>>());
+        assert_eq!((r.x0, r.x1), (10, 30));
+        assert_eq!(Region::rect([10, 45, 20, 10], 40), None, "below the image");
+        assert_eq!(Region::rect([10, 5, 0, 10], 40), None, "empty");
+        let mut rows = vec![false; 40];
+        rows[30..34].iter_mut().for_each(|r| *r = true);
+        let band = Region {
+            rows,
+            x0: 0,
+            x1: 64,
+        };
+        let u = r.union(&band);
+        let wanted: Vec<usize> = (0..40).filter(|&y| u.rows[y]).collect();
+        assert_eq!(wanted, (5..15).chain(30..34).collect::<Vec<_>>());
+        assert_eq!((u.x0, u.x1), (0, 64));
+        assert!((u.share(64) - 14.0 / 40.0).abs() < 1e-12);
+        let flags: Vec<u8> = u.rows.iter().map(|&r| r as u8).collect();
+        let c = Coverage::new(&flags, 0, 64);
+        assert!(c.holds_rect([10, 5, 20, 10]));
+        assert!(!c.holds_rect([10, 5, 20, 11]), "row 15 was not decoded");
+        assert!(!c.holds_rect([60, 5, 5, 2]), "column 64 was not decoded");
+        assert!(!c.holds_rect([-1, 5, 5, 2]));
     }
 
     #[test]

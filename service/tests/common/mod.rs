@@ -7,6 +7,8 @@
 //! set), which has the data: there it fails.
 #![allow(dead_code)]
 
+pub mod laser;
+
 use std::path::{Path, PathBuf};
 
 /// The real sets kept in the repository: `service/tests/data/`.

@@ -21,11 +21,13 @@ pub struct StripeFound {
     pub warnings: Vec<(&'static str, String)>,
 }
 
-/// Runs `f` over a checked view of an 8-bit grey frame (`what` names the frame in errors); a
+/// Runs `f` over a checked view of an 8-bit grey frame (`what` names the frame in errors), or of
+/// its sub-rectangle `[x, y, width, height]` (borrowed in place, never copied); a
 /// non-continuous Mat (a ROI) is copied once, a continuous one is borrowed.
 fn with_view<T>(
     gray: &Mat,
     what: &str,
+    rect: Option<[i32; 4]>,
     f: impl FnOnce(&GreyView<'_>) -> T,
 ) -> Result<T, VisionError> {
     if gray.typ() != CV_8UC1 || gray.empty() {
@@ -42,14 +44,27 @@ fn with_view<T>(
         &owned
     };
     let (w, h) = (m.cols() as usize, m.rows() as usize);
-    let view = GreyView::new(w, h, w, m.data_bytes()?)
-        .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
+    let data = m.data_bytes()?;
+    let view = match rect {
+        None => GreyView::new(w, h, w, data),
+        Some([x, y, rw, rh]) => {
+            let inside = x >= 0 && y >= 0 && rw > 0 && rh > 0;
+            let (x, y, rw, rh) = (x as usize, y as usize, rw as usize, rh as usize);
+            if !inside || x + rw > w || y + rh > h {
+                return Err(VisionError::InvalidParameter(format!(
+                    "the window [{x}, {y}, {rw}, {rh}] does not fit the {w}×{h} {what}"
+                )));
+            }
+            GreyView::new(rw, rh, w, &data[y * w + x..])
+        }
+    }
+    .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
     Ok(f(&view))
 }
 
 /// The laser cross-hair's centre and arm ends in an 8-bit grey frame (raw pixels).
 pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
-    with_view(gray, "cross-hair image", |view| {
+    with_view(gray, "cross-hair image", None, |view| {
         crosshair::find_crosshair(view, &crosshair::FindOptions::default())
     })?
     .map_err(|e| {
@@ -70,9 +85,26 @@ pub fn stripe_pixels_with(
     along: Option<Along>,
     options: &StripeOptions,
 ) -> Result<StripeFound, VisionError> {
-    let result = with_view(gray, "laser frame", |view| {
+    stripe_pixels_in(gray, None, along, options)
+}
+
+/// Stripe centres of an 8-bit grey frame, searched only inside `rect` (`[x, y, width, height]`,
+/// `None`: all of it) and given in the frame's pixels; no pixel outside `rect` is read.
+pub fn stripe_pixels_in(
+    gray: &Mat,
+    rect: Option<[i32; 4]>,
+    along: Option<Along>,
+    options: &StripeOptions,
+) -> Result<StripeFound, VisionError> {
+    let mut result = with_view(gray, "laser frame", rect, |view| {
         stripe::extract(view, along, options)
     })?;
+    if let Some([x, y, ..]) = rect {
+        for p in &mut result.points {
+            p.u += x as f64;
+            p.v += y as f64;
+        }
+    }
     Ok(StripeFound {
         points: result.points.iter().map(|p| [p.u, p.v]).collect(),
         warnings: result.warnings.clone(),
