@@ -133,11 +133,13 @@ impl<'a> GrayView<'a> {
     }
 
     /// [`Self::bilinear`] at a point known to be [`Self::inside`]: no checks beyond the slice's.
-    #[inline]
+    /// Inlined, and through i32 (inside an image a point is ≥ 0 and far below 2³¹), whose
+    /// conversions to and from f64 are one instruction each: the same values as through usize.
+    #[inline(always)]
     pub(crate) fn bilinear_inside(&self, x: f64, y: f64) -> f64 {
-        let (x0, y0) = (x as usize, y as usize);
-        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-        let i = y0 * self.step + x0;
+        let (xi, yi) = (x as i32, y as i32);
+        let (fx, fy) = (x - xi as f64, y - yi as f64);
+        let i = yi as usize * self.step + xi as usize;
         // One bounds check for the four neighbours (the hot loop of tracing).
         let q = &self.data[i..i + self.step + 2];
         let (a, b) = (q[0] as f64, q[1] as f64);
