@@ -29,6 +29,8 @@ pub struct DepthGauge {
     /// Where the line can be in the image, and which way it runs (`None`: it never crosses
     /// the image, so the whole frame is searched).
     window: Option<StripeWindow>,
+    /// The window as a frame's decode region (made once: it is fixed by the model).
+    region: Option<Region>,
     /// The line on the undisturbed surface, when the client sent one.
     reference: Option<Reference>,
     /// The model's camera and pose moved by their covariance (`None`: the model has none).
@@ -139,6 +141,7 @@ impl DepthGauge {
             light,
             surface,
             window,
+            region: window.and_then(|w| Region::rect(w.rect, size.1 as usize)),
             reference: None,
             spread: Spread::of(model),
             light_spread,
@@ -176,10 +179,10 @@ impl DepthGauge {
         self.window
     }
 
-    /// The pixels [`Self::measure`] reads of a frame `height` rows high: the stripe window
-    /// (`None`: the whole frame, when there is no window).
-    pub fn region(&self, height: usize) -> Option<Region> {
-        Region::rect(self.window?.rect, height)
+    /// The pixels [`Self::measure`] reads of a frame: the stripe window (`None`: the whole
+    /// frame, when there is no window).
+    pub fn region(&self) -> Option<&Region> {
+        self.region.as_ref()
     }
 
     /// Whether a partial decode holds every pixel [`Self::measure`] reads.

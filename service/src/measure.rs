@@ -164,20 +164,19 @@ impl Measurer {
         if self.position.is_some() {
             return None;
         }
-        let height = self.model.image_size.height as usize;
         let width = match &self.width {
             Some(g) => Some(g.tracker.region()?),
             None => None,
         };
         let depth = match &self.depth {
-            Some(g) => Some(g.region(height)?),
+            Some(g) => Some(g.region()?),
             None => None,
         };
         // A region of nearly the whole frame is decoded whole: it saves less than the whole
         // decode more that a miss costs (misses redo 6–9 % of the real Xiris frames).
         match (width, depth) {
-            (Some(w), Some(d)) => Some(w.union(&d)),
-            (w, d) => w.or(d),
+            (Some(w), Some(d)) => Some(w.union(d)),
+            (w, d) => w.or_else(|| d.cloned()),
         }
         .filter(|r| r.share(self.model.image_size.width) <= MOST_OF_A_FRAME)
     }
