@@ -1,4 +1,4 @@
-//! Build steps: the JPEG decoder's C side (csrc/jpeg_gray.c, against the system's libjpeg-turbo),
+//! Build steps: the JPEG decoder's C side (csrc/jpeg_grey.c, against the system's libjpeg-turbo),
 //! and the dashboard's front-end: the npm packages in web/ (uPlot) are installed from the lock
 //! file when missing, so the binary can embed them and serve them with no CDN.
 
@@ -6,12 +6,12 @@ use std::path::Path;
 use std::process::Command;
 
 fn main() {
-    println!("cargo:rerun-if-changed=csrc/jpeg_gray.c");
+    println!("cargo:rerun-if-changed=csrc/jpeg_grey.c");
     cc::Build::new()
-        .file("csrc/jpeg_gray.c")
+        .file("csrc/jpeg_grey.c")
         .opt_level(2)
         .warnings(true)
-        .compile("wv_jpeg_gray");
+        .compile("wv_jpeg_grey");
     println!("cargo:rustc-link-lib=jpeg");
     web_packages();
 }

@@ -51,7 +51,7 @@ pub struct LaserPlane {
     pub method: LaserPlaneMethod,
     /// Covariance of (`nx`, `ny`, `nz`, `d`) from the fit's residuals and the points' spread.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub covariance: Option<crate::model::Covariance>,
+    pub covariance: Option<crate::common::Covariance>,
     pub per_image: Vec<LaserImageReport>,
     pub warnings: Vec<Warning>,
 }

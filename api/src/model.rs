@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::common::{Covariance, Warning};
 use crate::pattern::{CalibrationOptions, Pattern};
 use crate::pose::{ExternalPose, Pose};
 
@@ -76,16 +77,6 @@ pub struct IntrinsicsStd {
     pub dist: Vec<f64>,
 }
 
-/// A covariance matrix and the names of its parameters, in the order of its rows.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Covariance {
-    /// Parameter names, e.g. `fx, fy, cx, cy, k1, …` then `rx, ry, rz, tx, ty, tz` for a pose
-    /// (the grid → camera Rodrigues vector and translation, mm).
-    pub params: Vec<String>,
-    /// The matrix, row-major (units: the parameters' own, squared).
-    pub matrix: Vec<Vec<f64>>,
-}
-
 /// Which points an uncertainty map is about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -125,22 +116,6 @@ pub struct Coverage {
     pub rows: u32,
     /// Points per cell, row-major (`rows` arrays of `cols` counts).
     pub counts: Vec<Vec<u32>>,
-}
-
-/// Something the user should know about a result; `code` is stable, `message` plain words.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct Warning {
-    pub code: String,
-    pub message: String,
-}
-
-impl Warning {
-    pub fn new(code: &str, message: impl Into<String>) -> Self {
-        Self {
-            code: code.to_string(),
-            message: message.into(),
-        }
-    }
 }
 
 /// How the current revision came to be.
@@ -206,6 +181,44 @@ pub struct Model {
     /// The positioning scale, once taught (`/scale`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<crate::Scale>,
+}
+
+impl Model {
+    /// Revision 1 of a model that is a lens alone: `k` and `dist` for `image_size`, with no
+    /// diagnostics, pose, light plane or scale yet. Other fields are set on the result.
+    pub fn new(
+        id: String,
+        name: String,
+        created_at: String,
+        source: ModelSource,
+        image_size: ImageSize,
+        k: [[f64; 3]; 3],
+        dist: Vec<f64>,
+    ) -> Self {
+        Self {
+            id,
+            name,
+            revision: 1,
+            created_at,
+            source,
+            image_size,
+            k,
+            dist,
+            rms_px: None,
+            per_view: vec![],
+            std: None,
+            covariance: None,
+            projection_u_px: None,
+            coverage: None,
+            warnings: vec![],
+            origin_ambiguous: false,
+            pattern: None,
+            options: None,
+            pose: None,
+            laser_plane: None,
+            scale: None,
+        }
+    }
 }
 
 /// A line of `GET /v1/models`.

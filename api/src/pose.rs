@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::model::Warning;
+use crate::common::{Covariance, Warning};
 
 /// Machine (CNC or robot) readings of the nozzle tip, mm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -76,7 +76,7 @@ pub struct Pose {
     /// Joint covariance of the intrinsics (as the model's) and this grid pose (`rx ry rz` Rodrigues,
     /// `tx ty tz` mm), from which every millimetre's uncertainty is propagated.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub covariance: Option<crate::model::Covariance>,
+    pub covariance: Option<Covariance>,
     pub machine: MachineReadings,
     pub source: PoseSource,
     /// The extrinsic image, by its stored SHA-256 (image poses).

@@ -8,6 +8,7 @@ use criterion::{criterion_group, criterion_main, Criterion, SamplingMode};
 use nalgebra::Matrix3;
 use weldvision::calibration::{calibrate_model, Upload};
 use weldvision::geometry::CameraModel;
+use weldvision::ids::model_stamp as stamp;
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MixedSizes, Model, Pattern, ViewStatus};
@@ -113,8 +114,15 @@ fn bench_calibration(c: &mut Criterion) {
     group.bench_function("synthetic_15_views_800x600", |b| {
         b.iter(|| {
             last = Some(
-                calibrate_model(&mut synth, &synth_pattern, &synth_options, &limits, None)
-                    .expect("synthetic calibration"),
+                calibrate_model(
+                    &mut synth,
+                    &synth_pattern,
+                    &synth_options,
+                    &limits,
+                    stamp(None),
+                )
+                .map(|c| c.model)
+                .expect("synthetic calibration"),
             )
         })
     });
@@ -130,8 +138,9 @@ fn bench_calibration(c: &mut Criterion) {
                     &udacity_pattern,
                     &udacity_options,
                     &limits,
-                    None,
+                    stamp(None),
                 )
+                .map(|c| c.model)
                 .expect("udacity calibration"),
             )
         })

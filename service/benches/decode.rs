@@ -11,7 +11,7 @@ use opencv::prelude::*;
 use weldvision::stream::frame;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
 use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
-use weldvision::vision::decode::{decode_gray, decode_gray_frame, DecodeLimits};
+use weldvision::vision::decode::{decode_grey, decode_grey_frame, DecodeLimits};
 use weldvision::vision::detect::detect;
 use weldvision::vision::width::{WidthConfig, WidthTracker};
 use weldvision_api::{encode_envelope, FrameHeader, ImageSize, Pattern, RawFormat};
@@ -48,17 +48,17 @@ fn bench_decode(c: &mut Criterion) {
 
     let mut group = c.benchmark_group("decode_800x600");
     group.bench_function("png", |b| {
-        b.iter(|| decode_gray("frame", black_box(&png), &limits).expect("png"))
+        b.iter(|| decode_grey("frame", black_box(&png), &limits).expect("png"))
     });
     group.bench_function("jpeg", |b| {
-        b.iter(|| decode_gray("frame", black_box(&jpeg), &limits).expect("jpeg"))
+        b.iter(|| decode_grey("frame", black_box(&jpeg), &limits).expect("jpeg"))
     });
     // The stream's path: libjpeg-turbo directly into a reused buffer, whole, and only the rows
     // a tracking width tracker reads (its region after measuring this frame once).
     let mut out = opencv::core::Mat::default();
     group.bench_function("jpeg_direct_whole", |b| {
         b.iter(|| {
-            decode_gray_frame("frame", black_box(&jpeg), &limits, None, &mut out).expect("jpeg")
+            decode_grey_frame("frame", black_box(&jpeg), &limits, None, &mut out).expect("jpeg")
         })
     });
     let seeds = scene.edge_midpoints_px(0).expect("edges in view");
@@ -72,7 +72,7 @@ fn bench_decode(c: &mut Criterion) {
     let share = region.share(size.width);
     group.bench_function(format!("jpeg_tracked_rows_{:.0}pct", 100.0 * share), |b| {
         b.iter(|| {
-            decode_gray_frame("frame", black_box(&jpeg), &limits, Some(&region), &mut out)
+            decode_grey_frame("frame", black_box(&jpeg), &limits, Some(&region), &mut out)
                 .expect("jpeg")
         })
     });

@@ -12,7 +12,7 @@ fn bench(c: &mut Criterion) {
     // As the service runs: OpenCV's own thread pool off.
     weldvision::vision::own_the_threads().expect("OpenCV threads");
     let rig = EndFaceRig::paper_like();
-    let mut model = weldvision::synth::posed_model(
+    let mut model = weldvision::synth::rig_truth(
         "bench",
         "bench",
         &rig.camera,
@@ -27,8 +27,7 @@ fn bench(c: &mut Criterion) {
             grid_to_machine: None,
         },
     )
-    .expect("a model");
-    model.pose = None;
+    .model;
     let (face, marks) = EndFace::teaching();
     let pose = rig.pose([15.0, 15.0], 200.0, 2.0, 0.0);
     let teaching = rig.render(&face, &pose, 1).expect("rendered");
@@ -67,7 +66,7 @@ fn bench(c: &mut Criterion) {
     let bytes = jpeg.as_slice().to_vec();
     c.bench_function("JPEG decode 1280x1024 (the floor)", |b| {
         b.iter(|| {
-            weldvision::vision::decode::decode_gray("f.jpg", black_box(&bytes), &Default::default())
+            weldvision::vision::decode::decode_grey("f.jpg", black_box(&bytes), &Default::default())
         })
     });
 }

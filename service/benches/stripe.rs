@@ -2,21 +2,15 @@
 //! (stripe, undistortion, rays ∩ light plane, heights) and the frame's PNG/JPEG decode beside it.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use weldvision::vision::laser::stripe::{
-    extract, orientation, Along, GreyView, Method, StripeOptions,
-};
+use weldvision::vision::grey::GreyView;
+use weldvision::vision::laser::stripe::{extract, orientation, Along, Method, StripeOptions};
 
 const W: usize = 1528;
 const H: usize = 1200;
 
 fn frame() -> Vec<u8> {
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (state >> 33) as f64 / 2_147_483_648.0
-    };
+    let mut rng = weldvision::geometry::rng::Rng::new(0x9e37_79b9_7f4a_7c15);
+    let mut uniform = move || rng.uniform();
     let mut px = vec![0u8; W * H];
     for y in 0..H {
         for x in 0..W {
@@ -75,14 +69,15 @@ fn depth(c: &mut Criterion) {
     use weldvision::laser_plane::{plane_from_offsets, LaserImage};
     use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
     let rig = LaserRig::paper_like();
-    let mut model = rig.posed_model().expect("posed rig");
+    let truth = rig.truth();
+    let mut model = weldvision::tool_pose::posed(truth.model, truth.pose).expect("posed rig");
     let offsets = [0.0, 2.0, 4.0, 6.0];
     let images: Vec<LaserImage> = offsets
         .iter()
         .map(|h| LaserImage {
             file: String::new(),
             sha256: String::new(),
-            gray: render(&rig, &HeightField::Level(-h), &LaserLook::default(), 1)
+            grey: render(&rig, &HeightField::Level(-h), &LaserLook::default(), 1)
                 .expect("render")
                 .image,
         })

@@ -91,9 +91,8 @@ fn bench_width(c: &mut Criterion) {
         })
     });
 
-    let model = scene
-        .rig
-        .posed_model()
+    let truth = scene.rig.truth();
+    let model = weldvision::tool_pose::posed(truth.model, truth.pose)
         .expect("the rig's pose is a rotation");
     let mut t = WidthTracker::new(
         WidthConfig {
@@ -118,9 +117,9 @@ fn bench_width(c: &mut Criterion) {
     // all free: the most sigma points a model can have).
     let p = profile(&model, &curves, &opts).expect("profile");
     let [a, b] = p.sections[p.sections.len() / 2].edges_px;
-    let camera = weldvision::tool_pose::camera_of(&model);
+    let camera = weldvision::convert::camera_of(&model);
     let pose = model.pose.as_ref().expect("posed");
-    let tool = weldvision::tool_pose::tool_pose_of(pose).expect("tool pose");
+    let tool = weldvision::convert::tool_pose_of(pose).expect("tool pose");
     let sd = [
         0.5, 0.5, 0.8, 0.8, 1e-3, 2e-3, 1e-4, 1e-4, 3e-3, 1e-4, 1e-4, 1e-4, 0.05, 0.05, 0.1,
     ];

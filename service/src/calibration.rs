@@ -6,9 +6,6 @@ use weldvision_api::{
     ViewReport, ViewStatus, Warning,
 };
 
-use crate::debug::calibration::calibration_job;
-use crate::debug::Recording;
-use crate::store::images::digest;
 use crate::uncertainty;
 use crate::vision::calibrate::{calibrate, CalibInput, Calibration};
 use crate::vision::decode::DecodeLimits;
@@ -20,43 +17,34 @@ pub struct Upload {
     pub bytes: Vec<u8>,
 }
 
-/// Now, as RFC 3339 UTC with millisecond precision.
-pub fn now_rfc3339() -> String {
-    let now = time::OffsetDateTime::now_utc();
-    let now = now
-        .replace_nanosecond(now.millisecond() as u32 * 1_000_000)
-        .unwrap_or(now);
-    now.format(&time::format_description::well_known::Rfc3339)
-        .unwrap_or_else(|_| "1970-01-01T00:00:00Z".into())
+/// Who a new model is and when it was made. The caller gives them: ids and clocks belong to the
+/// binary, not to the measuring library.
+#[derive(Debug, Clone)]
+pub struct ModelStamp {
+    pub id: String,
+    /// The model's name; `None` names it after its image size.
+    pub name: Option<String>,
+    /// RFC 3339, UTC.
+    pub created_at: String,
 }
 
-/// A fresh opaque model id.
-pub fn new_id() -> String {
-    uuid::Uuid::new_v4().simple().to_string()
+/// A calibration's two faces: the API model (revision 1) and the solve it came from (views,
+/// poses, detections), which a debug recording draws.
+pub struct Calibrated {
+    pub model: Model,
+    pub solve: Calibration,
 }
 
-/// Runs the calibration and returns revision 1 of a new model named `name`. Puts `uploads` in
-/// the natural order of their file names first (`2.jpg` before `10.jpg`, equal names as sent):
-/// the model's views are listed in that order, each with its file name.
+/// Runs the calibration and returns revision 1 of a new model stamped with `stamp`. Puts
+/// `uploads` in the natural order of their file names first (`2.jpg` before `10.jpg`, equal
+/// names as sent): the model's views are listed in that order, each with its file name.
 pub fn calibrate_model(
     uploads: &mut [Upload],
     pattern: &Pattern,
     options: &CalibrationOptions,
     limits: &DecodeLimits,
-    name: Option<String>,
-) -> Result<Model, VisionError> {
-    calibrate_model_with(uploads, pattern, options, limits, name, None)
-}
-
-/// [`calibrate_model`], logging every view to `recording` when there is one.
-pub fn calibrate_model_with(
-    uploads: &mut [Upload],
-    pattern: &Pattern,
-    options: &CalibrationOptions,
-    limits: &DecodeLimits,
-    name: Option<String>,
-    recording: Option<&Recording>,
-) -> Result<Model, VisionError> {
+    stamp: ModelStamp,
+) -> Result<Calibrated, VisionError> {
     crate::natural_order::sort_by_name(uploads, |u| &u.file);
     let uploads = &*uploads;
     let inputs: Vec<CalibInput> = uploads
@@ -66,16 +54,9 @@ pub fn calibrate_model_with(
             bytes: &u.bytes,
         })
         .collect();
-    let cal = calibrate(&inputs, pattern, options, limits)?;
-    let model = to_model(&cal, uploads, pattern, options, name);
-    if let Some(rec) = recording {
-        let images = uploads
-            .iter()
-            .map(|u| (u.file.clone(), u.bytes.clone()))
-            .collect();
-        rec.send(calibration_job(&model, &cal, images));
-    }
-    Ok(model)
+    let solve = calibrate(&inputs, pattern, options, limits)?;
+    let model = to_model(&solve, uploads, pattern, options, stamp);
+    Ok(Calibrated { model, solve })
 }
 
 /// The median distance (camera z, mm) of the used views' pattern centres.
@@ -114,7 +95,7 @@ fn to_model(
     uploads: &[Upload],
     pattern: &Pattern,
     options: &CalibrationOptions,
-    name: Option<String>,
+    stamp: ModelStamp,
 ) -> Model {
     let camera = crate::geometry::CameraModel::new(cal.k, &cal.dist);
     let per_view = cal
@@ -123,7 +104,7 @@ fn to_model(
         .zip(uploads)
         .map(|(v, u)| ViewReport {
             file: v.file.clone(),
-            sha256: digest(&u.bytes),
+            sha256: weldvision_api::sha256_hex(&u.bytes),
             status: if v.used {
                 ViewStatus::Used
             } else {
@@ -168,20 +149,18 @@ fn to_model(
         warnings.extend(uncertainty::poorly_constrained(&map));
         map
     });
+    let name = stamp
+        .name
+        .unwrap_or_else(|| format!("camera {width}×{height}"));
     Model {
-        id: new_id(),
-        name: name.unwrap_or_else(|| format!("camera {width}×{height}")),
-        revision: 1,
-        created_at: now_rfc3339(),
-        source: ModelSource::Calibrated,
-        image_size: cal.image_size,
-        k: matrix_rows(&cal.k),
-        dist: cal.dist.clone(),
         rms_px: Some(cal.rms_px),
         per_view,
         std,
         covariance: cal.covariance.as_ref().map(|c| {
-            uncertainty::to_api(&uncertainty::intrinsic_names(cal.dist.len()), &c.intrinsics)
+            crate::convert::covariance_to_api(
+                &uncertainty::intrinsic_names(cal.dist.len()),
+                &c.intrinsics,
+            )
         }),
         projection_u_px,
         coverage: Some(Coverage {
@@ -194,8 +173,14 @@ fn to_model(
         origin_ambiguous: cal.origin_ambiguous,
         pattern: Some(pattern.clone()),
         options: Some(options.clone()),
-        pose: None,
-        laser_plane: None,
-        scale: None,
+        ..Model::new(
+            stamp.id,
+            name,
+            stamp.created_at,
+            ModelSource::Calibrated,
+            cal.image_size,
+            matrix_rows(&cal.k),
+            cal.dist.clone(),
+        )
     }
 }

@@ -7,14 +7,14 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use weldvision_api::{DepthMeasurement, Model};
 
+use crate::convert::{camera_of, tool_pose_of};
 use crate::geometry::covariance::sigma_points;
 use crate::geometry::{intersect, CameraModel, Plane, Rigid};
-use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
-use crate::uncertainty::{self, Spread};
+use crate::uncertainty::Spread;
 use crate::vision::laser::{
     stripe_pixels_in, stripe_pixels_with, Along, StripeFound, StripeOptions,
 };
-use crate::vision::region::{Coverage, Region};
+use crate::vision::region::{DecodedPart, Region};
 use crate::vision::VisionError;
 
 /// A model revision's camera, pose and light plane, ready for frames.
@@ -90,17 +90,17 @@ impl DepthGauge {
     pub fn new(model: &Model) -> Result<Self, String> {
         let pose = model.pose.as_ref().ok_or_else(|| {
             format!(
-                "depth needs the camera's pose, and model {} has none; set it with POST /v1/models/{}/extrinsics",
-                model.id, model.id
+                "depth needs the camera's pose, and model {} has none",
+                model.id
             )
         })?;
         let plane = model.laser_plane.as_ref().ok_or_else(|| {
             format!(
-                "depth needs the laser's light plane, and model {} has none; calibrate it with POST /v1/models/{}/laser-plane",
-                model.id, model.id
+                "depth needs the laser's light plane, and model {} has none",
+                model.id
             )
         })?;
-        let tool = tool_pose_of(pose).map_err(|e: PoseError| e.to_string())?;
+        let tool = tool_pose_of(pose)?;
         let (n, d) = tool.work_plane_in_nozzle();
         let surface = Plane::new(n, d).ok_or("the pose's work surface is degenerate")?;
         let light = Plane::new(Vector3::from(plane.n), plane.d)
@@ -114,7 +114,7 @@ impl DepthGauge {
         let light_spread = plane
             .covariance
             .as_ref()
-            .and_then(uncertainty::from_api)
+            .and_then(crate::convert::covariance_from_api)
             .filter(|c| c.nrows() == 4)
             .map(|c| {
                 sigma_points(&c)
@@ -148,11 +148,11 @@ impl DepthGauge {
         })
     }
 
-    /// Measures heights from now on from the line in `gray` (the surface before the arc is
+    /// Measures heights from now on from the line in `grey` (the surface before the arc is
     /// struck) instead of from the work surface. Returns the reference's point count.
-    pub fn set_reference(&mut self, gray: &Mat) -> Result<usize, String> {
+    pub fn set_reference(&mut self, grey: &Mat) -> Result<usize, String> {
         self.reference = None;
-        let frame = self.measure(gray).map_err(|e| e.to_string())?;
+        let frame = self.measure(grey).map_err(|e| e.to_string())?;
         let Some(depth) = frame.depth else {
             let why: Vec<String> = frame.warnings.iter().map(|w| w.1.clone()).collect();
             return Err(format!(
@@ -186,7 +186,7 @@ impl DepthGauge {
     }
 
     /// Whether a partial decode holds every pixel [`Self::measure`] reads.
-    pub fn covered_by(&self, coverage: &Coverage) -> bool {
+    pub fn covered_by(&self, coverage: &DecodedPart) -> bool {
         self.window.is_some_and(|w| coverage.holds_rect(w.rect))
     }
 
@@ -196,8 +196,8 @@ impl DepthGauge {
     }
 
     /// The profile of one raw grey frame.
-    pub fn measure(&self, gray: &Mat) -> Result<DepthFrame, VisionError> {
-        let stripe = self.stripe(gray)?;
+    pub fn measure(&self, grey: &Mat) -> Result<DepthFrame, VisionError> {
+        let stripe = self.stripe(grey)?;
         let mut warnings = stripe.warnings.clone();
         let mut profile = Vec::with_capacity(stripe.points.len());
         let mut pixels = Vec::with_capacity(stripe.points.len());
@@ -321,16 +321,16 @@ impl DepthGauge {
     }
 
     /// The stripe centres inside the window, in full-frame pixels.
-    fn stripe(&self, gray: &Mat) -> Result<StripeFound, VisionError> {
+    fn stripe(&self, grey: &Mat) -> Result<StripeFound, VisionError> {
         let opts = StripeOptions::default();
         let Some(w) = self.window else {
-            return stripe_pixels_with(gray, None, &opts);
+            return stripe_pixels_with(grey, None, &opts);
         };
         let [x, y, width, height] = w.rect;
-        if gray.cols() < x + width || gray.rows() < y + height {
-            return stripe_pixels_with(gray, Some(w.along), &opts);
+        if grey.cols() < x + width || grey.rows() < y + height {
+            return stripe_pixels_with(grey, Some(w.along), &opts);
         }
-        stripe_pixels_in(gray, Some(w.rect), Some(w.along), &opts)
+        stripe_pixels_in(grey, Some(w.rect), Some(w.along), &opts)
     }
 }
 

@@ -7,9 +7,10 @@ use nalgebra::{Point2, Vector3};
 use opencv::core::Mat;
 use weldvision_api::{LaserImageReport, LaserPlane, LaserPlaneMethod, Model, Warning};
 
+use crate::convert::{camera_of, tool_pose_of};
 use crate::geometry::plane_fit::{fit_robust, PlaneFitError};
 use crate::geometry::{intersect, Plane};
-use crate::tool_pose::{camera_of, tool_pose_of, PoseError};
+use crate::tool_pose::PoseError;
 use crate::vision::laser::stripe_pixels;
 use crate::vision::VisionError;
 
@@ -37,7 +38,7 @@ pub enum LaserError {
 pub struct LaserImage {
     pub file: String,
     pub sha256: String,
-    pub gray: Mat,
+    pub grey: Mat,
 }
 
 /// Fits the light plane from images of the line on the flat work surface, the tool raised by
@@ -71,7 +72,7 @@ pub fn plane_from_offsets(
     let mut reports = Vec::with_capacity(images.len());
     let mut warnings = Vec::new();
     for (i, (img, &h)) in images.iter().zip(offsets_mm).enumerate() {
-        let found = stripe_pixels(&img.gray)?;
+        let found = stripe_pixels(&img.grey)?;
         let surface = Plane::new(n_s, d_s + h)
             .ok_or_else(|| LaserError::Invalid("the pose's work surface is degenerate".into()))?;
         let mut points = 0;
@@ -163,7 +164,7 @@ fn posed_tool(model: &Model) -> Result<crate::geometry::ToolPose, LaserError> {
         .pose
         .as_ref()
         .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
-    Ok(tool_pose_of(pose)?)
+    Ok(tool_pose_of(pose).map_err(PoseError::Invalid)?)
 }
 
 /// The plane with its normal oriented like the work surface's `n_s` (so n and d read the same
@@ -341,7 +342,7 @@ fn inside(quad: &[Point2<f64>], p: &Point2<f64>) -> bool {
 fn plane_covariance_api(c: &nalgebra::Matrix4<f64>) -> weldvision_api::Covariance {
     let m = nalgebra::DMatrix::from_fn(4, 4, |r, k| c[(r, k)]);
     let names: Vec<String> = ["nx", "ny", "nz", "d"].map(String::from).to_vec();
-    crate::uncertainty::to_api(&names, &m)
+    crate::convert::covariance_to_api(&names, &m)
 }
 
 /// The (n, d) covariance of a plane moved by `by` (x' = R·x + t: n' = R·n, d' = d + n'·t).

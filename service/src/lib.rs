@@ -3,15 +3,18 @@
 
 pub mod calibration;
 pub mod client;
+pub mod convert;
 pub mod debug;
 pub mod depth;
 pub mod geometry;
 pub mod http;
+pub mod ids;
 pub mod laser_plane;
 pub mod measure;
 pub mod natural_order;
 pub mod offline;
 pub mod positioning;
+pub mod remedy;
 pub mod store;
 pub mod stream;
 pub mod synth;

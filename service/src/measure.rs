@@ -15,7 +15,7 @@ use crate::depth::DepthGauge;
 use crate::positioning::PositionGauge;
 use crate::tool_pose::PoseError;
 use crate::uncertainty::Spread;
-use crate::vision::region::{Coverage, Region};
+use crate::vision::region::{DecodedPart, Region};
 use crate::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use crate::vision::VisionError;
 use crate::width_filter::WidthFilter;
@@ -29,6 +29,35 @@ const MOST_OF_A_FRAME: f64 = 0.875;
 pub enum StartError {
     #[error("{0}")]
     Invalid(String),
+    /// The model revision lacks what the request needs; `message` says what, the caller adds
+    /// how to give it.
+    #[error("{message}")]
+    Lacks {
+        lack: Lack,
+        model_id: String,
+        message: String,
+    },
+}
+
+/// What a model revision can lack for a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lack {
+    /// The camera's pose on the tool.
+    Pose,
+    /// The laser's light plane.
+    LightPlane,
+    /// The positioning scale.
+    Scale,
+}
+
+impl StartError {
+    fn lacks(lack: Lack, model: &Model, message: String) -> Self {
+        Self::Lacks {
+            lack,
+            model_id: model.id.clone(),
+            message,
+        }
+    }
 }
 
 /// Decodes a base64 image file sent in a start message (`field` names it in errors).
@@ -41,7 +70,7 @@ fn decode_base64_image(field: &str, text: &str) -> Result<Mat, StartError> {
                 "{field} is not base64 ({e}); send the image file's bytes base64-encoded"
             ))
         })?;
-    crate::vision::decode::decode_gray(
+    crate::vision::decode::decode_grey(
         field,
         &bytes,
         &crate::vision::decode::DecodeLimits::default(),
@@ -51,19 +80,19 @@ fn decode_base64_image(field: &str, text: &str) -> Result<Mat, StartError> {
 
 /// Decodes the base64 reference-line image and checks it is the model's size.
 fn reference_image(text: &str, model: &Model) -> Result<Mat, StartError> {
-    let gray = decode_base64_image("depth.reference", text)?;
+    let grey = decode_base64_image("depth.reference", text)?;
     let size = model.image_size;
-    if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
+    if grey.cols() as u32 != size.width || grey.rows() as u32 != size.height {
         return Err(StartError::Invalid(format!(
             "depth.reference is {}×{} but model {} takes {}×{} images",
-            gray.cols(),
-            gray.rows(),
+            grey.cols(),
+            grey.rows(),
             model.id,
             size.width,
             size.height
         )));
     }
-    Ok(gray)
+    Ok(grey)
 }
 
 /// What a debug view draws of one frame beyond its measurement.
@@ -97,10 +126,11 @@ impl Measurer {
             ));
         }
         if request.measure.contains(&Quantity::Pose) && model.pose.is_none() {
-            return Err(StartError::Invalid(format!(
-                "pose was asked for but model {} has no pose yet; set it with POST /v1/models/{}/extrinsics",
-                model.id, model.id
-            )));
+            return Err(StartError::lacks(
+                Lack::Pose,
+                &model,
+                "pose was asked for but the model has no pose yet".into(),
+            ));
         }
         let width = if request.measure.contains(&Quantity::Width) {
             Some(WidthGauge::new(&model, request.width.as_ref())?)
@@ -109,10 +139,24 @@ impl Measurer {
         };
         let reference = request.depth.as_ref().and_then(|d| d.reference.as_deref());
         let depth = if request.measure.contains(&Quantity::Depth) {
+            if model.pose.is_none() {
+                return Err(StartError::lacks(
+                    Lack::Pose,
+                    &model,
+                    "depth needs the camera's pose, and the model has none".into(),
+                ));
+            }
+            if model.laser_plane.is_none() {
+                return Err(StartError::lacks(
+                    Lack::LightPlane,
+                    &model,
+                    "depth needs the laser's light plane, and the model has none".into(),
+                ));
+            }
             let mut gauge = DepthGauge::new(&model).map_err(StartError::Invalid)?;
             if let Some(text) = reference {
-                let gray = reference_image(text, &model)?;
-                gauge.set_reference(&gray).map_err(StartError::Invalid)?;
+                let grey = reference_image(text, &model)?;
+                gauge.set_reference(&grey).map_err(StartError::Invalid)?;
             }
             Some(gauge)
         } else {
@@ -124,6 +168,13 @@ impl Measurer {
             None
         };
         let position = if request.measure.contains(&Quantity::Position) {
+            if model.scale.is_none() {
+                return Err(StartError::lacks(
+                    Lack::Scale,
+                    &model,
+                    "position needs a taught scale (this revision has none)".into(),
+                ));
+            }
             let Some(p) = request.position.clone() else {
                 return Err(StartError::Invalid(
                     "position needs its options: add \"position\":{\"target\":\"largest\",\"z_mm\":300.0} (z_mm: the preset robot z)".into(),
@@ -183,7 +234,7 @@ impl Measurer {
 
     /// Whether a partial decode holds what depth and position read (the width tracker checks
     /// its own reads as it makes them).
-    fn covered_by(&self, coverage: &Coverage) -> bool {
+    fn covered_by(&self, coverage: &DecodedPart) -> bool {
         self.position.is_none() && self.depth.as_ref().is_none_or(|g| g.covered_by(coverage))
     }
 
@@ -191,11 +242,11 @@ impl Measurer {
     pub fn measure(
         &mut self,
         seq: u64,
-        gray: &Mat,
+        grey: &Mat,
         header: Option<&FrameHeader>,
         arrived: Instant,
     ) -> Result<(Measurement, FrameTrace), VisionError> {
-        self.measure_covered(seq, gray, None, header, arrived)
+        self.measure_covered(seq, grey, None, header, arrived)
     }
 
     /// As [`Self::measure`], of a frame of which only `coverage` was decoded (`None`: all);
@@ -204,8 +255,8 @@ impl Measurer {
     pub fn measure_covered(
         &mut self,
         seq: u64,
-        gray: &Mat,
-        coverage: Option<&Coverage>,
+        grey: &Mat,
+        coverage: Option<&DecodedPart>,
         header: Option<&FrameHeader>,
         arrived: Instant,
     ) -> Result<(Measurement, FrameTrace), VisionError> {
@@ -216,7 +267,7 @@ impl Measurer {
         let mut width_out = None;
         let mut trace = FrameTrace::default();
         if let Some(gauge) = self.width.as_mut() {
-            let frame = gauge.tracker.measure_covered(gray, coverage)?;
+            let frame = gauge.tracker.measure_covered(grey, coverage)?;
             for (code, message) in &frame.warnings {
                 warnings.push(Warning::new(code, message.clone()));
             }
@@ -228,7 +279,7 @@ impl Measurer {
         let depth = match &self.depth {
             None => None,
             Some(gauge) => {
-                let frame = gauge.measure(gray)?;
+                let frame = gauge.measure(grey)?;
                 for (code, message) in &frame.warnings {
                     warnings.push(Warning::new(code, message.clone()));
                 }
@@ -239,7 +290,7 @@ impl Measurer {
         let position = match &self.position {
             None => None,
             Some(gauge) => {
-                let (p, t) = gauge.measure(gray, header, &mut warnings)?;
+                let (p, t) = gauge.measure(grey, header, &mut warnings)?;
                 trace.position = Some(t);
                 Some(p)
             }
@@ -328,11 +379,13 @@ impl WidthGauge {
         )?;
         let step = section_option("step_mm", request.and_then(|w| w.step_mm), (0.02, 100.0))?;
         if model.pose.is_none() && (length.is_some() || step.is_some()) {
-            return Err(StartError::Invalid(format!(
-                "width.length_mm and width.step_mm are lengths on the work surface, and model {} has no pose; \
-                 set the pose with POST /v1/models/{}/extrinsics, or leave them out (sections every 10 px)",
-                model.id, model.id
-            )));
+            return Err(StartError::lacks(
+                Lack::Pose,
+                model,
+                "width.length_mm and width.step_mm are lengths on the work surface, and the model \
+                 has no pose; leave them out (sections every 10 px) or set the pose"
+                    .into(),
+            ));
         }
         let defaults = ProfileOptions::default();
         let sections = ProfileOptions {
@@ -385,7 +438,7 @@ impl WidthGauge {
         if model.pose.is_none() {
             warnings.push(Warning::new(
                 "no_pose",
-                "the model has no pose, so the width is in pixels only; set the pose with POST /v1/models/{id}/extrinsics",
+                "the model has no pose, so the width is in pixels only; set the camera's pose on the tool to measure in mm",
             ));
         }
         let fpx = self.filter_px.update(p.mean_px, frame.u_px);

@@ -10,7 +10,7 @@ use opencv::videoio::{VideoCapture, CAP_ANY};
 use weldvision_api::{MeasureRequest, Model};
 
 use crate::measure::Measurer;
-use crate::vision::decode::{decode_gray, DecodeLimits};
+use crate::vision::decode::{decode_grey, DecodeLimits};
 
 /// Where the frames come from.
 pub enum Frames {
@@ -49,7 +49,7 @@ impl Frames {
                     .unwrap_or_default();
                 let frame = std::fs::read(path)
                     .map_err(anyhow::Error::from)
-                    .and_then(|b| decode_gray(&name, &b, limits).map_err(anyhow::Error::from));
+                    .and_then(|b| decode_grey(&name, &b, limits).map_err(anyhow::Error::from));
                 Some((name, frame))
             }
             Self::Video(cap) => {
@@ -58,13 +58,13 @@ impl Frames {
                     Ok(true) if !bgr.empty() => {}
                     _ => return None,
                 }
-                let mut gray = Mat::default();
+                let mut grey = Mat::default();
                 let r = opencv::imgproc::cvt_color_def(
                     &bgr,
-                    &mut gray,
+                    &mut grey,
                     opencv::imgproc::COLOR_BGR2GRAY,
                 )
-                .map(|_| gray)
+                .map(|_| grey)
                 .map_err(anyhow::Error::from);
                 Some((index.to_string(), r))
             }
@@ -108,8 +108,8 @@ pub fn measure_to_csv(
     let mut n = 0;
     while let Some((label, frame)) = frames.next(n, &limits) {
         n += 1;
-        let row = frame.and_then(|gray| {
-            let (m, _) = measurer.measure(n as u64 - 1, &gray, None, Instant::now())?;
+        let row = frame.and_then(|grey| {
+            let (m, _) = measurer.measure(n as u64 - 1, &grey, None, Instant::now())?;
             Ok(m)
         });
         match row {

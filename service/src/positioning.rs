@@ -10,11 +10,11 @@ use weldvision_api::{
     Scale, ScaleSpread, TargetChoice, Warning,
 };
 
+use crate::convert::camera_of;
 use crate::geometry::position::{self, AxisSign, FaceOrigin, ScaleModel};
 use crate::geometry::scale::{self, Handedness};
 use crate::geometry::{CameraModel, Rigid};
-use crate::tool_pose::camera_of;
-use crate::vision::detect::Detection;
+use crate::vision::detection::Detection;
 use crate::vision::marks::{self, Blob};
 use crate::vision::VisionError;
 
@@ -52,7 +52,7 @@ fn ideal(camera: &CameraModel, px: [f64; 2]) -> Option<[f64; 2]> {
 /// a similarity fit; with four or more marks not on one line, the face's pose as well.
 pub fn teach(
     model: &Model,
-    gray: &Mat,
+    grey: &Mat,
     marks_mm: &[[f64; 2]],
     range_mm: f64,
     origin_robot_mm: [f64; 3],
@@ -75,7 +75,7 @@ pub fn teach(
         ));
     }
     let camera = camera_of(model);
-    let blobs = mark_blobs(&camera, gray)?;
+    let blobs = mark_blobs(&camera, grey)?;
     let ideal_px: Vec<[f64; 2]> = blobs.iter().map(|b| b.1).collect();
     let assignment = scale::match_marks(&ideal_px, marks_mm, MATCH_TOLERANCE).map_err(|e| {
         PositioningError::Unmatched(format!(
@@ -134,8 +134,8 @@ pub fn teach(
 }
 
 /// The dark blobs of a teaching image with their ideal pixels; none at all is an error.
-fn mark_blobs(camera: &CameraModel, gray: &Mat) -> Result<Vec<(Blob, [f64; 2])>, PositioningError> {
-    let found = marks::find_blobs(gray)?;
+fn mark_blobs(camera: &CameraModel, grey: &Mat) -> Result<Vec<(Blob, [f64; 2])>, PositioningError> {
+    let found = marks::find_blobs(grey)?;
     if found.blobs.is_empty() {
         return Err(PositioningError::MarksNotFound(format!(
             "no dark marks were found on a bright face (Otsu threshold {:.0}); image the marks square to the camera, in focus and inside the frame",
@@ -168,7 +168,7 @@ fn check_teaching(range_mm: f64, origin_robot_mm: &[f64; 3]) -> Result<(), Posit
 /// ratio; no rotation (the paper's square camera) and no face pose.
 pub fn teach_from_distances(
     model: &Model,
-    gray: &Mat,
+    grey: &Mat,
     pairs: &[(usize, usize, f64)],
     range_mm: f64,
     origin_robot_mm: [f64; 3],
@@ -183,7 +183,7 @@ pub fn teach_from_distances(
         )));
     }
     let camera = camera_of(model);
-    let blobs = mark_blobs(&camera, gray)?;
+    let blobs = mark_blobs(&camera, grey)?;
     let ideal_px: Vec<[f64; 2]> = blobs.iter().map(|b| b.1).collect();
     let order = scale::match_by_distances(&ideal_px, pairs).map_err(|e| {
         PositioningError::Unmatched(format!(
@@ -320,7 +320,7 @@ impl PositionGauge {
     ) -> Result<Self, String> {
         let s = model.scale.as_ref().ok_or_else(|| {
             format!(
-                "position needs a taught scale: POST /v1/models/{}/scale first (this revision has none)",
+                "position needs a taught scale (this revision of model {} has none)",
                 model.id
             )
         })?;
@@ -370,7 +370,7 @@ impl PositionGauge {
     /// The robot position of one frame's target; `None` with a warning when there is none.
     pub fn measure(
         &self,
-        gray: &Mat,
+        grey: &Mat,
         header: Option<&FrameHeader>,
         warnings: &mut Vec<Warning>,
     ) -> Result<(Option<PositionMeasurement>, PositionTrace), VisionError> {
@@ -390,7 +390,7 @@ impl PositionGauge {
                 let Some(t) = &self.template else {
                     return Ok((None, trace));
                 };
-                let (at, score) = marks::match_template(gray, t)?;
+                let (at, score) = marks::match_template(grey, t)?;
                 if score < 0.5 {
                     warnings.push(Warning::new(
                         "target_not_found",
@@ -401,11 +401,11 @@ impl PositionGauge {
                 at
             }
             choice => {
-                let found = marks::find_blobs(gray)?;
+                let found = marks::find_blobs(grey)?;
                 trace.blobs = found.blobs.iter().map(|b| b.centroid).collect();
                 let centre = [
-                    (gray.cols() as f64 - 1.0) / 2.0,
-                    (gray.rows() as f64 - 1.0) / 2.0,
+                    (grey.cols() as f64 - 1.0) / 2.0,
+                    (grey.rows() as f64 - 1.0) / 2.0,
                 ];
                 let dist = |b: &Blob| (b.centroid[0] - centre[0]).hypot(b.centroid[1] - centre[1]);
                 let chosen = match choice {

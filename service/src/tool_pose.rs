@@ -3,12 +3,15 @@
 
 use nalgebra::{Matrix3, Point2, Vector3};
 use weldvision_api::{
-    ExternalPose, MachineReadings, Model, Pattern, PlaneSpec, Pose, PoseSource, ProjectRequest,
-    ProjectResponse, ProjectedPoint, Warning,
+    ExternalPose, MachineReadings, Model, ModelSource, Pattern, PlaneSpec, Pose, PoseSource,
+    ProjectRequest, ProjectResponse, ProjectedPoint, Warning,
 };
 
+use crate::convert::{
+    arr, axis_map, camera_of, covariance_from_api, covariance_to_api, rows, tool_pose_of,
+};
 use crate::geometry::covariance::pose_covariance;
-use crate::geometry::{euler, intersect, AxisMap, CameraModel, Plane, RayError, Rigid, ToolPose};
+use crate::geometry::{euler, intersect, CameraModel, Plane, RayError, Rigid, ToolPose};
 use crate::uncertainty::{self, Spread};
 use crate::vision::decode::DecodeLimits;
 use crate::vision::pose::{find_grid, solve_grid_pose_both};
@@ -18,7 +21,7 @@ use crate::vision::VisionError;
 pub enum PoseError {
     #[error("{0}")]
     Invalid(String),
-    #[error("model {0:?} has no pose yet; set it with POST /v1/models/{0}/extrinsics (a grid image and CNC readings) or PUT with R_cw and t_cw")]
+    #[error("model {0:?} has no pose yet; it comes from a grid image and CNC readings, or from R_cw and t_cw")]
     NoPose(String),
     #[error("pixel {index} [{u}, {v}]: {source}; pick pixels that image the plane, or give the plane they lie on")]
     RayMissed {
@@ -29,43 +32,6 @@ pub enum PoseError {
     },
     #[error(transparent)]
     Vision(#[from] VisionError),
-}
-
-/// The lens of a model revision.
-pub fn camera_of(model: &Model) -> CameraModel {
-    let k = Matrix3::from_fn(|r, c| model.k[r][c]);
-    CameraModel::new(k, &model.dist)
-}
-
-fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
-    [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]])
-}
-
-fn arr(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-fn axis_map(machine: &MachineReadings) -> Result<AxisMap, PoseError> {
-    machine.validate().map_err(PoseError::Invalid)?;
-    match machine.grid_to_machine.as_deref() {
-        None => Ok(AxisMap::identity()),
-        Some(text) => AxisMap::parse(text).map_err(PoseError::Invalid),
-    }
-}
-
-/// The composed transforms of a stored pose.
-pub fn tool_pose_of(pose: &Pose) -> Result<ToolPose, PoseError> {
-    let map = axis_map(&pose.machine)?;
-    let cw = Rigid::new(
-        Matrix3::from_fn(|r, c| pose.R_cw[r][c]),
-        Vector3::from(pose.t_cw),
-    );
-    Ok(ToolPose::new(
-        cw,
-        Vector3::from(pose.machine.cnc_origin),
-        Vector3::from(pose.machine.cnc_capture),
-        &map,
-    ))
 }
 
 fn to_api(
@@ -98,9 +64,20 @@ fn to_api(
     }
 }
 
+/// `model` with `external` as its pose: the next revision, source `pose`, as storing the pose
+/// would make it.
+pub fn posed(model: Model, external: ExternalPose) -> Result<Model, PoseError> {
+    Ok(Model {
+        revision: model.revision + 1,
+        source: ModelSource::Pose,
+        pose: Some(pose_from_external(external)?),
+        ..model
+    })
+}
+
 /// A pose found elsewhere: R_cw must be a rotation (orthonormal to 1e-3, determinant +1).
 pub fn pose_from_external(body: ExternalPose) -> Result<Pose, PoseError> {
-    let map = axis_map(&body.machine)?;
+    let map = axis_map(&body.machine).map_err(PoseError::Invalid)?;
     let r = Matrix3::from_fn(|i, j| body.R_cw[i][j]);
     let t = Vector3::from(body.t_cw);
     if r.iter().chain(t.iter()).any(|v| !v.is_finite()) || t.amax() > 1e6 {
@@ -147,7 +124,7 @@ pub fn pose_from_image(
     pattern: Option<Pattern>,
     limits: &DecodeLimits,
 ) -> Result<Pose, PoseError> {
-    let map = axis_map(&machine)?;
+    let map = axis_map(&machine).map_err(PoseError::Invalid)?;
     let pattern = pattern.or_else(|| model.pattern.clone()).ok_or_else(|| {
         PoseError::Invalid(
             "this model was imported without a pattern; send the grid as the pattern field, e.g. {\"kind\":\"chessboard\",\"cols\":9,\"rows\":6,\"square_mm\":1.5}".into(),
@@ -206,9 +183,9 @@ fn add_uncertainty(
     pose: &mut Pose,
     camera: &CameraModel,
     cw: &Rigid,
-    det: &crate::vision::detect::Detection,
+    det: &crate::vision::detection::Detection,
 ) {
-    let Some(intrinsics) = model.covariance.as_ref().and_then(uncertainty::from_api) else {
+    let Some(intrinsics) = model.covariance.as_ref().and_then(covariance_from_api) else {
         return;
     };
     let n_dist = model.dist.len();
@@ -222,10 +199,7 @@ fn add_uncertainty(
     ) else {
         return;
     };
-    pose.covariance = Some(uncertainty::to_api(
-        &uncertainty::joint_names(n_dist),
-        &joint,
-    ));
+    pose.covariance = Some(covariance_to_api(&uncertainty::joint_names(n_dist), &joint));
     let Ok(tool) = tool_pose_of(pose) else {
         return;
     };
@@ -251,7 +225,7 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
         .pose
         .as_ref()
         .ok_or_else(|| PoseError::NoPose(model.id.clone()))?;
-    let tool = tool_pose_of(pose)?;
+    let tool = tool_pose_of(pose).map_err(PoseError::Invalid)?;
     let plane = match request.plane {
         None => {
             let (n, d) = tool.work_plane_in_nozzle();

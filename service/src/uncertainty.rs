@@ -6,37 +6,17 @@
 //! a `Spread` holds the moved cameras and poses once per model revision.
 
 use nalgebra::{DMatrix, Matrix2, Point2, Vector2, Vector3};
-use weldvision_api::{Covariance, ImageSize, Model, Pose, ProjectionUncertainty, UncertaintyBasis};
+use weldvision_api::{ImageSize, Model, Pose, ProjectionUncertainty, UncertaintyBasis};
 
+use crate::convert::{camera_of, covariance_from_api, tool_pose_of};
 use crate::geometry::covariance::{
     camera_from, intrinsics_vector, pose_from, pose_vector, sigma_points, worst_direction,
     CalibrationCovariance, INTRINSIC_NAMES, POSE_NAMES,
 };
 use crate::geometry::{euler, intersect, CameraModel, Plane, ToolPose};
-use crate::tool_pose::{camera_of, tool_pose_of};
 
 /// Cells across the image of a projection uncertainty map (rows follow the aspect ratio).
 pub const MAP_COLS: u32 = 16;
-
-/// A covariance as the API shows it.
-pub fn to_api(names: &[String], m: &DMatrix<f64>) -> Covariance {
-    Covariance {
-        params: names.to_vec(),
-        matrix: (0..m.nrows())
-            .map(|r| (0..m.ncols()).map(|c| m[(r, c)]).collect())
-            .collect(),
-    }
-}
-
-/// The matrix of an API covariance; `None` when it is not square in its names.
-pub fn from_api(c: &Covariance) -> Option<DMatrix<f64>> {
-    let n = c.params.len();
-    if c.matrix.len() != n || c.matrix.iter().any(|r| r.len() != n) {
-        return None;
-    }
-    let m = DMatrix::from_fn(n, n, |r, col| c.matrix[r][col]);
-    m.iter().all(|v| v.is_finite()).then_some(m)
-}
 
 /// Names of a model's intrinsic parameters (fx, fy, cx, cy, then its distortion terms).
 pub fn intrinsic_names(n_dist: usize) -> Vec<String> {
@@ -185,7 +165,7 @@ impl Spread {
     /// From the model's covariance and, when it has one, its pose's joint covariance (a pose
     /// without one is held exact). `None` for models without a covariance (imported).
     pub fn of(model: &Model) -> Option<Self> {
-        let intrinsics = from_api(model.covariance.as_ref()?)?;
+        let intrinsics = covariance_from_api(model.covariance.as_ref()?)?;
         let n = 4 + model.dist.len();
         if intrinsics.nrows() != n {
             return None;
@@ -196,7 +176,7 @@ impl Spread {
             .pose
             .as_ref()
             .and_then(|p| p.covariance.as_ref())
-            .and_then(from_api)
+            .and_then(covariance_from_api)
             .filter(|j| j.nrows() == n + 6);
         let noise_px = model
             .projection_u_px

@@ -126,13 +126,8 @@ mod tests {
     #[test]
     fn the_filter_follows_a_ramp_quietens_noise_and_gates_outliers() {
         let mut f = WidthFilter::new(0.002, 0.05);
-        let mut rng = 7u64;
-        let mut noise = || {
-            rng = rng
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((rng >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.4
-        };
+        let mut rng = crate::geometry::rng::Rng::new(7);
+        let mut noise = || (rng.uniform() - 0.5) * 0.4;
         let truth = |k: usize| 6.0 + 0.002 * k as f64;
         let (mut raw_err, mut filt_err) = (0.0, 0.0);
         let mut first = None;

@@ -44,8 +44,9 @@ fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap();
     let k = model.k;
     let rel = |a: f64, b: f64| (a - b).abs() / b;
@@ -114,8 +115,9 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap_err();
     let msg = err.to_string();
     assert!(
@@ -133,8 +135,9 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         &pattern,
         &options,
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap();
     let view = |f: &str| model.per_view.iter().find(|v| v.file == f).unwrap();
     for f in [
@@ -225,8 +228,9 @@ fn calibrate_synthetic(
         pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap();
     (model, scene)
 }
@@ -366,8 +370,9 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         &pattern,
         &CalibrationOptions::default(),
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap();
     let odd_view = model
         .per_view
@@ -394,8 +399,15 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         reject_outliers: false,
         ..Default::default()
     };
-    let kept =
-        calibrate_model(&mut files, &pattern, &keep, &DecodeLimits::default(), None).unwrap();
+    let kept = calibrate_model(
+        &mut files,
+        &pattern,
+        &keep,
+        &DecodeLimits::default(),
+        common::stamp(None),
+    )
+    .map(|c| c.model)
+    .unwrap();
     assert!(kept.per_view.iter().all(|v| v.status == ViewStatus::Used));
     assert!(kept.rms_px.unwrap() > 2.0 * model.rms_px.unwrap());
 }

@@ -17,8 +17,10 @@ use weldvision::synth::{CalibScene, RenderOptions, Renderer};
 use weldvision::vision::board_plane::{fit_plane, fit_plane_radial};
 use weldvision::vision::circles::{circles_with, Centres};
 use weldvision::vision::decode::DecodeLimits;
-use weldvision::vision::detect::{grid_object_points, Detection};
+use weldvision::vision::detection::{grid_object_points, Detection};
 use weldvision_api::{CalibrationOptions, Pattern, PatternKind};
+
+mod common;
 
 /// Views in each real-looking set.
 const VIEWS: usize = 25;
@@ -139,36 +141,36 @@ fn grid_flags(p: &Pattern) -> i32 {
     }
 }
 
-/// `cv2.findCirclesGrid(gray, size, flags)`: OpenCV's grid search over its default blobs.
-fn opencv_default_finds(gray: &Mat, p: &Pattern) -> bool {
+/// `cv2.findCirclesGrid(grey, size, flags)`: OpenCV's grid search over its default blobs.
+fn opencv_default_finds(grey: &Mat, p: &Pattern) -> bool {
     let params = SimpleBlobDetector_Params::default().unwrap();
-    opencv_finds(gray, p, params, grid_flags(p))
+    opencv_finds(grey, p, params, grid_flags(p))
 }
 
 /// What the service did before: min area 9, no convexity filter, thresholds 20–235, the plain
 /// grid search and then the clustering one.
-fn old_parameters_find(gray: &Mat, p: &Pattern) -> bool {
+fn old_parameters_find(grey: &Mat, p: &Pattern) -> bool {
     let mut params = SimpleBlobDetector_Params::default().unwrap();
     params.min_area = 9.0;
-    params.max_area = (gray.cols() * gray.rows()) as f32 / (p.cols * p.rows) as f32;
+    params.max_area = (grey.cols() * grey.rows()) as f32 / (p.cols * p.rows) as f32;
     params.filter_by_convexity = false;
     params.min_threshold = 20.0;
     params.max_threshold = 235.0;
     params.threshold_step = 10.0;
-    opencv_finds(gray, p, params, grid_flags(p))
+    opencv_finds(grey, p, params, grid_flags(p))
         || opencv_finds(
-            gray,
+            grey,
             p,
             params,
             grid_flags(p) | opencv::calib3d::CALIB_CB_CLUSTERING,
         )
 }
 
-fn opencv_finds(gray: &Mat, p: &Pattern, params: SimpleBlobDetector_Params, flags: i32) -> bool {
+fn opencv_finds(grey: &Mat, p: &Pattern, params: SimpleBlobDetector_Params, flags: i32) -> bool {
     let blob: Ptr<Feature2D> = SimpleBlobDetector::create(params).unwrap().into();
     let mut centres = Vector::<Point2f>::new();
     let size = Size::new(p.cols as i32, p.rows as i32);
-    opencv::calib3d::find_circles_grid(gray, size, &mut centres, flags, Some(&blob)).unwrap()
+    opencv::calib3d::find_circles_grid(grey, size, &mut centres, flags, Some(&blob)).unwrap()
 }
 
 fn uploads(set: &Set) -> Vec<Upload> {
@@ -189,17 +191,17 @@ fn real_looking_sets_are_found_wherever_opencvs_default_finds_them() {
         let (mut by_default, mut by_old, mut by_us) = (0, 0, 0);
         let mut detectors = Vec::new();
         for (i, (file, _)) in set.files.iter().enumerate() {
-            let gray = set.image(i);
-            let mean = opencv::core::mean(&gray, &opencv::core::no_array()).unwrap()[0];
+            let grey = set.image(i);
+            let mean = opencv::core::mean(&grey, &opencv::core::no_array()).unwrap()[0];
             assert!((48.0..=62.0).contains(&mean), "{file}: mean grey {mean}");
-            let default = opencv_default_finds(&gray, p);
-            let ours = weldvision::vision::detect::detect(&gray, p).unwrap();
+            let default = opencv_default_finds(&grey, p);
+            let ours = weldvision::vision::detect::detect(&grey, p).unwrap();
             assert!(
                 !default || ours.is_some(),
                 "{kind:?} {file}: OpenCV's default finds the grid, ours does not"
             );
             by_default += usize::from(default);
-            by_old += usize::from(old_parameters_find(&gray, p));
+            by_old += usize::from(old_parameters_find(&grey, p));
             if let Some(d) = ours {
                 by_us += 1;
                 assert_eq!(d.image_points.len(), p.point_count());
@@ -232,8 +234,9 @@ fn real_looking_sets_calibrate_to_the_truth() {
             &set.pattern,
             &CalibrationOptions::default(),
             &DecodeLimits::default(),
-            None,
+            common::stamp(None),
         )
+        .map(|c| c.model)
         .unwrap();
         let c = &set.camera;
         let k = model.k;
@@ -310,10 +313,10 @@ fn refinement_gain(set: &Set, what: &str) -> (f64, f64) {
     let (mut before, mut after) = ((0.0, 0), (0.0, 0));
     let (mut blobs, mut refined) = (Vec::new(), Vec::new());
     for i in 0..set.files.len() {
-        let gray = set.image(i);
+        let grey = set.image(i);
         let truth = set.truth(i);
-        let b = circles_with(&gray, p, Centres::Blobs).unwrap();
-        let r = circles_with(&gray, p, Centres::Refined).unwrap();
+        let b = circles_with(&grey, p, Centres::Blobs).unwrap();
+        let r = circles_with(&grey, p, Centres::Refined).unwrap();
         let (Some(b), Some(r)) = (b, r) else {
             continue;
         };

@@ -11,7 +11,7 @@ use common::laser::{calibrated_model, calibrated_model_with, images};
 #[test]
 fn the_light_plane_from_known_raises_is_within_five_hundredths_of_a_degree() {
     let rig = LaserRig::paper_like();
-    let model = rig.posed_model().unwrap();
+    let model = common::posed(rig.truth()).unwrap();
     let offsets = [0.0, 1.5, 3.0, 4.5, 6.0];
     let plane = plane_from_offsets(
         &model,
@@ -51,7 +51,7 @@ fn the_light_plane_from_known_raises_is_within_five_hundredths_of_a_degree() {
 #[test]
 fn one_height_or_mismatched_offsets_are_refused_with_a_reason() {
     let rig = LaserRig::paper_like();
-    let model = rig.posed_model().unwrap();
+    let model = common::posed(rig.truth()).unwrap();
     let look = LaserLook::default();
     let same = [2.0, 2.0, 2.0];
     match plane_from_offsets(&model, &images(&rig, &same, &look), &same) {
@@ -180,9 +180,9 @@ fn a_dark_frame_gives_no_depth_and_says_why() {
         "{:?}",
         out.warnings
     );
-    // Without a light plane a depth gauge is refused with the route to fix it.
-    let err = DepthGauge::new(&rig.posed_model().unwrap()).unwrap_err();
-    assert!(err.contains("/laser-plane"), "{err}");
+    // Without a light plane a depth gauge is refused, saying what the model lacks.
+    let err = DepthGauge::new(&common::posed(rig.truth()).unwrap()).unwrap_err();
+    assert!(err.contains("light plane, and model"), "{err}");
 }
 
 #[test]

@@ -9,10 +9,10 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 use std::time::Instant;
 use weldvision::synth::bead::{BeadOptions, BeadScene};
-use weldvision::vision::decode::{decode_gray, decode_gray_frame, DecodeLimits};
+use weldvision::vision::decode::{decode_grey, decode_grey_frame, DecodeLimits};
 
 use weldvision::measure::Measurer;
-use weldvision::vision::region::{Coverage, Region};
+use weldvision::vision::region::{DecodedPart, Region};
 use weldvision::vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use weldvision::vision::VisionError;
 use weldvision_api::Measurement;
@@ -74,10 +74,10 @@ fn the_direct_decode_gives_imdecodes_pixels_whole_and_in_a_region() {
         }
     }
     for (name, bytes) in &files {
-        let reference = decode_gray(name, bytes, &lim).unwrap();
+        let reference = decode_grey(name, bytes, &lim).unwrap();
         let (w, h) = (reference.cols() as usize, reference.rows() as usize);
         let mut whole = Mat::default();
-        let coverage = decode_gray_frame(name, bytes, &lim, None, &mut whole).unwrap();
+        let coverage = decode_grey_frame(name, bytes, &lim, None, &mut whole).unwrap();
         assert!(coverage.is_none(), "{name}: a whole decode");
         assert!(same_pixels(&whole, &reference, None, 0, w), "{name}: whole");
         // Two bands of rows and a middle run of columns; into a buffer holding another image.
@@ -94,7 +94,7 @@ fn the_direct_decode_gives_imdecodes_pixels_whole_and_in_a_region() {
         let mut part =
             Mat::new_rows_cols_with_default(h as i32, w as i32, opencv::core::CV_8UC1, 255.into())
                 .unwrap();
-        let c = decode_gray_frame(name, bytes, &lim, Some(&region), &mut part)
+        let c = decode_grey_frame(name, bytes, &lim, Some(&region), &mut part)
             .unwrap()
             .unwrap_or_else(|| panic!("{name}: a partial decode"));
         assert!(
@@ -138,7 +138,7 @@ trait Measures {
     type Out;
     fn region(&self) -> Option<Region>;
     fn whole(&mut self, frame: &Mat) -> Self::Out;
-    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<Self::Out, VisionError>;
+    fn covered(&mut self, frame: &Mat, c: Option<&DecodedPart>) -> Result<Self::Out, VisionError>;
 }
 
 impl Measures for WidthTracker {
@@ -149,7 +149,7 @@ impl Measures for WidthTracker {
     fn whole(&mut self, frame: &Mat) -> WidthFrame {
         self.measure(frame).unwrap()
     }
-    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<WidthFrame, VisionError> {
+    fn covered(&mut self, frame: &Mat, c: Option<&DecodedPart>) -> Result<WidthFrame, VisionError> {
         self.measure_covered(frame, c)
     }
 }
@@ -162,7 +162,11 @@ impl Measures for Measurer {
     fn whole(&mut self, frame: &Mat) -> Measurement {
         self.measure(0, frame, None, Instant::now()).unwrap().0
     }
-    fn covered(&mut self, frame: &Mat, c: Option<&Coverage>) -> Result<Measurement, VisionError> {
+    fn covered(
+        &mut self,
+        frame: &Mat,
+        c: Option<&DecodedPart>,
+    ) -> Result<Measurement, VisionError> {
         self.measure_covered(0, frame, c, None, Instant::now())
             .map(|m| m.0)
     }
@@ -183,10 +187,10 @@ fn compare<M: Measures>(
     let mut d = Decodes::default();
     let mut pixels = 0.0;
     for (k, bytes) in frames.iter().enumerate() {
-        decode_gray_frame("f", bytes, &lim, None, &mut a).unwrap();
+        decode_grey_frame("f", bytes, &lim, None, &mut a).unwrap();
         let fa = whole_m.whole(&a);
         let region = part_m.region();
-        let coverage = decode_gray_frame("f", bytes, &lim, region.as_ref(), &mut b).unwrap();
+        let coverage = decode_grey_frame("f", bytes, &lim, region.as_ref(), &mut b).unwrap();
         let fb = match part_m.covered(&b, coverage.as_ref()) {
             Err(VisionError::PartialFrame) => {
                 assert!(
@@ -198,7 +202,7 @@ fn compare<M: Measures>(
                     + coverage
                         .as_ref()
                         .map_or(1.0, |c| c.share(w as usize, h as usize));
-                decode_gray_frame("f", bytes, &lim, None, &mut b).unwrap();
+                decode_grey_frame("f", bytes, &lim, None, &mut b).unwrap();
                 part_m.whole(&b)
             }
             Ok(f) => {

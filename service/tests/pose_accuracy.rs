@@ -14,6 +14,8 @@ use weldvision::vision::detect::{canonicalize_chessboard, detect};
 use weldvision::vision::pose::solve_grid_pose_both;
 use weldvision_api::{CalibrationOptions, ProjectRequest};
 
+mod common;
+
 const W: usize = 800;
 const H: usize = 600;
 
@@ -61,8 +63,9 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         &pattern,
         &options,
         &DecodeLimits::default(),
-        None,
+        common::stamp(None),
     )
+    .map(|c| c.model)
     .unwrap();
     eprintln!(
         "narrow lens: f = {} (truth 8000), k1 = {}, rms {:?}",
@@ -176,7 +179,7 @@ fn the_width_profile_on_the_plane_is_exact_for_exact_pixels() {
     use weldvision::width_profile::{profile, ProfileOptions};
     let rig = TorchRig::paw_like(18.0);
     let cw = rig.cw();
-    let model = rig.posed_model().unwrap();
+    let model = common::posed(rig.truth()).unwrap();
     // A bead along a direction 20° off grid X whose width grows linearly, 5.8 → 6.2 mm over
     // 4 mm; the two edges are sampled over different stretches and unevenly.
     let dir = nalgebra::Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin());

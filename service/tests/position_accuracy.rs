@@ -10,7 +10,7 @@ use weldvision_api::{FrameHeader, Model, PositionPath, PositionRequest, TargetCh
 const ORIGIN_ROBOT: [f64; 3] = [512.0, -140.0, 310.0];
 
 fn model(rig: &EndFaceRig) -> Model {
-    let mut m = weldvision::synth::posed_model(
+    weldvision::synth::rig_truth(
         "end-face-camera",
         "laser-ranging camera",
         &rig.camera,
@@ -25,9 +25,7 @@ fn model(rig: &EndFaceRig) -> Model {
             grid_to_machine: None,
         },
     )
-    .unwrap();
-    m.pose = None;
-    m
+    .model
 }
 
 /// The model with its scale taught from the marks at `range`, `tilt`.

@@ -8,12 +8,15 @@ use nalgebra::{Point2, Rotation3, Vector3};
 use opencv::core::Vector;
 use opencv::prelude::*;
 use weldvision::calibration::{calibrate_model, Upload};
+use weldvision::geometry::rng::Rng;
 use weldvision::geometry::Rigid;
-use weldvision::synth::{self, rng::Rng, CalibScene, RenderOptions, Renderer};
+use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision::tool_pose::{pose_from_image, project};
 use weldvision::uncertainty::Spread;
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::{CalibrationOptions, MachineReadings, Pattern, ProjectRequest};
+
+mod common;
 
 /// Views in the pool, subsets drawn, views per subset.
 const POOL: usize = 90;
@@ -96,8 +99,9 @@ fn reported_sigma_matches_the_spread_of_repeated_calibrations() {
             &pattern,
             &CalibrationOptions::default(),
             &DecodeLimits::default(),
-            None,
+            common::stamp(None),
         )
+        .map(|c| c.model)
         .unwrap();
         let cov = model
             .covariance

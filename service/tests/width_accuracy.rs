@@ -67,10 +67,7 @@ impl Errors {
 
 /// Runs a tracker over the scene and compares every section with the renderer's truth there.
 fn run(scene: &BeadScene, config: WidthConfig, tamper: impl Fn(usize, &mut Mat)) -> Errors {
-    let model = scene
-        .rig
-        .posed_model()
-        .expect("the rig's pose is a rotation");
+    let model = common::posed(scene.rig.truth()).expect("the rig's pose is a rotation");
     let cw = scene.rig.cw();
     let mut tracker =
         WidthTracker::new(config, scene.rig.width as u32, scene.rig.height as u32).unwrap();
@@ -435,9 +432,8 @@ fn xiris_run(
 /// The README's nominal pinhole for footage with no calibration: f 800 px, centred, no pose.
 fn nominal_model(w: u32, h: u32) -> weldvision_api::Model {
     let mut m = weldvision::synth::torch::TorchRig::paw_like(18.0)
-        .posed_model()
-        .expect("a model");
-    m.pose = None;
+        .truth()
+        .model;
     m.image_size = weldvision_api::ImageSize {
         width: w,
         height: h,

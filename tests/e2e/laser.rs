@@ -9,7 +9,7 @@ use crate::harness::Server;
 use crate::stream::{connect, png, recv, send};
 
 fn import(server: &Server, rig: &LaserRig) -> String {
-    let model = rig.posed_model().unwrap();
+    let model = crate::common::posed(rig.truth()).unwrap();
     let pose = model.pose.unwrap();
     let body = json!({
         "name": "laser sensor",
@@ -180,7 +180,7 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         let server_url = server.url.clone();
         move || {
             let rig = LaserRig::paper_like();
-            let model = rig.posed_model().unwrap();
+            let model = crate::common::posed(rig.truth()).unwrap();
             let body = json!({"image_size": model.image_size, "K": model.k, "dist": model.dist});
             let v: Value = reqwest::blocking::Client::new()
                 .post(format!("{server_url}/v1/models"))

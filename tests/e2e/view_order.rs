@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use serde_json::Value;
-use weldvision::store::images::digest;
+use weldvision_api::sha256_hex;
 
 use crate::harness::{client, form, synthetic_views, Server, PATTERN_9X6};
 
@@ -29,7 +29,7 @@ fn files_of(model: &Value, sent: &[(String, Vec<u8>)]) -> Vec<String> {
         let (_, bytes) = sent.iter().find(|(n, _)| n == file).expect("a file sent");
         assert_eq!(
             v["sha256"],
-            digest(bytes),
+            sha256_hex(bytes),
             "{file}: the view is its own image"
         );
         assert_eq!(v["status"], "used", "{file}");

@@ -71,7 +71,7 @@ pub async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     let cpu0 = weldvision::telemetry::process_cpu_seconds();
     let server0 = weldvision::client::server_metrics(&args.url, args.token.as_deref()).await;
     let t0 = std::time::Instant::now();
-    let run_id = &weldvision::calibration::new_id()[..8];
+    let run_id = &weldvision::ids::new_id()[..8];
     let requests: Vec<_> = (0..args.streams)
         .map(|i| {
             let mut r = request.clone();

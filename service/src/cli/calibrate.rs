@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use weldvision::calibration::calibrate_model;
+use weldvision::ids::model_stamp;
 use weldvision::vision::decode::DecodeLimits;
 use weldvision_api::CalibrationOptions;
 
@@ -39,8 +40,9 @@ pub fn calibrate_offline(args: CalibrateArgs) -> anyhow::Result<()> {
         &pattern,
         &options,
         &DecodeLimits::default(),
-        args.name,
-    )?;
+        model_stamp(args.name),
+    )?
+    .model;
     println!("{}", serde_json::to_string_pretty(&model)?);
     Ok(())
 }

@@ -306,8 +306,9 @@ async fn seed_demo(store: &dyn ModelStore, images: &ImageStore) -> anyhow::Resul
             &parse_pattern(DEMO_PATTERN)?,
             &CalibrationOptions::default(),
             &DecodeLimits::default(),
-            Some("demo camera (synthetic)".into()),
-        )?;
+            weldvision::ids::model_stamp(Some("demo camera (synthetic)".into())),
+        )?
+        .model;
         Ok((uploads, model))
     })
     .await??;

@@ -420,7 +420,8 @@ fn write_rig_camera(
     name: &str,
     rig: &weldvision::synth::laser::LaserRig,
 ) -> anyhow::Result<()> {
-    let model = rig.posed_model()?;
+    let truth = rig.truth();
+    let model = weldvision::tool_pose::posed(truth.model, truth.pose)?;
     let pose = model.pose.as_ref().context("the rig has a pose")?;
     let camera = serde_json::json!({
         "name": name,

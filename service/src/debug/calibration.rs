@@ -13,7 +13,7 @@ use super::draw::{self, FrameImage};
 use super::Job;
 use crate::geometry::Rigid;
 use crate::vision::calibrate::Calibration;
-use crate::vision::detect::grid_object_points;
+use crate::vision::detection::grid_object_points;
 
 /// One view as the recording thread needs it.
 struct View {

@@ -49,12 +49,12 @@ pub enum FrameImage {
     Raw(Image),
 }
 
-pub fn frame_image(bytes: &[u8], gray: Option<&Mat>) -> Option<FrameImage> {
+pub fn frame_image(bytes: &[u8], grey: Option<&Mat>) -> Option<FrameImage> {
     match ImageFormat::sniff(bytes) {
         Some(ImageFormat::Png) | Some(ImageFormat::Jpeg) => Some(FrameImage::Encoded(
             EncodedImage::from_file_contents(bytes.to_vec()),
         )),
-        _ => gray.and_then(grey_image).map(FrameImage::Raw),
+        _ => grey.and_then(grey_image).map(FrameImage::Raw),
     }
 }
 

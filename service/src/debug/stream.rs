@@ -22,7 +22,7 @@ use weldvision_api::{Measurement, Model};
 use super::draw::{self, FrameImage};
 use super::Job;
 use crate::measure::FrameTrace;
-use crate::vision::detect::grid_object_points;
+use crate::vision::detection::grid_object_points;
 
 const CAMERA: &str = "world/camera";
 const IMAGE: &str = "world/camera/image";
@@ -33,7 +33,7 @@ pub struct FrameRecord {
     /// The image as received (inside the envelope, if any).
     pub image: Bytes,
     /// The decoded frame, for formats Rerun does not decode itself (raw, BMP, TIFF).
-    pub gray: Option<Mat>,
+    pub grey: Option<Mat>,
     pub trace: FrameTrace,
     pub measurement: Measurement,
 }
@@ -99,7 +99,7 @@ pub fn model_job(model: Model) -> Job {
 pub fn frame_job(f: FrameRecord) -> Job {
     Box::new(move |rec| {
         rec.set_time_sequence("frame", f.seq as i64);
-        match draw::frame_image(&f.image, f.gray.as_ref()) {
+        match draw::frame_image(&f.image, f.grey.as_ref()) {
             Some(FrameImage::Encoded(img)) => rec.log(IMAGE, &img)?,
             Some(FrameImage::Raw(img)) => rec.log(IMAGE, &img)?,
             None => {}
@@ -334,7 +334,8 @@ mod tests {
     #[ignore]
     fn recording_cost() {
         let scene = BeadScene::generate(20, 5, 0.0, &BeadOptions::default()).unwrap();
-        let model = scene.rig.posed_model().unwrap();
+        let truth = scene.rig.truth();
+        let model = crate::tool_pose::posed(truth.model, truth.pose).unwrap();
         let jpegs: Vec<Vec<u8>> = scene
             .frames
             .iter()
@@ -389,7 +390,7 @@ mod tests {
                     r.send(frame_job(FrameRecord {
                         seq: i as u64,
                         image: Bytes::from(jpegs[i % jpegs.len()].clone()),
-                        gray: None,
+                        grey: None,
                         trace,
                         measurement,
                     }));

@@ -359,7 +359,7 @@ mod tests {
     /// Views of the grid from several tilts, their exact projections plus Gaussian noise.
     fn views(sigma: f64, seed: u64) -> Vec<(Rigid, Vec<Point2<f64>>)> {
         let cam = camera();
-        let mut rng = crate::synth::rng::Rng::new(seed);
+        let mut rng = crate::geometry::rng::Rng::new(seed);
         (0..12)
             .map(|i| {
                 let a = i as f64 * 0.52;
@@ -457,7 +457,7 @@ mod tests {
         let grid = grid();
         let truth = views(0.0, 5)[2].0;
         let zero = DMatrix::zeros(9, 9);
-        let mut rng = crate::synth::rng::Rng::new(9);
+        let mut rng = crate::geometry::rng::Rng::new(9);
         let exact: Vec<Point2<f64>> = grid
             .iter()
             .map(|x| cam.project(&truth.apply(&Vector3::from(*x))).unwrap())

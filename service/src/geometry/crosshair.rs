@@ -1233,15 +1233,10 @@ mod tests {
         println!("{err}");
     }
 
-    /// Small deterministic LCG in [0, 1); no extra dependencies.
+    /// Uniform draws in [0, 1) from the one seeded generator.
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut state = seed;
-        move || {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        }
+        let mut rng = crate::geometry::rng::Rng::new(seed);
+        move || rng.uniform()
     }
 
     fn assert_finite(input: &CrosshairInput, camera: &CameraGeometry, laser: &LaserGeometry) {

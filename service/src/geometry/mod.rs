@@ -11,6 +11,7 @@ pub mod plane_fit;
 pub mod position;
 pub mod ranging;
 pub mod rigid;
+pub mod rng;
 pub mod scale;
 
 pub use camera::CameraModel;

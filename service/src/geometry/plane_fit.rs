@@ -119,13 +119,8 @@ pub fn fit_robust(
             spread_mm: spreads[1],
         });
     }
-    let mut state: u64 = 0x9E37_79B9_7F4A_7C15 ^ points.len() as u64;
-    let mut next = |n: usize| {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state % n as u64) as usize
-    };
+    let mut rng = crate::geometry::rng::Rng::new(points.len() as u64);
+    let mut next = |n: usize| rng.below(n);
     let count = |plane: &Plane| {
         points
             .iter()

@@ -8,6 +8,8 @@ use axum::response::{IntoResponse, Response};
 use weldvision_api::Problem;
 
 use crate::debug::DebugError;
+use crate::measure::Lack;
+use crate::remedy::how_to_give;
 use crate::store::StoreError;
 use crate::tool_pose::PoseError;
 use crate::vision::VisionError;
@@ -142,7 +144,11 @@ impl From<PoseError> for ApiError {
         match e {
             PoseError::Vision(v) => v.into(),
             PoseError::Invalid(_) => Self::invalid(e.to_string()),
-            PoseError::NoPose(_) => Self::new(StatusCode::NOT_FOUND, "no_pose", e.to_string()),
+            PoseError::NoPose(ref id) => Self::new(
+                StatusCode::NOT_FOUND,
+                "no_pose",
+                format!("{e}; {}", how_to_give(Lack::Pose, id)),
+            ),
             PoseError::RayMissed { .. } => Self::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "ray_misses_plane",

@@ -104,30 +104,20 @@ mod tests {
 
     fn model() -> Model {
         Model {
-            id: "abc".into(),
-            name: "cell \"7\" camera".into(),
             revision: 3,
-            created_at: "2026-12-13T05:00:00Z".into(),
-            source: ModelSource::Imported,
-            image_size: ImageSize {
-                width: 800,
-                height: 600,
-            },
-            k: [[8077.7, 0.0, 399.5], [0.0, 8077.7, 299.5], [0.0, 0.0, 1.0]],
-            dist: vec![2.95, 1755.86, 0.0, 0.0, 5.31],
             rms_px: Some(0.964),
-            per_view: vec![],
-            std: None,
-            covariance: None,
-            projection_u_px: None,
-            coverage: None,
-            warnings: vec![],
-            origin_ambiguous: false,
-            pattern: None,
-            options: None,
-            pose: None,
-            laser_plane: None,
-            scale: None,
+            ..Model::new(
+                "abc".into(),
+                "cell \"7\" camera".into(),
+                "2026-12-13T05:00:00Z".into(),
+                ModelSource::Imported,
+                ImageSize {
+                    width: 800,
+                    height: 600,
+                },
+                [[8077.7, 0.0, 399.5], [0.0, 8077.7, 299.5], [0.0, 0.0, 1.0]],
+                vec![2.95, 1755.86, 0.0, 0.0, 5.31],
+            )
         }
     }
 

@@ -15,9 +15,9 @@ use super::revise::revise;
 use super::AppState;
 use crate::geometry::crosshair::{self, CrosshairInput};
 use crate::laser_plane::{plane_from_offsets, LaserError, LaserImage};
-use crate::store::images::digest;
-use crate::vision::decode::decode_gray;
+use crate::vision::decode::decode_grey;
 use crate::vision::VisionError;
+use weldvision_api::sha256_hex;
 
 impl From<LaserError> for ApiError {
     fn from(e: LaserError) -> Self {
@@ -162,7 +162,7 @@ async fn board(
                 .map(|(file, bytes)| {
                     Ok(crate::laser_plane::BoardImage {
                         file: file.clone(),
-                        sha256: digest(bytes),
+                        sha256: sha256_hex(bytes),
                         color: crate::vision::decode::decode_color(file, bytes, &limits)?,
                     })
                 })
@@ -207,10 +207,10 @@ fn decode_all(
     let mut odd = Vec::new();
     for (file, bytes) in uploads {
         use opencv::prelude::*;
-        let gray = decode_gray(file, bytes, limits)?;
+        let grey = decode_grey(file, bytes, limits)?;
         let got = weldvision_api::ImageSize {
-            width: gray.cols() as u32,
-            height: gray.rows() as u32,
+            width: grey.cols() as u32,
+            height: grey.rows() as u32,
         };
         if got != size {
             odd.push((file.clone(), got));
@@ -218,8 +218,8 @@ fn decode_all(
         }
         out.push(LaserImage {
             file: file.clone(),
-            sha256: digest(bytes),
-            gray,
+            sha256: sha256_hex(bytes),
+            grey,
         });
     }
     if !odd.is_empty() {
@@ -326,23 +326,23 @@ fn crosshair_in_image(
                 "image is not base64 ({e}); send the image file's bytes base64-encoded"
             ))
         })?;
-    let gray = decode_gray("image", &bytes, limits)?;
+    let grey = decode_grey("image", &bytes, limits)?;
     let size = model.image_size;
-    if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
+    if grey.cols() as u32 != size.width || grey.rows() as u32 != size.height {
         return Err(VisionError::ImageSizeMismatch {
             expected: size,
             odd: vec![(
                 "image".into(),
                 weldvision_api::ImageSize {
-                    width: gray.cols() as u32,
-                    height: gray.rows() as u32,
+                    width: grey.cols() as u32,
+                    height: grey.rows() as u32,
                 },
             )],
         }
         .into());
     }
-    let found = crate::vision::laser::crosshair_pixels(&gray)?;
-    let camera = crate::tool_pose::camera_of(model);
+    let found = crate::vision::laser::crosshair_pixels(&grey)?;
+    let camera = crate::convert::camera_of(model);
     let ideal = |px: [f64; 2]| -> [f64; 2] {
         match camera.undistort(nalgebra::Point2::new(px[0], px[1])) {
             Some(n) => [

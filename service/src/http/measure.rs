@@ -99,9 +99,9 @@ pub async fn measure_one(
     }
     let model = state.store.get(&id, None).await?;
     let asked = request.rerun;
-    let mut measurer =
-        Measurer::new(model, request).map_err(|e| ApiError::invalid(e.to_string()))?;
-    let recording = state.rerun.open(&crate::calibration::new_id(), asked)?;
+    let mut measurer = Measurer::new(model, request)
+        .map_err(|e| ApiError::invalid(crate::remedy::start_refusal(&e)))?;
+    let recording = state.rerun.open(&crate::ids::new_id(), asked)?;
     let recorded = recording
         .as_ref()
         .filter(|r| r.saved())
@@ -109,7 +109,7 @@ pub async fn measure_one(
     let limits = state.limits.decode;
     let result = off_runtime("measuring", move || {
         let (header, offset) = frame::split(&image).map_err(frame_error)?;
-        let gray = frame::decode(
+        let grey = frame::decode(
             0,
             header.as_ref(),
             &image[offset..],
@@ -121,14 +121,14 @@ pub async fn measure_one(
             measurer.trace_images(true);
         }
         let (m, trace) = measurer
-            .measure(0, &gray, header.as_ref(), arrived)
+            .measure(0, &grey, header.as_ref(), arrived)
             .map_err(ApiError::from)?;
         if let Some(rec) = recording {
             rec.send(model_job(measurer.model.clone()));
             rec.send(frame_job(FrameRecord {
                 seq: 0,
                 image: image.slice(offset..),
-                gray: Some(gray),
+                grey: Some(grey),
                 trace,
                 measurement: m.clone(),
             }));

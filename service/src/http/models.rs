@@ -15,7 +15,9 @@ use weldvision_api::{
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath, ApiQuery};
 use super::export;
 use super::AppState;
-use crate::calibration::{calibrate_model_with, new_id, now_rfc3339, Upload};
+use crate::calibration::{calibrate_model, Upload};
+use crate::debug::calibration::calibration_job;
+use crate::ids::{model_stamp, new_id, now_rfc3339};
 
 const PATTERN_EXAMPLE: &str = r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":1.5}"#;
 
@@ -133,17 +135,18 @@ pub async fn calibrate(
     let limits = state.limits.decode;
     let recording = state.rerun.open(&new_id(), rerun)?;
     let (model, uploads, recording) = off_runtime("calibration", move || {
-        let model = calibrate_model_with(
-            &mut uploads,
-            &pattern,
-            &options,
-            &limits,
-            name,
-            recording.as_ref(),
-        );
+        let calibrated =
+            calibrate_model(&mut uploads, &pattern, &options, &limits, model_stamp(name));
+        if let (Ok(c), Some(rec)) = (&calibrated, recording.as_ref()) {
+            let images = uploads
+                .iter()
+                .map(|u| (u.file.clone(), u.bytes.clone()))
+                .collect();
+            rec.send(calibration_job(&c.model, &c.solve, images));
+        }
         // Closing the recording waits for its thread to write every view.
         let saved = recording.map(|r| (r.id().to_string(), r.finish()));
-        (model, uploads, saved)
+        (calibrated.map(|c| c.model), uploads, saved)
     })
     .await?;
     let model = model?;
@@ -180,32 +183,23 @@ pub async fn import(
         .map(crate::tool_pose::pose_from_external)
         .transpose()?;
     let size = body.image_size;
+    let name = body
+        .name
+        .map(|n| n.trim().to_string())
+        .filter(|n| !n.is_empty())
+        .unwrap_or_else(|| format!("imported camera {size}"));
     let model = Model {
-        id: new_id(),
-        name: body
-            .name
-            .map(|n| n.trim().to_string())
-            .filter(|n| !n.is_empty())
-            .unwrap_or_else(|| format!("imported camera {size}")),
-        revision: 1,
-        created_at: now_rfc3339(),
-        source: ModelSource::Imported,
-        image_size: size,
-        k: body.k,
-        dist: body.dist,
         rms_px: body.rms_px,
-        per_view: vec![],
-        std: None,
-        covariance: None,
-        projection_u_px: None,
-        coverage: None,
-        warnings: vec![],
-        origin_ambiguous: false,
-        pattern: None,
-        options: None,
         pose,
-        laser_plane: None,
-        scale: None,
+        ..Model::new(
+            new_id(),
+            name,
+            now_rfc3339(),
+            ModelSource::Imported,
+            size,
+            body.k,
+            body.dist,
+        )
     };
     state.store.create(&model).await?;
     Ok(created(model))

@@ -11,8 +11,8 @@ use weldvision_api::{
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath};
 use super::revise::revise;
 use super::AppState;
-use crate::store::images::digest;
 use crate::tool_pose::{self, PoseError};
+use weldvision_api::sha256_hex;
 
 /// Stores `pose` as the next revision of `model` and returns it.
 async fn store_pose(state: &AppState, model: Model, pose: Pose) -> Result<Json<Pose>, ApiError> {
@@ -99,7 +99,7 @@ pub async fn extrinsics_from_image(
     };
     let model = state.store.get(&id, None).await?;
     let limits = state.limits.decode;
-    let sha = digest(&bytes);
+    let sha = sha256_hex(&bytes);
     let (pose, bytes) = {
         let model = model.clone();
         let sha = sha.clone();

@@ -7,7 +7,7 @@ use weldvision_api::{Model, ModelSource};
 
 use super::error::ApiError;
 use super::AppState;
-use crate::calibration::now_rfc3339;
+use crate::ids::now_rfc3339;
 use crate::store::StoreError;
 
 /// Attempts before a request gives up with 409 `revision_conflict`.

@@ -16,7 +16,7 @@ enum Layout {
     Marks(Vec<[f64; 2]>),
     Distances(Vec<(usize, usize, f64)>),
 }
-use crate::vision::decode::decode_gray;
+use crate::vision::decode::decode_grey;
 
 impl From<PositioningError> for ApiError {
     fn from(e: PositioningError) -> Self {
@@ -139,14 +139,14 @@ pub async fn scale(
     let (result, bytes) = {
         let model = model.clone();
         off_runtime("scale", move || {
-            let result = decode_gray(&file, &bytes, &limits)
+            let result = decode_grey(&file, &bytes, &limits)
                 .map_err(ApiError::from)
-                .and_then(|gray| {
-                    check_size(&model, &file, &gray)?;
+                .and_then(|grey| {
+                    check_size(&model, &file, &grey)?;
                     match &layout {
-                        Layout::Marks(marks) => teach(&model, &gray, marks, range_mm, origin),
+                        Layout::Marks(marks) => teach(&model, &grey, marks, range_mm, origin),
                         Layout::Distances(pairs) => {
-                            teach_from_distances(&model, &gray, pairs, range_mm, origin)
+                            teach_from_distances(&model, &grey, pairs, range_mm, origin)
                         }
                     }
                     .map_err(ApiError::from)
@@ -165,17 +165,17 @@ pub async fn scale(
     Ok(Json(scale))
 }
 
-fn check_size(model: &Model, file: &str, gray: &opencv::core::Mat) -> Result<(), ApiError> {
+fn check_size(model: &Model, file: &str, grey: &opencv::core::Mat) -> Result<(), ApiError> {
     use opencv::prelude::*;
     let size = model.image_size;
-    if gray.cols() as u32 != size.width || gray.rows() as u32 != size.height {
+    if grey.cols() as u32 != size.width || grey.rows() as u32 != size.height {
         return Err(crate::vision::VisionError::ImageSizeMismatch {
             expected: size,
             odd: vec![(
                 file.to_string(),
                 weldvision_api::ImageSize {
-                    width: gray.cols() as u32,
-                    height: gray.rows() as u32,
+                    width: grey.cols() as u32,
+                    height: grey.rows() as u32,
                 },
             )],
         }

@@ -4,8 +4,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use sha2::{Digest, Sha256};
-
 use super::{ModelStore, StoreError};
 
 #[derive(Clone)]
@@ -14,11 +12,6 @@ pub enum ImageStore {
     Files { root: PathBuf },
     /// Rows of the database every replica shares.
     Database(Arc<dyn ModelStore>),
-}
-
-/// Hex SHA-256 of some bytes: the key an image is stored under.
-pub fn digest(bytes: &[u8]) -> String {
-    hex::encode(Sha256::digest(bytes))
 }
 
 impl ImageStore {
@@ -36,7 +29,7 @@ impl ImageStore {
 
     /// Stores the bytes (a no-op when already stored) and returns their key.
     pub async fn put(&self, bytes: &[u8]) -> Result<String, StoreError> {
-        let sha = digest(bytes);
+        let sha = weldvision_api::sha256_hex(bytes);
         match self {
             Self::Files { root } => put_file(root, &sha, bytes).await?,
             Self::Database(store) => store.put_image(&sha, bytes).await?,

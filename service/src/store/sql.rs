@@ -375,30 +375,20 @@ pub(crate) mod tests {
 
     fn model(id: &str, revision: u32) -> Model {
         Model {
-            id: id.into(),
-            name: "cam".into(),
             revision,
-            created_at: format!("2026-01-01T00:00:0{revision}Z"),
-            source: ModelSource::Imported,
-            image_size: ImageSize {
-                width: 800,
-                height: 600,
-            },
-            k: [[1000.0, 0.0, 399.5], [0.0, 1000.0, 299.5], [0.0, 0.0, 1.0]],
-            dist: vec![0.0; 5],
             rms_px: Some(0.1 * revision as f64),
-            per_view: vec![],
-            std: None,
-            covariance: None,
-            projection_u_px: None,
-            coverage: None,
-            warnings: vec![],
-            origin_ambiguous: false,
-            pattern: None,
-            options: None,
-            pose: None,
-            laser_plane: None,
-            scale: None,
+            ..Model::new(
+                id.into(),
+                "cam".into(),
+                format!("2026-01-01T00:00:0{revision}Z"),
+                ModelSource::Imported,
+                ImageSize {
+                    width: 800,
+                    height: 600,
+                },
+                [[1000.0, 0.0, 399.5], [0.0, 1000.0, 299.5], [0.0, 0.0, 1.0]],
+                vec![0.0; 5],
+            )
         }
     }
 

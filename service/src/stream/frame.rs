@@ -7,8 +7,8 @@ use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 use weldvision_api::{decode_envelope, FrameHeader, ImageSize};
 
-use crate::vision::decode::{decode_gray_frame, DecodeLimits};
-use crate::vision::region::{Coverage, Region};
+use crate::vision::decode::{decode_grey_frame, DecodeLimits};
+use crate::vision::region::{DecodedPart, Region};
 use crate::vision::VisionError;
 
 /// A frame as it arrived, its envelope already read.
@@ -100,7 +100,7 @@ pub fn decode_into(
     limits: &DecodeLimits,
     region: Option<&Region>,
     out: &mut Mat,
-) -> Result<Option<Coverage>, FrameError> {
+) -> Result<Option<DecodedPart>, FrameError> {
     let mismatch = |w: u32, h: u32| {
         FrameError {
         code: "frame_size_mismatch",
@@ -135,7 +135,7 @@ pub fn decode_into(
         debug_assert_eq!(out.typ(), CV_8UC1);
         return Ok(None);
     }
-    let coverage = decode_gray_frame(&format!("frame {seq}"), payload, limits, region, out)?;
+    let coverage = decode_grey_frame(&format!("frame {seq}"), payload, limits, region, out)?;
     if (out.cols() as u32, out.rows() as u32) != (size.width, size.height) {
         return Err(mismatch(out.cols() as u32, out.rows() as u32));
     }

@@ -115,7 +115,7 @@ async fn start(
     if let Some(r) = &record {
         r.validate()?;
     }
-    let measurer = Measurer::new(model, request).map_err(|e| e.to_string())?;
+    let measurer = Measurer::new(model, request).map_err(|e| crate::remedy::start_refusal(&e))?;
     // The record last: nothing is stored for a start that fails.
     let recording = ctx
         .rerun
@@ -142,7 +142,7 @@ async fn start(
 
 /// Runs one stream session to its end.
 pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
-    let session_id = crate::calibration::new_id();
+    let session_id = crate::ids::new_id();
     let Opened {
         measurer,
         recording,
@@ -163,7 +163,7 @@ pub async fn session(mut socket: WebSocket, ctx: StreamContext) {
         session_id: session_id.clone(),
         model_id: measurer.model.id.clone(),
         model_revision: measurer.model.revision,
-        started_at: crate::calibration::now_rfc3339(),
+        started_at: crate::ids::now_rfc3339(),
         frames: 0,
     });
     if socket.send(text(&started)).await.is_err() {

@@ -20,7 +20,7 @@ use crate::measure::Measurer;
 use crate::telemetry::METRICS;
 use crate::vision::decode::DecodeLimits;
 use crate::vision::decode::ImageFormat;
-use crate::vision::region::{Coverage, Region};
+use crate::vision::region::{DecodedPart, Region};
 use crate::vision::VisionError;
 use crate::weld::judge::Change;
 use crate::weld::recorder::FrameSink;
@@ -34,7 +34,7 @@ struct Decoded {
     incoming: Incoming,
     frame: Result<opencv::core::Mat, FrameError>,
     /// What a partial decode holds (`None`: the whole frame).
-    coverage: Option<Coverage>,
+    coverage: Option<DecodedPart>,
 }
 
 /// What a session's decoders and its measuring worker share: the region the measurement reads
@@ -213,7 +213,7 @@ fn decode_payload(
     limits: &DecodeLimits,
     region: Option<&Region>,
     mat: &mut opencv::core::Mat,
-) -> Result<Option<Coverage>, FrameError> {
+) -> Result<Option<DecodedPart>, FrameError> {
     let (header, offset) = incoming.parsed.as_ref().map_err(Clone::clone)?;
     frame::decode_into(
         incoming.seq,
@@ -297,7 +297,7 @@ impl Worker {
                     let job = frame_job(FrameRecord {
                         seq,
                         // A copy: the frame's buffer goes back to the decoders.
-                        gray: if encoded {
+                        grey: if encoded {
                             None
                         } else {
                             d.frame
@@ -416,11 +416,11 @@ fn answer(
             METRICS.frame_errors.with_label_values(&[e.code]).inc();
             error(Some(seq), e.code, e.message.clone())
         }
-        Ok(gray) => {
+        Ok(grey) => {
             let t = Instant::now();
             let result = measurer.measure_covered(
                 seq,
-                gray,
+                grey,
                 d.coverage.as_ref(),
                 d.header(),
                 d.incoming.arrived,

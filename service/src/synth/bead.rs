@@ -8,9 +8,9 @@ use opencv::prelude::*;
 
 use super::bead_look::{EdgeShape, Glow, HeatTint, Post};
 use super::render::{RenderOptions, Renderer};
-use super::rng::Rng;
 use super::target::Target;
 use super::torch::TorchRig;
+use crate::geometry::rng::Rng;
 use crate::geometry::Rigid;
 
 /// How a bead sequence looks and moves.

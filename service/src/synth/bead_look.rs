@@ -4,7 +4,7 @@
 use opencv::core::{Mat, Point, BORDER_REFLECT, CV_32F, CV_8U};
 use opencv::prelude::*;
 
-use super::rng::Rng;
+use crate::geometry::rng::Rng;
 
 const TAU: f64 = std::f64::consts::TAU;
 

@@ -8,8 +8,8 @@ use serde::Serialize;
 use weldvision_api::Pattern;
 
 use super::render::{RenderOptions, Renderer};
-use super::rng::Rng;
 use super::target::Target;
+use crate::geometry::rng::Rng;
 use crate::geometry::{CameraModel, Rigid};
 
 /// One rendered view with the pose it was rendered at.

@@ -11,8 +11,8 @@ use weldvision_api::{Pattern, PatternKind};
 
 use super::calib::{fits, CalibScene, SynthView};
 use super::render::{RenderOptions, Renderer};
-use super::rng::Rng;
 use super::target::{self, Target};
+use crate::geometry::rng::Rng;
 use crate::geometry::{CameraModel, Rigid};
 
 /// The rig's camera: 640×512, f ≈ 810 px, a modest barrel distortion (k1 = −0.16: 16 px at the
@@ -459,11 +459,11 @@ fn view(
         let i = (rng.uniform() * data.len() as f64) as usize % data.len();
         data[i] += rng.range(30.0, 120.0) as f32;
     }
-    let mut gray = Mat::default();
-    blurred.convert_to(&mut gray, CV_8U, 1.0, 0.0)?;
+    let mut grey = Mat::default();
+    blurred.convert_to(&mut grey, CV_8U, 1.0, 0.0)?;
     let quality = rng.range(look.jpeg_quality.0 as f64, look.jpeg_quality.1 as f64 + 1.0) as i32;
     let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality]);
     let mut buf = Vector::<u8>::new();
-    imgcodecs::imencode(".jpg", &gray, &mut buf, &params)?;
+    imgcodecs::imencode(".jpg", &grey, &mut buf, &params)?;
     Ok(buf.to_vec())
 }

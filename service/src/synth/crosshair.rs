@@ -8,7 +8,7 @@
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
-use super::rng::Rng;
+use crate::geometry::rng::Rng;
 
 type P2 = [f64; 2];
 

@@ -14,8 +14,8 @@ use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
 use super::bead::{pixel_on_plane, BeadScene};
-use super::rng::Rng;
 use super::torch::TorchRig;
+use crate::geometry::rng::Rng;
 use crate::geometry::{CameraModel, Plane, Rigid};
 
 /// The surface under the line, heights in mm above the flat work surface.
@@ -89,7 +89,7 @@ pub struct LaserRig {
     pub laser_height: f64,
     /// Length of the line on the surface, mm.
     pub line_mm: f64,
-    /// Surface frame S → nozzle frame of [`Self::posed_model`].
+    /// Surface frame S → nozzle frame of [`Self::truth`].
     pub s_to_nozzle: Rigid,
     pub mount: Mount,
 }
@@ -203,7 +203,7 @@ impl LaserRig {
     /// Height of the nozzle tip above the cross-hair centre, mm.
     pub const TIP_MM: f64 = 10.0;
 
-    /// The light plane in the nozzle frame of [`Self::posed_model`]: the truth a light-plane
+    /// The light plane in the nozzle frame of [`Self::truth`]: the truth a light-plane
     /// calibration must find.
     pub fn light_plane_nozzle(&self) -> Plane {
         self.light_plane().moved(&self.s_to_nozzle)
@@ -212,9 +212,9 @@ impl LaserRig {
     /// The rig's camera as a stored model with its pose. Paper mount: grid = the surface frame
     /// turned so that grid Z points into the surface (X = x, Y = −y), machine axes = S (`x,-y`),
     /// the tip [`Self::TIP_MM`] above the grid origin. Torch mount: the torch's own model.
-    pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
+    pub fn truth(&self) -> super::RigTruth {
         if let Mount::Torch(rig) = &self.mount {
-            return rig.posed_model();
+            return rig.truth();
         }
         let sw = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
         let cw = Rigid::new(self.cs.r * sw, self.cs.t);
@@ -223,7 +223,7 @@ impl LaserRig {
             cnc_capture: [100.0, 50.0, 20.0 + Self::TIP_MM],
             grid_to_machine: Some("x,-y".into()),
         };
-        super::posed_model(
+        super::rig_truth(
             "virtual-laser-sensor",
             "virtual laser sensor",
             &self.camera,
@@ -402,7 +402,8 @@ mod tests {
     #[test]
     fn the_posed_model_puts_the_tip_above_the_cross_hair() {
         let rig = LaserRig::paper_like();
-        let model = rig.posed_model().unwrap();
+        let truth = rig.truth();
+        let model = crate::tool_pose::posed(truth.model, truth.pose).unwrap();
         let pose = model.pose.unwrap();
         // The camera centre in the nozzle frame: S coordinates minus the tip height.
         let centre_s = rig.cs.inverse().t;

@@ -9,7 +9,6 @@ pub mod crosshair;
 pub mod endface;
 pub mod laser;
 pub mod render;
-pub mod rng;
 pub mod target;
 pub mod torch;
 
@@ -17,46 +16,43 @@ pub use calib::{CalibScene, SynthView};
 pub use render::{RenderOptions, Renderer};
 pub use target::Target;
 
-/// A synthetic camera with its true pose as a stored model revision would hold it (revision 2,
-/// source `pose`): the reference model for measuring a synthetic scene.
-pub fn posed_model(
+/// A synthetic camera as revision 1 of an imported model holds it, and its true pose on the
+/// tool: a rig's truth. The measuring crate's `tool_pose::posed` joins the two into the posed
+/// model (revision 2) that a synthetic scene is measured through.
+#[derive(Debug, Clone)]
+pub struct RigTruth {
+    pub model: weldvision_api::Model,
+    pub pose: weldvision_api::ExternalPose,
+}
+
+/// The truth of a synthetic camera `camera` (`size` in px) whose grid → camera transform is `cw`.
+pub fn rig_truth(
     id: &str,
     name: &str,
     camera: &crate::geometry::CameraModel,
     size: (usize, usize),
     cw: &crate::geometry::Rigid,
     machine: weldvision_api::MachineReadings,
-) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
+) -> RigTruth {
     let rows = |m: &nalgebra::Matrix3<f64>| [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]);
-    let pose = crate::tool_pose::pose_from_external(weldvision_api::ExternalPose {
-        R_cw: rows(&cw.r),
-        t_cw: cw.t.into(),
-        machine,
-    })?;
-    Ok(weldvision_api::Model {
-        id: id.into(),
-        name: name.into(),
-        revision: 2,
-        created_at: "2026-01-01T00:00:00Z".into(),
-        source: weldvision_api::ModelSource::Pose,
-        image_size: weldvision_api::ImageSize {
-            width: size.0 as u32,
-            height: size.1 as u32,
+    let size = weldvision_api::ImageSize {
+        width: size.0 as u32,
+        height: size.1 as u32,
+    };
+    RigTruth {
+        model: weldvision_api::Model::new(
+            id.into(),
+            name.into(),
+            "2026-01-01T00:00:00Z".into(),
+            weldvision_api::ModelSource::Imported,
+            size,
+            rows(&camera.k),
+            camera.dist[..5].to_vec(),
+        ),
+        pose: weldvision_api::ExternalPose {
+            R_cw: rows(&cw.r),
+            t_cw: cw.t.into(),
+            machine,
         },
-        k: rows(&camera.k),
-        dist: camera.dist[..5].to_vec(),
-        rms_px: None,
-        per_view: vec![],
-        std: None,
-        covariance: None,
-        projection_u_px: None,
-        coverage: None,
-        warnings: vec![],
-        origin_ambiguous: false,
-        pattern: None,
-        options: None,
-        pose: Some(pose),
-        laser_plane: None,
-        scale: None,
-    })
+    }
 }

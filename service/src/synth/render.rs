@@ -6,8 +6,8 @@ use opencv::core::{Mat, Size, BORDER_REFLECT, CV_8U};
 use opencv::prelude::*;
 use rayon::prelude::*;
 
-use super::rng::Rng;
 use super::target::Target;
+use crate::geometry::rng::Rng;
 use crate::geometry::{CameraModel, Rigid};
 
 /// How the sensor images the scene.

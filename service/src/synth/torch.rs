@@ -87,10 +87,10 @@ impl TorchRig {
 }
 
 impl TorchRig {
-    /// The rig's true camera with its true pose on the torch, as a stored model revision
-    /// would hold it: the reference model for measuring synthetic scenes.
-    pub fn posed_model(&self) -> Result<weldvision_api::Model, crate::tool_pose::PoseError> {
-        super::posed_model(
+    /// The rig's true camera and its true pose on the torch: the reference for measuring
+    /// synthetic scenes.
+    pub fn truth(&self) -> super::RigTruth {
+        super::rig_truth(
             "virtual-torch",
             "virtual torch camera",
             &self.camera,

@@ -62,7 +62,7 @@ pub struct PlaneModel {
 
 /// A model with how far the found points lie from it, pixels.
 #[derive(Debug, Clone, Copy)]
-pub struct PlaneFit {
+pub struct BoardFit {
     pub model: PlaneModel,
     pub rms_px: f64,
     pub max_px: f64,
@@ -101,7 +101,7 @@ impl PlaneModel {
         mut self,
         object: &[[f64; 3]],
         image: &[Point2<f64>],
-    ) -> Result<Option<PlaneFit>, VisionError> {
+    ) -> Result<Option<BoardFit>, VisionError> {
         let mut undistorted = Vec::with_capacity(image.len());
         let mut gains = Vec::with_capacity(image.len());
         for p in image {
@@ -124,7 +124,7 @@ impl PlaneModel {
             sum += e * e;
             worst = worst.max(e);
         }
-        Ok(Some(PlaneFit {
+        Ok(Some(BoardFit {
             model: self,
             rms_px: (sum / image.len().max(1) as f64).sqrt(),
             max_px: worst,
@@ -137,7 +137,7 @@ pub fn fit_plane(
     object: &[[f64; 3]],
     image: &[Point2<f64>],
     size: (f64, f64),
-) -> Result<Option<PlaneFit>, VisionError> {
+) -> Result<Option<BoardFit>, VisionError> {
     with_lambda(object, image, size, 0.0)
 }
 
@@ -146,7 +146,7 @@ fn with_lambda(
     image: &[Point2<f64>],
     size: (f64, f64),
     lambda: f64,
-) -> Result<Option<PlaneFit>, VisionError> {
+) -> Result<Option<BoardFit>, VisionError> {
     let s2 = (size.0 * size.0 + size.1 * size.1) / 4.0;
     if s2.is_nan() || s2 <= 0.0 {
         return Ok(None);
@@ -166,8 +166,8 @@ pub fn fit_plane_radial(
     object: &[[f64; 3]],
     image: &[Point2<f64>],
     size: (f64, f64),
-) -> Result<Option<PlaneFit>, VisionError> {
-    let rms = |f: &Option<PlaneFit>| f.as_ref().map_or(f64::INFINITY, |f| f.rms_px);
+) -> Result<Option<BoardFit>, VisionError> {
+    let rms = |f: &Option<BoardFit>| f.as_ref().map_or(f64::INFINITY, |f| f.rms_px);
     let mut best = (0.0, with_lambda(object, image, size, 0.0)?);
     for k in -10..=10 {
         let lambda = 0.05 * k as f64;

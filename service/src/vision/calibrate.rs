@@ -7,8 +7,9 @@ use opencv::prelude::*;
 use rayon::prelude::*;
 use weldvision_api::{CalibrationOptions, ImageSize, MixedSizes, Pattern, PatternKind};
 
-use super::decode::{decode_gray, DecodeLimits};
-use super::detect::{detect, Detection};
+use super::decode::{decode_grey, DecodeLimits};
+use super::detect::detect;
+use super::detection::Detection;
 use super::error::VisionError;
 use crate::geometry::covariance::{
     calibration_covariance, CalibrationCovariance, FreeIntrinsics, ViewObservations,
@@ -97,7 +98,7 @@ pub fn calibrate(
     }
     let images = inputs
         .par_iter()
-        .map(|i| decode_gray(i.file, i.bytes, limits))
+        .map(|i| decode_grey(i.file, i.bytes, limits))
         .collect::<Result<Vec<Mat>, VisionError>>()?;
     let size = choose_size(inputs, &images, options.mixed_sizes)?;
 

@@ -7,7 +7,7 @@ use opencv::core::{Mat, Point2f, Ptr, Size, Vector};
 use opencv::prelude::*;
 use weldvision_api::Pattern;
 
-use super::detect::Detection;
+use super::detection::Detection;
 use super::error::VisionError;
 
 fn dictionary_id(name: &str) -> Option<PREDEFINED_DICTIONARY_NAME> {
@@ -66,13 +66,13 @@ fn canonical(pattern: &Pattern, x: f64, y: f64) -> [f64; 3] {
 }
 
 /// Finds the board's corners by their markers; needs at least 6 corners for a usable view.
-pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+pub fn detect(grey: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
     let (b, dict) = board(pattern)?;
     let mut corners = Vector::<Vector<Point2f>>::new();
     let mut ids = Vector::<i32>::new();
     let mut rejected = Vector::<Vector<Point2f>>::new();
     let params = aruco::DetectorParameters::create()?;
-    aruco::detect_markers(gray, &dict, &mut corners, &mut ids, &params, &mut rejected)?;
+    aruco::detect_markers(grey, &dict, &mut corners, &mut ids, &params, &mut rejected)?;
     if ids.is_empty() {
         return Ok(None);
     }
@@ -81,7 +81,7 @@ pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
     let n = aruco::interpolate_corners_charuco(
         &corners,
         &ids,
-        gray,
+        grey,
         &b,
         &mut ch_corners,
         &mut ch_ids,

@@ -40,10 +40,10 @@ struct Image {
 }
 
 impl Image {
-    /// `gray` lightly smoothed (JPEG blocks and sensor noise), as f32.
-    fn of(gray: &Mat) -> Result<Self, VisionError> {
+    /// `grey` lightly smoothed (JPEG blocks and sensor noise), as f32.
+    fn of(grey: &Mat) -> Result<Self, VisionError> {
         let mut f = Mat::default();
-        gray.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
+        grey.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
         let mut s = Mat::default();
         opencv::imgproc::gaussian_blur(&f, &mut s, Size::new(0, 0), 0.7, 0.7, BORDER_REFLECT)?;
         let s = if s.is_continuous() { s } else { s.try_clone()? };
@@ -241,10 +241,10 @@ fn dot_ellipse(
     fit_edges(&edges, centre)
 }
 
-/// Refines the centres of a grid found in `gray` (`object` the board points, mm, same order;
+/// Refines the centres of a grid found in `grey` (`object` the board points, mm, same order;
 /// `plane` the board's model the grid was checked against).
 pub fn refine(
-    gray: &Mat,
+    grey: &Mat,
     object: &[[f64; 3]],
     centres: &[Point2<f64>],
     dark_dots: bool,
@@ -259,7 +259,7 @@ pub fn refine(
     if object.len() != centres.len() || spacing.is_nan() || spacing <= 0.0 {
         return Ok(unchanged);
     }
-    let img = Image::of(gray)?;
+    let img = Image::of(grey)?;
     // Rays reach half way to the nearest dot on the board: past this dot's edge, short of the next.
     let ellipses: Vec<Option<Ellipse>> = object
         .iter()

@@ -9,9 +9,9 @@ use opencv::features2d::{Feature2D, SimpleBlobDetector, SimpleBlobDetector_Param
 use opencv::prelude::*;
 use weldvision_api::{Pattern, PatternKind};
 
-use super::board_plane::{fit_plane, fit_plane_radial, PlaneFit};
+use super::board_plane::{fit_plane, fit_plane_radial, BoardFit};
 use super::circle_centre;
-use super::detect::{grid_object_points, Detection};
+use super::detection::{grid_object_points, Detection};
 use super::error::VisionError;
 use super::grid_order;
 
@@ -52,7 +52,7 @@ impl Attempt {
 
     fn blob_params(
         self,
-        gray: &Mat,
+        grey: &Mat,
         pattern: &Pattern,
     ) -> opencv::Result<SimpleBlobDetector_Params> {
         let mut p = SimpleBlobDetector_Params::default()?;
@@ -60,7 +60,7 @@ impl Attempt {
             Attempt::Default | Attempt::Clustering => {}
             Attempt::Relaxed => {
                 p.min_area = 9.0;
-                p.max_area = (gray.cols() * gray.rows()) as f32
+                p.max_area = (grey.cols() * grey.rows()) as f32
                     / (pattern.cols * pattern.rows).max(1) as f32;
                 p.min_threshold = 10.0;
                 p.max_threshold = 230.0;
@@ -76,7 +76,7 @@ impl Attempt {
     }
 
     /// OpenCV's grid search with this attempt's blobs: the centres in OpenCV's order.
-    fn find(self, gray: &Mat, pattern: &Pattern) -> Result<Option<Vec<Point2<f64>>>, VisionError> {
+    fn find(self, grey: &Mat, pattern: &Pattern) -> Result<Option<Vec<Point2<f64>>>, VisionError> {
         let mut flags = if pattern.kind == PatternKind::AsymmetricCircles {
             calib3d::CALIB_CB_ASYMMETRIC_GRID
         } else {
@@ -86,11 +86,11 @@ impl Attempt {
             flags |= calib3d::CALIB_CB_CLUSTERING;
         }
         let blob: Ptr<Feature2D> =
-            SimpleBlobDetector::create(self.blob_params(gray, pattern)?)?.into();
+            SimpleBlobDetector::create(self.blob_params(grey, pattern)?)?.into();
         let size = Size::new(pattern.cols as i32, pattern.rows as i32);
         let mut centres = Vector::<Point2f>::new();
         // A null detector would make OpenCV read the image as a list of candidate points.
-        if !calib3d::find_circles_grid(gray, size, &mut centres, flags, Some(&blob))?
+        if !calib3d::find_circles_grid(grey, size, &mut centres, flags, Some(&blob))?
             || centres.len() != pattern.point_count()
         {
             return Ok(None);
@@ -114,30 +114,30 @@ pub enum Centres {
     Refined,
 }
 
-/// Finds a circle grid in `gray` with refined centres, in the canonical order of API.md.
-pub fn circles(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
-    circles_with(gray, pattern, Centres::Refined)
+/// Finds a circle grid in `grey` with refined centres, in the canonical order of API.md.
+pub fn circles(grey: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+    circles_with(grey, pattern, Centres::Refined)
 }
 
 /// [`circles`] with the choice of centres (blob centres for comparisons).
 pub fn circles_with(
-    gray: &Mat,
+    grey: &Mat,
     pattern: &Pattern,
     centres: Centres,
 ) -> Result<Option<Detection>, VisionError> {
     let object = grid_object_points(pattern);
     for attempt in Attempt::ORDER {
-        let Some(found) = attempt.find(gray, pattern)? else {
+        let Some(found) = attempt.find(grey, pattern)? else {
             continue;
         };
-        let size = (gray.cols() as f64, gray.rows() as f64);
+        let size = (grey.cols() as f64, grey.rows() as f64);
         let Some(plane) = grid_fits_plane(&object, &found, size)? else {
             continue;
         };
         let mut points = match centres {
             Centres::Blobs => found,
             Centres::Refined => {
-                circle_centre::refine(gray, &object, &found, attempt.dark_dots(), &plane.model)?
+                circle_centre::refine(grey, &object, &found, attempt.dark_dots(), &plane.model)?
                     .points
             }
         };
@@ -165,11 +165,11 @@ pub fn grid_fits_plane(
     object: &[[f64; 3]],
     image: &[Point2<f64>],
     size: (f64, f64),
-) -> Result<Option<PlaneFit>, VisionError> {
+) -> Result<Option<BoardFit>, VisionError> {
     if object.len() != image.len() || image.iter().any(|p| !p.x.is_finite() || !p.y.is_finite()) {
         return Ok(None);
     }
-    let fits = |f: &PlaneFit| f.max_px <= MAX_RESIDUAL_PX;
+    let fits = |f: &BoardFit| f.max_px <= MAX_RESIDUAL_PX;
     if let Some(f) = fit_plane(object, image, size)?.filter(fits) {
         return Ok(Some(f));
     }

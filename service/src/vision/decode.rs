@@ -8,7 +8,7 @@ use opencv::prelude::*;
 
 use super::error::VisionError;
 use super::jpeg;
-use super::region::{Coverage, Region};
+use super::region::{DecodedPart, Region};
 
 /// The image formats the service reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,11 +128,11 @@ pub fn header_size(format: ImageFormat, b: &[u8]) -> Option<(u32, u32)> {
 }
 
 /// Checks format and size, then decodes to 8-bit grey. `file` names the image in errors.
-pub fn decode_gray(file: &str, bytes: &[u8], limits: &DecodeLimits) -> Result<Mat, VisionError> {
+pub fn decode_grey(file: &str, bytes: &[u8], limits: &DecodeLimits) -> Result<Mat, VisionError> {
     decode(file, bytes, limits, imgcodecs::IMREAD_GRAYSCALE)
 }
 
-/// As [`decode_gray`] but keeps colour (BGR) for images that have it.
+/// As [`decode_grey`] but keeps colour (BGR) for images that have it.
 pub fn decode_color(file: &str, bytes: &[u8], limits: &DecodeLimits) -> Result<Mat, VisionError> {
     decode(file, bytes, limits, imgcodecs::IMREAD_COLOR)
 }
@@ -193,17 +193,17 @@ fn check(
 /// A stream frame to 8-bit grey in `out` (reused when it is already a Mat of the frame's size):
 /// JPEGs through libjpeg-turbo directly, and with a region only its rows and columns (the
 /// coverage says what was decoded; `None`: all of it); other formats through OpenCV.
-pub fn decode_gray_frame(
+pub fn decode_grey_frame(
     file: &str,
     bytes: &[u8],
     limits: &DecodeLimits,
     region: Option<&Region>,
     out: &mut Mat,
-) -> Result<Option<Coverage>, VisionError> {
+) -> Result<Option<DecodedPart>, VisionError> {
     let (format, w, h) = check(file, bytes, limits)?;
     if format == ImageFormat::Jpeg {
         if let jpeg::Decoded::Done(coverage) =
-            jpeg::decode_gray_into(file, bytes, w, h, region, out)?
+            jpeg::decode_grey_into(file, bytes, w, h, region, out)?
         {
             return Ok(coverage);
         }
@@ -271,7 +271,7 @@ mod tests {
             let b = encode(ext, 37, 21);
             assert_eq!(ImageFormat::sniff(&b), Some(f), "{ext}");
             assert_eq!(header_size(f, &b), Some((37, 21)), "{ext}");
-            let m = decode_gray("x", &b, &DecodeLimits::default()).unwrap();
+            let m = decode_grey("x", &b, &DecodeLimits::default()).unwrap();
             assert_eq!((m.cols(), m.rows()), (37, 21));
         }
     }
@@ -280,22 +280,22 @@ mod tests {
     fn junk_truncation_and_bombs_are_refused_before_decoding() {
         let lim = DecodeLimits::default();
         assert!(matches!(
-            decode_gray("a.png", b"not an image at all", &lim),
+            decode_grey("a.png", b"not an image at all", &lim),
             Err(VisionError::UnsupportedImage { .. })
         ));
         let jpg = encode(".jpg", 64, 64);
         assert!(matches!(
-            decode_gray("a.jpg", &jpg[..jpg.len() / 2], &lim),
+            decode_grey("a.jpg", &jpg[..jpg.len() / 2], &lim),
             Err(VisionError::CorruptImage { .. })
         ));
         let mut bomb = png(8, 8);
         bomb[16..20].copy_from_slice(&100_000u32.to_be_bytes());
         bomb[20..24].copy_from_slice(&100_000u32.to_be_bytes());
         assert!(matches!(
-            decode_gray("bomb.png", &bomb, &lim),
+            decode_grey("bomb.png", &bomb, &lim),
             Err(VisionError::ImageTooLarge { .. })
         ));
         let p = png(8, 8);
-        assert!(decode_gray("cut.png", &p[..p.len() - 20], &lim).is_err());
+        assert!(decode_grey("cut.png", &p[..p.len() - 20], &lim).is_err());
     }
 }

@@ -3,65 +3,23 @@
 //! charuco.rs); never solves cameras.
 
 use nalgebra::Point2;
-use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::core::{Mat, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
 use opencv::{calib3d, imgproc};
 use weldvision_api::{Pattern, PatternKind};
 
 use super::charuco;
 use super::circles;
+use super::detection::{grid_object_points, Detection};
 use super::error::VisionError;
 use super::grid_order;
 
-/// A pattern found in a view: image points and the grid-frame points (mm) they image.
-#[derive(Debug, Clone)]
-pub struct Detection {
-    pub image_points: Vec<Point2<f64>>,
-    pub object_points: Vec<[f64; 3]>,
-    pub detector: &'static str,
-    /// True when the grid's origin could not be told from its half-turned twin.
-    pub origin_ambiguous: bool,
-}
-
-impl Detection {
-    pub fn cv_image_points(&self) -> Vector<Point2f> {
-        self.image_points
-            .iter()
-            .map(|p| Point2f::new(p.x as f32, p.y as f32))
-            .collect()
-    }
-    pub fn cv_object_points(&self) -> Vector<Point3f> {
-        self.object_points
-            .iter()
-            .map(|p| Point3f::new(p[0] as f32, p[1] as f32, p[2] as f32))
-            .collect()
-    }
-}
-
-/// Grid-frame positions (mm) of the points of a full `cols` × `rows` grid, row-major.
-pub fn grid_object_points(pattern: &Pattern) -> Vec<[f64; 3]> {
-    let s = pattern.square_mm;
-    let asym = pattern.kind == PatternKind::AsymmetricCircles;
-    (0..pattern.rows)
-        .flat_map(|r| {
-            (0..pattern.cols).map(move |c| {
-                let x = if asym {
-                    (2 * c + r % 2) as f64
-                } else {
-                    c as f64
-                };
-                [x * s, r as f64 * s, 0.0]
-            })
-        })
-        .collect()
-}
-
-/// Finds `pattern` in `gray` (8-bit, one channel). `Ok(None)` when it is not in the image.
-pub fn detect(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+/// Finds `pattern` in `grey` (8-bit, one channel). `Ok(None)` when it is not in the image.
+pub fn detect(grey: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
     match pattern.kind {
-        PatternKind::Chessboard => chessboard(gray, pattern),
-        PatternKind::Circles | PatternKind::AsymmetricCircles => circles::circles(gray, pattern),
-        PatternKind::Charuco => charuco::detect(gray, pattern),
+        PatternKind::Chessboard => chessboard(grey, pattern),
+        PatternKind::Circles | PatternKind::AsymmetricCircles => circles::circles(grey, pattern),
+        PatternKind::Charuco => charuco::detect(grey, pattern),
     }
 }
 
@@ -71,7 +29,7 @@ fn to_points(v: &Vector<Point2f>) -> Vec<Point2<f64>> {
         .collect()
 }
 
-fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
+fn chessboard(grey: &Mat, pattern: &Pattern) -> Result<Option<Detection>, VisionError> {
     let (cols, rows) = (pattern.cols as usize, pattern.rows as usize);
     let size = Size::new(pattern.cols as i32, pattern.rows as i32);
     let mut corners = Vector::<Point2f>::new();
@@ -79,7 +37,7 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
         // No CALIB_CB_NORMALIZE_IMAGE: with it, a board of another size than asked for sends
         // the quad search into a combinatorial search of tens of seconds.
         if !calib3d::find_chessboard_corners(
-            gray,
+            grey,
             size,
             corners,
             calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_FAST_CHECK,
@@ -93,7 +51,7 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
             1e-4,
         )?;
         imgproc::corner_sub_pix(
-            gray,
+            grey,
             corners,
             Size::new(win, win),
             Size::new(-1, -1),
@@ -109,7 +67,7 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
     // SB finds what the classic one misses (blur, boards near the frame edge).
     let detector = if classic(&mut corners)? {
         "chessboard_classic"
-    } else if calib3d::find_chessboard_corners_sb(gray, size, &mut corners, sb_flags)? {
+    } else if calib3d::find_chessboard_corners_sb(grey, size, &mut corners, sb_flags)? {
         "chessboard_sb"
     } else {
         return Ok(None);
@@ -118,7 +76,7 @@ fn chessboard(gray: &Mat, pattern: &Pattern) -> Result<Option<Detection>, Vision
     if points.len() != cols * rows {
         return Ok(None);
     }
-    let decided = canonicalize_chessboard(gray, &mut points, cols, rows);
+    let decided = canonicalize_chessboard(grey, &mut points, cols, rows);
     Ok(Some(Detection {
         image_points: points,
         object_points: grid_object_points(pattern),
@@ -134,16 +92,16 @@ fn points_spacing(points: &[Point2<f64>]) -> f64 {
     d.get(d.len() / 4).copied().unwrap_or(4.0)
 }
 
-/// Puts chessboard corners found in `gray` in the canonical order of API.md, reading the
+/// Puts chessboard corners found in `grey` in the canonical order of API.md, reading the
 /// squares' colours from the image; returns whether the colouring fixed the origin.
 pub fn canonicalize_chessboard(
-    gray: &Mat,
+    grey: &Mat,
     points: &mut grid_order::Grid,
     cols: usize,
     rows: usize,
 ) -> bool {
     let spacing = points_spacing(points);
-    grid_order::canonical_chessboard(points, cols, rows, |p| mean_grey(gray, p, spacing))
+    grid_order::canonical_chessboard(points, cols, rows, |p| mean_grey(grey, p, spacing))
 }
 
 /// Half-size of the cornerSubPix window: under half the corner spacing, 3–11 pixels.
@@ -164,17 +122,17 @@ fn subpix_window(points: &[Point2<f64>], cols: usize, rows: usize) -> i32 {
 }
 
 /// Mean grey level in a small square around `p`, sized to a fraction of the corner spacing.
-fn mean_grey(gray: &Mat, p: Point2<f64>, spacing: f64) -> Option<f64> {
+fn mean_grey(grey: &Mat, p: Point2<f64>, spacing: f64) -> Option<f64> {
     let half = (spacing * 0.2).max(1.0) as i32;
     let (x, y) = (p.x.round() as i32, p.y.round() as i32);
-    if x - half < 0 || y - half < 0 || x + half >= gray.cols() || y + half >= gray.rows() {
+    if x - half < 0 || y - half < 0 || x + half >= grey.cols() || y + half >= grey.rows() {
         return None;
     }
     let mut sum = 0.0;
     let mut n = 0.0;
     for yy in y - half..=y + half {
         for xx in x - half..=x + half {
-            sum += *gray.at_2d::<u8>(yy, xx).ok()? as f64;
+            sum += *grey.at_2d::<u8>(yy, xx).ok()? as f64;
             n += 1.0;
         }
     }

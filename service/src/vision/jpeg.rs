@@ -1,4 +1,4 @@
-//! Stream JPEGs to 8-bit grey through libjpeg-turbo directly (csrc/jpeg_gray.c): the whole frame,
+//! Stream JPEGs to 8-bit grey through libjpeg-turbo directly (csrc/jpeg_grey.c): the whole frame,
 //! or only a [`Region`]'s rows and columns (libjpeg's scanline crop and skip), into a Mat the
 //! caller may reuse. The pixels decoded are those of OpenCV's `imdecode` (the same library, the
 //! same settings). Owns the FFI; sizes and limits are checked by `decode`.
@@ -8,11 +8,11 @@ use std::ffi::{c_char, c_int, c_uchar, c_uint, c_ulong, CStr};
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
-use super::region::{Coverage, Region};
+use super::region::{DecodedPart, Region};
 use super::VisionError;
 
 extern "C" {
-    fn wv_jpeg_gray(
+    fn wv_jpeg_grey(
         data: *const c_uchar,
         len: c_ulong,
         out: *mut c_uchar,
@@ -33,7 +33,7 @@ extern "C" {
 #[derive(Debug)]
 pub enum Decoded {
     /// Decoded; `Some` coverage when only part of the frame was.
-    Done(Option<Coverage>),
+    Done(Option<DecodedPart>),
     /// Not a JPEG this path decodes (CMYK, RGB or Adobe colour, or another size than its
     /// header's): decode it with OpenCV.
     Unsupported,
@@ -42,7 +42,7 @@ pub enum Decoded {
 /// Decodes `bytes` (a JPEG of `width`×`height`, already checked) into `out`, which is made a
 /// continuous CV_8UC1 Mat of that size (kept when it already is one). With a region, only its
 /// rows (in whole row groups) and columns are decoded; the rest of `out` keeps what it held.
-pub fn decode_gray_into(
+pub fn decode_grey_into(
     file: &str,
     bytes: &[u8],
     width: u32,
@@ -74,7 +74,7 @@ pub fn decode_gray_into(
     // SAFETY: `data` holds height rows of `stride` bytes; `rows` (when given) holds `height`
     // flags; `bytes` is read only; the C side writes at most `msg.len()` bytes, NUL included.
     let status = unsafe {
-        wv_jpeg_gray(
+        wv_jpeg_grey(
             bytes.as_ptr(),
             bytes.len() as c_ulong,
             data.as_mut_ptr(),
@@ -93,7 +93,7 @@ pub fn decode_gray_into(
     };
     match status {
         0 => {
-            let coverage = rows.map(|r| Coverage::new(&r, cx0 as usize, cx1 as usize));
+            let coverage = rows.map(|r| DecodedPart::new(&r, cx0 as usize, cx1 as usize));
             Ok(Decoded::Done(
                 coverage.filter(|c| !c.is_whole(width as usize, height as usize)),
             ))

@@ -38,22 +38,22 @@ pub const MIN_CONTRAST: f64 = 25.0;
 /// Blobs touching the image border (cut, so their centroid is wrong) and specks under
 /// [`MIN_AREA_PX`] are dropped. The face's own outline (the bright class's complement reaching
 /// the border) is thereby dropped too.
-pub fn find_blobs(gray: &Mat) -> Result<Blobs, VisionError> {
-    if gray.typ() != CV_8UC1 || gray.empty() {
+pub fn find_blobs(grey: &Mat) -> Result<Blobs, VisionError> {
+    if grey.typ() != CV_8UC1 || grey.empty() {
         return Err(VisionError::InvalidParameter(format!(
             "the frame must be 8-bit grey (OpenCV type {} given)",
-            gray.typ()
+            grey.typ()
         )));
     }
     let mut binary = Mat::default();
     let threshold = imgproc::threshold(
-        gray,
+        grey,
         &mut binary,
         0.0,
         255.0,
         imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU,
     )?;
-    let (dark, bright) = class_means(gray, threshold)?;
+    let (dark, bright) = class_means(grey, threshold)?;
     if bright - dark < MIN_CONTRAST {
         return Ok(Blobs {
             threshold,
@@ -74,7 +74,7 @@ pub fn find_blobs(gray: &Mat) -> Result<Blobs, VisionError> {
         imgproc::CHAIN_APPROX_SIMPLE,
         Point::new(0, 0),
     )?;
-    let (w, h) = (gray.cols(), gray.rows());
+    let (w, h) = (grey.cols(), grey.rows());
     let mut out = Blobs {
         threshold,
         blobs: Vec::new(),
@@ -124,13 +124,13 @@ pub fn find_blobs(gray: &Mat) -> Result<Blobs, VisionError> {
 }
 
 /// Mean grey of the pixels at or below and above the threshold.
-fn class_means(gray: &Mat, threshold: f64) -> Result<(f64, f64), VisionError> {
+fn class_means(grey: &Mat, threshold: f64) -> Result<(f64, f64), VisionError> {
     let mut hist = [0u64; 256];
     let owned;
-    let m = if gray.is_continuous() {
-        gray
+    let m = if grey.is_continuous() {
+        grey
     } else {
-        owned = gray.try_clone()?;
+        owned = grey.try_clone()?;
         &owned
     };
     for &p in m.data_bytes()? {
@@ -152,21 +152,21 @@ fn class_means(gray: &Mat, threshold: f64) -> Result<(f64, f64), VisionError> {
     Ok((dark, bright))
 }
 
-/// The best match of `template` in `gray` (normalised cross-correlation): the matched window's
+/// The best match of `template` in `grey` (normalised cross-correlation): the matched window's
 /// centre, sub-pixel by a parabola through the score's neighbours, and the score (−1..1).
-pub fn match_template(gray: &Mat, template: &Mat) -> Result<([f64; 2], f64), VisionError> {
-    if template.cols() > gray.cols() || template.rows() > gray.rows() || template.empty() {
+pub fn match_template(grey: &Mat, template: &Mat) -> Result<([f64; 2], f64), VisionError> {
+    if template.cols() > grey.cols() || template.rows() > grey.rows() || template.empty() {
         return Err(VisionError::InvalidParameter(format!(
             "the template ({}×{}) must be smaller than the frame ({}×{})",
             template.cols(),
             template.rows(),
-            gray.cols(),
-            gray.rows()
+            grey.cols(),
+            grey.rows()
         )));
     }
     let mut score = Mat::default();
     imgproc::match_template(
-        gray,
+        grey,
         template,
         &mut score,
         imgproc::TM_CCOEFF_NORMED,

@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use opencv::core::{Mat, CV_64F};
 use opencv::prelude::*;
 
-use super::detect::Detection;
+use super::detection::Detection;
 use super::error::VisionError;
 use crate::geometry::{CameraModel, Rigid};
 
@@ -111,10 +111,10 @@ pub fn find_grid(
     size: weldvision_api::ImageSize,
     limits: &super::decode::DecodeLimits,
 ) -> Result<Detection, VisionError> {
-    let gray = super::decode::decode_gray(file, bytes, limits)?;
+    let grey = super::decode::decode_grey(file, bytes, limits)?;
     let got = weldvision_api::ImageSize {
-        width: gray.cols() as u32,
-        height: gray.rows() as u32,
+        width: grey.cols() as u32,
+        height: grey.rows() as u32,
     };
     if got != size {
         return Err(VisionError::ImageSizeMismatch {
@@ -122,7 +122,7 @@ pub fn find_grid(
             odd: vec![(file.to_string(), got)],
         });
     }
-    super::detect::detect(&gray, pattern)?.ok_or_else(|| {
+    super::detect::detect(&grey, pattern)?.ok_or_else(|| {
         VisionError::PatternNotFound(format!(
             "the grid ({}×{} {:?}) was not found in {file:?}; the whole grid must be in view at the working position",
             pattern.cols, pattern.rows, pattern.kind

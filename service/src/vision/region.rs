@@ -1,6 +1,6 @@
 //! Which pixels of a frame are measured: the rows and columns a measurement asks to have decoded
 //! (a [`Region`], from what it read of the frames before), what a partial decode holds (a
-//! [`Coverage`]), and the tally of a measurement's reads ([`Reads`]) that turns into the next
+//! [`DecodedPart`]), and the tally of a measurement's reads ([`Reads`]) that turns into the next
 //! frame's region. Never decodes and never measures.
 
 use std::cell::Cell;
@@ -56,14 +56,14 @@ impl Region {
 
 /// What a partial decode holds: the rows decoded and one column range for all of them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Coverage {
+pub struct DecodedPart {
     /// `prefix[y]`: rows decoded above row y (len = height + 1), for O(1) span checks.
     prefix: Vec<u32>,
     pub x0: usize,
     pub x1: usize,
 }
 
-impl Coverage {
+impl DecodedPart {
     /// From one flag per row (non-zero: decoded) and the decoded columns [x0, x1).
     pub fn new(decoded: &[u8], x0: usize, x1: usize) -> Self {
         let mut prefix = Vec::with_capacity(decoded.len() + 1);
@@ -209,7 +209,7 @@ mod tests {
     fn coverage_holds_only_decoded_spans() {
         let mut rows = vec![0u8; 40];
         rows[8..24].iter_mut().for_each(|r| *r = 1);
-        let c = Coverage::new(&rows, 16, 64);
+        let c = DecodedPart::new(&rows, 16, 64);
         assert!(c.holds(16, 63, 8, 23));
         assert!(!c.holds(15, 20, 8, 9), "a column left of the decoded ones");
         assert!(!c.holds(20, 64, 8, 9), "a column right of them");
@@ -219,7 +219,7 @@ mod tests {
         assert_eq!(c.rows_decoded(), 16);
         assert!((c.share(64, 40) - 0.75 * 0.4).abs() < 1e-12);
         assert!(!c.is_whole(64, 40));
-        assert!(Coverage::new(&[1; 40], 0, 64).is_whole(64, 40));
+        assert!(DecodedPart::new(&[1; 40], 0, 64).is_whole(64, 40));
     }
 
     #[test]
@@ -243,7 +243,7 @@ mod tests {
         assert_eq!((u.x0, u.x1), (0, 64));
         assert!((u.share(64) - 14.0 / 40.0).abs() < 1e-12);
         let flags: Vec<u8> = u.rows.iter().map(|&r| r as u8).collect();
-        let c = Coverage::new(&flags, 0, 64);
+        let c = DecodedPart::new(&flags, 0, 64);
         assert!(c.holds_rect([10, 5, 20, 10]));
         assert!(!c.holds_rect([10, 5, 20, 11]), "row 15 was not decoded");
         assert!(!c.holds_rect([60, 5, 5, 2]), "column 64 was not decoded");

@@ -80,7 +80,7 @@ impl Mqtt {
     /// Starts the connection (it keeps retrying while the broker is away) and the forwarding
     /// task; needs a Tokio runtime.
     pub fn start(config: &MqttConfig) -> Self {
-        let id = format!("weldvision-{}", crate::calibration::new_id());
+        let id = format!("weldvision-{}", crate::ids::new_id());
         let mut options = MqttOptions::new(id, config.host.clone(), config.port);
         options.set_keep_alive(Duration::from_secs(5));
         // The broker keeps the session, the client keeps unacknowledged QoS 1 messages and

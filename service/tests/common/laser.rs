@@ -12,7 +12,7 @@ pub fn images(rig: &LaserRig, offsets: &[f64], look: &LaserLook) -> Vec<LaserIma
         .map(|(i, h)| LaserImage {
             file: format!("raise{i}.png"),
             sha256: String::new(),
-            gray: render(rig, &HeightField::Level(-h), look, 40 + i as u64)
+            grey: render(rig, &HeightField::Level(-h), look, 40 + i as u64)
                 .unwrap()
                 .image,
         })
@@ -26,7 +26,7 @@ pub fn calibrated_model(rig: &LaserRig) -> weldvision_api::Model {
 
 /// The rig's model with its light plane calibrated from raises at `offsets` (mm).
 pub fn calibrated_model_with(rig: &LaserRig, offsets: &[f64]) -> weldvision_api::Model {
-    let mut model = rig.posed_model().unwrap();
+    let mut model = super::posed(rig.truth()).unwrap();
     model.laser_plane = Some(
         plane_from_offsets(
             &model,

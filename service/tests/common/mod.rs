@@ -11,6 +11,25 @@ pub mod laser;
 
 use std::path::{Path, PathBuf};
 
+use weldvision::calibration::ModelStamp;
+use weldvision::synth::RigTruth;
+use weldvision::tool_pose::PoseError;
+
+/// A test model's stamp: a fixed id and time (tests compare models, not clocks).
+pub fn stamp(name: Option<String>) -> ModelStamp {
+    ModelStamp {
+        id: "test-model".into(),
+        name,
+        created_at: "2026-01-01T00:00:00Z".into(),
+    }
+}
+
+/// A rig's true camera with its true pose, as a stored model revision holds it: the reference
+/// model for measuring a synthetic scene.
+pub fn posed(truth: RigTruth) -> Result<weldvision_api::Model, PoseError> {
+    weldvision::tool_pose::posed(truth.model, truth.pose)
+}
+
 /// The real sets kept in the repository: `service/tests/data/`.
 pub fn repo_data_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data")

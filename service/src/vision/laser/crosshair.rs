@@ -9,7 +9,8 @@
 
 use std::fmt;
 
-pub use super::stripe::GreyView;
+use crate::geometry::rng::Rng;
+use crate::vision::grey::GreyView;
 
 type P2 = [f64; 2];
 
@@ -384,7 +385,7 @@ impl Line {
 /// Dominant line, then the best line at least `min_line_angle_deg` from it among the rest.
 fn find_two_lines(pts: &[P2], opts: &FindOptions) -> Result<(Line, Line), CrosshairFindError> {
     use CrosshairFindError::*;
-    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut rng = Rng::new(0x9E37_79B9_7F4A_7C15);
     let tol = opts.ransac_tol_px;
     let first = ransac(pts, opts, None, &mut rng).ok_or(NotTwoLines { found: 0 })?;
     let (first, _) = refine(pts, first, tol, None, 0.0).ok_or(NotTwoLines { found: 0 })?;
@@ -585,18 +586,6 @@ fn along(p: P2, d: P2, t: f64) -> P2 {
     [p[0] + d[0] * t, p[1] + d[1] * t]
 }
 
-/// Deterministic xorshift64 for RANSAC.
-struct Rng(u64);
-
-impl Rng {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 % n.max(1) as u64) as usize
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -606,7 +595,6 @@ mod tests {
     const H: usize = 1200;
 
     use crate::synth::crosshair::{render_arms, CrosshairLook as Look};
-    use crate::synth::rng::Rng;
 
     /// Test cases' random numbers: uniform in [0, 1) and an index below n.
     struct Lcg(Rng);
@@ -680,6 +668,8 @@ mod tests {
             height,
             stride,
             pixels,
+            coverage: None,
+            reads: None,
         }
     }
 

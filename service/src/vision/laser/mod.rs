@@ -7,7 +7,9 @@ pub mod stripe;
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
 
-pub use stripe::{Along, GreyView, Method, StripeOptions, StripePoint, StripeResult};
+pub use stripe::{Along, Method, StripeOptions, StripePoint, StripeResult};
+
+use crate::vision::grey::GreyView;
 
 use crate::vision::VisionError;
 
@@ -25,22 +27,22 @@ pub struct StripeFound {
 /// its sub-rectangle `[x, y, width, height]` (borrowed in place, never copied); a
 /// non-continuous Mat (a ROI) is copied once, a continuous one is borrowed.
 fn with_view<T>(
-    gray: &Mat,
+    grey: &Mat,
     what: &str,
     rect: Option<[i32; 4]>,
     f: impl FnOnce(&GreyView<'_>) -> T,
 ) -> Result<T, VisionError> {
-    if gray.typ() != CV_8UC1 || gray.empty() {
+    if grey.typ() != CV_8UC1 || grey.empty() {
         return Err(VisionError::InvalidParameter(format!(
             "the {what} must be 8-bit grey (OpenCV type {} given)",
-            gray.typ()
+            grey.typ()
         )));
     }
     let owned;
-    let m = if gray.is_continuous() {
-        gray
+    let m = if grey.is_continuous() {
+        grey
     } else {
-        owned = gray.try_clone()?;
+        owned = grey.try_clone()?;
         &owned
     };
     let (w, h) = (m.cols() as usize, m.rows() as usize);
@@ -57,14 +59,13 @@ fn with_view<T>(
             }
             GreyView::new(rw, rh, w, &data[y * w + x..])
         }
-    }
-    .map_err(|e| VisionError::InvalidParameter(e.to_string()))?;
+    }?;
     Ok(f(&view))
 }
 
 /// The laser cross-hair's centre and arm ends in an 8-bit grey frame (raw pixels).
-pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
-    with_view(gray, "cross-hair image", None, |view| {
+pub fn crosshair_pixels(grey: &Mat) -> Result<crosshair::CrosshairPixels, VisionError> {
+    with_view(grey, "cross-hair image", None, |view| {
         crosshair::find_crosshair(view, &crosshair::FindOptions::default())
     })?
     .map_err(|e| {
@@ -75,28 +76,28 @@ pub fn crosshair_pixels(gray: &Mat) -> Result<crosshair::CrosshairPixels, Vision
 }
 
 /// Stripe centres with the default options (Gaussian fit), orientation decided from the frame.
-pub fn stripe_pixels(gray: &Mat) -> Result<StripeFound, VisionError> {
-    stripe_pixels_with(gray, None, &StripeOptions::default())
+pub fn stripe_pixels(grey: &Mat) -> Result<StripeFound, VisionError> {
+    stripe_pixels_with(grey, None, &StripeOptions::default())
 }
 
 /// Stripe centres of an 8-bit grey frame.
 pub fn stripe_pixels_with(
-    gray: &Mat,
+    grey: &Mat,
     along: Option<Along>,
     options: &StripeOptions,
 ) -> Result<StripeFound, VisionError> {
-    stripe_pixels_in(gray, None, along, options)
+    stripe_pixels_in(grey, None, along, options)
 }
 
 /// Stripe centres of an 8-bit grey frame, searched only inside `rect` (`[x, y, width, height]`,
 /// `None`: all of it) and given in the frame's pixels; no pixel outside `rect` is read.
 pub fn stripe_pixels_in(
-    gray: &Mat,
+    grey: &Mat,
     rect: Option<[i32; 4]>,
     along: Option<Along>,
     options: &StripeOptions,
 ) -> Result<StripeFound, VisionError> {
-    let mut result = with_view(gray, "laser frame", rect, |view| {
+    let mut result = with_view(grey, "laser frame", rect, |view| {
         stripe::extract(view, along, options)
     })?;
     if let Some([x, y, ..]) = rect {

@@ -5,7 +5,7 @@ use opencv::core::{self, Mat, Rect, Size, TermCriteria, Vec3f, Vector, CV_16S, C
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::pixels::{median, V2};
+use super::lines::{median, V2};
 use crate::vision::VisionError;
 
 /// A line segment in raw pixels.
@@ -111,12 +111,12 @@ const RELIABLE: usize = 5;
 /// Steps 2–8 for one edge: the window of side `size` around `prior.p`, and the chosen segment;
 /// `capture` keeps copies of the filtered window and the edge map.
 pub(crate) fn locate(
-    gray: &Mat,
+    grey: &Mat,
     prior: &Prior,
     size: i32,
     capture: bool,
 ) -> Result<Coarse, VisionError> {
-    let (w, h) = (gray.cols(), gray.rows());
+    let (w, h) = (grey.cols(), grey.rows());
     let half = size / 2;
     let (cx, cy) = (prior.p.x.round() as i32, prior.p.y.round() as i32);
     let (x0, y0) = ((cx - half).clamp(0, w), (cy - half).clamp(0, h));
@@ -129,7 +129,7 @@ pub(crate) fn locate(
     if rect.width < 24 || rect.height < 24 {
         return Ok(out);
     }
-    let roi = Mat::roi(gray, rect)?;
+    let roi = Mat::roi(grey, rect)?;
     // Half resolution is plenty for a line the sub-pixel stage refines anyway.
     let scale = if rect.width.min(rect.height) >= 64 {
         2

@@ -306,13 +306,8 @@ mod tests {
 
     #[test]
     fn noise_is_smoothed_and_gaps_are_bridged() {
-        let mut rng = 12345u64;
-        let mut noise = || {
-            rng = rng
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((rng >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 0.6
-        };
+        let mut rng = crate::geometry::rng::Rng::new(12345);
+        let mut noise = || (rng.uniform() - 0.5) * 0.6;
         // A gap from s = 100 to 160 (glare over the edge).
         let s: Vec<f64> = (0..200)
             .map(|i| i as f64 * 2.0)

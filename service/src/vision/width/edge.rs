@@ -3,8 +3,9 @@
 
 use super::coarse::Segment;
 use super::curve::{self, Curve};
-use super::pixels::{GrayView, V2};
+use super::lines::V2;
 use super::trace::{self, Frame, Reach};
+use crate::vision::grey::GreyView;
 
 /// One tracked edge: its landmark, direction, the normal into the bead, what is known of it and
 /// the last curve found (which guides the next frame's profiles).
@@ -150,13 +151,13 @@ pub(super) fn implausible(prev: &Edge, new: &EdgeCurve, fresh: bool) -> Option<S
 /// starts at the coarse segment's point next to the last landmark (or, tracking, at the last
 /// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels.
 pub(super) fn refine_edge(
-    img: &GrayView,
+    img: &GreyView,
     e: &Edge,
     seg: Option<&Segment>,
     knot: f64,
     guided: bool,
 ) -> Option<EdgeCurve> {
-    let diagonal = ((img.w * img.w + img.h * img.h) as f64).sqrt();
+    let diagonal = ((img.width * img.width + img.height * img.height) as f64).sqrt();
     let (frame, start, slope0, guide_curve) = match (&e.curve, seg) {
         (Some(c), _) if guided => {
             let (s0, _) = c.frame.coords(e.p);

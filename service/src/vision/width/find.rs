@@ -7,7 +7,8 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::coarse::Segment;
-use super::pixels::{clip_line, median, GrayView, V2};
+use super::lines::{clip_line, median, V2};
+use crate::vision::grey::GreyView;
 use crate::vision::VisionError;
 
 /// The two edges found: a point on each (on the section where the band stands out most), the
@@ -50,10 +51,10 @@ const PER_ORIENTATION: usize = 4;
 
 /// Finds bead candidates in a whole frame, best first; empty when nothing looks like one.
 pub(crate) fn find_beads(
-    gray: &Mat,
+    grey: &Mat,
     candidates: &mut Vec<Segment>,
 ) -> Result<Vec<Found>, VisionError> {
-    let (w, h) = (gray.cols(), gray.rows());
+    let (w, h) = (grey.cols(), grey.rows());
     let f = (w.max(h) as f64 / REDUCED).ceil().max(1.0) as i32;
     let (sw, sh) = (w / f, h / f);
     if sw < 24 || sh < 24 {
@@ -61,7 +62,7 @@ pub(crate) fn find_beads(
     }
     let mut small = Mat::default();
     imgproc::resize(
-        gray,
+        grey,
         &mut small,
         Size::new(sw, sh),
         0.0,
@@ -77,7 +78,7 @@ pub(crate) fn find_beads(
         1.5,
         core::BORDER_REPLICATE,
     )?;
-    let view = GrayView::of(&blur)?;
+    let view = GreyView::of(&blur)?;
     let grey: Vec<f64> = blur.data_bytes()?.iter().map(|&v| v as f64).collect();
     let (mut dx, mut dy) = (Mat::default(), Mat::default());
     imgproc::sobel(
@@ -160,7 +161,7 @@ pub(crate) fn find_beads(
 /// The seeds of a band: on the section, within the stretch it was seen over, where the band
 /// differs most from both sides.
 fn seeds_on(
-    view: &GrayView,
+    view: &GreyView,
     b: &Band,
     (sw, sh): (usize, usize),
     f: i32,

@@ -14,7 +14,7 @@ pub mod coarse;
 mod curve;
 mod edge;
 mod find;
-mod pixels;
+mod lines;
 mod run;
 mod trace;
 
@@ -24,8 +24,9 @@ use opencv::prelude::*;
 
 use self::coarse::Prior;
 use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
-use self::pixels::{GrayView, V2};
-use crate::vision::region::{Coverage, Reads, Region};
+use self::lines::V2;
+use crate::vision::grey::GreyView;
+use crate::vision::region::{DecodedPart, Reads, Region};
 use crate::vision::VisionError;
 
 /// How to start: two pixels, one on each bead edge (the PAW paper's two clicks); `None` finds
@@ -221,7 +222,7 @@ impl WidthTracker {
     fn acquire(
         &self,
         mat: &Mat,
-        view: &GrayView,
+        view: &GreyView,
         debug: &mut WidthDebug,
     ) -> Result<Option<[Edge; 2]>, VisionError> {
         let mut best: Option<(f64, [Edge; 2])> = None;
@@ -293,7 +294,7 @@ impl WidthTracker {
     fn edge_in_frame(
         &self,
         mat: &Mat,
-        view: &GrayView,
+        view: &GreyView,
         e: &Edge,
         knot: f64,
         debug: &mut WidthDebug,
@@ -334,8 +335,8 @@ impl WidthTracker {
     }
 
     /// Measures one raw grey frame (8-bit; colour frames are turned grey).
-    pub fn measure(&mut self, gray: &Mat) -> Result<WidthFrame, VisionError> {
-        self.measure_covered(gray, None)
+    pub fn measure(&mut self, grey: &Mat) -> Result<WidthFrame, VisionError> {
+        self.measure_covered(grey, None)
     }
 
     /// Whether the next frame can be measured from part of it: the edges are being tracked
@@ -363,16 +364,16 @@ impl WidthTracker {
     /// pixels it lacks: measure the whole frame then. Otherwise the result is a whole frame's.
     pub fn measure_covered(
         &mut self,
-        gray: &Mat,
-        coverage: Option<&Coverage>,
+        grey: &Mat,
+        coverage: Option<&DecodedPart>,
     ) -> Result<WidthFrame, VisionError> {
         if coverage.is_some() && !self.tracking() {
             return Err(VisionError::PartialFrame);
         }
-        let converted = self.grey_frame(gray)?;
-        let mat = converted.as_ref().unwrap_or(gray);
+        let converted = self.grey_frame(grey)?;
+        let mat = converted.as_ref().unwrap_or(grey);
         self.reads.clear();
-        let view = GrayView::covered(mat, coverage, Some(&self.reads))?;
+        let view = GreyView::covered(mat, coverage, Some(&self.reads))?;
         let mut out = WidthFrame {
             edges: None,
             curves: None,
@@ -504,20 +505,20 @@ impl WidthTracker {
 
     /// Checks the frame; `Some` holds a converted copy when it is not already a continuous
     /// 8-bit grey Mat of the configured size (which is used as it is, without a copy).
-    fn grey_frame(&self, gray: &Mat) -> Result<Option<Mat>, VisionError> {
-        if gray.empty() {
+    fn grey_frame(&self, grey: &Mat) -> Result<Option<Mat>, VisionError> {
+        if grey.empty() {
             return Err(VisionError::InvalidParameter("the frame is empty".into()));
         }
-        if gray.cols() != self.width as i32 || gray.rows() != self.height as i32 {
+        if grey.cols() != self.width as i32 || grey.rows() != self.height as i32 {
             return Err(VisionError::InvalidParameter(format!(
                 "the frame is {}×{} pixels but the width tracker was started for {}×{}",
-                gray.cols(),
-                gray.rows(),
+                grey.cols(),
+                grey.rows(),
                 self.width,
                 self.height
             )));
         }
-        let code = match gray.typ() {
+        let code = match grey.typ() {
             CV_8UC1 => None,
             CV_8UC3 => Some(imgproc::COLOR_BGR2GRAY),
             CV_8UC4 => Some(imgproc::COLOR_BGRA2GRAY),
@@ -530,11 +531,11 @@ impl WidthTracker {
         match code {
             Some(c) => {
                 let mut g = Mat::default();
-                imgproc::cvt_color(gray, &mut g, c, 0)?;
+                imgproc::cvt_color(grey, &mut g, c, 0)?;
                 Ok(Some(g))
             }
-            None if gray.is_continuous() => Ok(None),
-            None => Ok(Some(gray.try_clone()?)),
+            None if grey.is_continuous() => Ok(None),
+            None => Ok(Some(grey.try_clone()?)),
         }
     }
 }

@@ -3,7 +3,8 @@
 //! Owns where a width may be measured; the sections on the work surface are `width_profile`'s.
 
 use super::edge::EdgeCurve;
-use super::pixels::{GrayView, V2};
+use super::lines::V2;
+use crate::vision::grey::GreyView;
 
 /// Both edges sampled at the same places along the bead, from the pool end.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,7 +51,7 @@ fn at_axis(c: &EdgeCurve, o: V2, a: V2, x: f64) -> Option<(f64, V2)> {
 }
 
 /// The mean grey over `n` points from `a` to `b`, those inside the image.
-fn mean_along(img: &GrayView, a: V2, b: V2, n: usize) -> Option<f64> {
+fn mean_along(img: &GreyView, a: V2, b: V2, n: usize) -> Option<f64> {
     if img.readable(&[a, b]) {
         // The whole segment is readable (one check for all its points; the same values).
         let sum: f64 = (0..n)
@@ -74,7 +75,7 @@ fn mean_along(img: &GrayView, a: V2, b: V2, n: usize) -> Option<f64> {
 
 /// One section's band test: (weaker side's contrast, inside grey), with `pol` +1 for a bead
 /// brighter than the base metal.
-fn band_at(img: &GrayView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
+fn band_at(img: &GreyView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
     let v = pb - pa;
     let w = v.norm();
     if w < 4.0 {
@@ -122,7 +123,7 @@ fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
 /// Finds the run; `Err` says why there is none. A section is measured where both curves are
 /// data and bound a band brighter (or darker, as the edges say) than both sides by at least
 /// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such.
-pub(crate) fn measuring_run(img: &GrayView, a: &EdgeCurve, b: &EdgeCurve) -> Result<Run, String> {
+pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Result<Run, String> {
     if a.polarity != b.polarity {
         return Err(
             "the two edges are not the two sides of one band (one rises into it, the other falls)"

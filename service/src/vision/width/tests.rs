@@ -202,7 +202,7 @@ fn stage_costs() {
     let Some(prev) = t.edges.clone() else {
         panic!("no state")
     };
-    let view = GrayView::of(img).unwrap();
+    let view = GreyView::of(img).unwrap();
     let n = 300;
     let time = |f: &mut dyn FnMut()| {
         let s = Instant::now();

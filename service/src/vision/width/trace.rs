@@ -2,7 +2,8 @@
 //! on a prediction (the last frame's curve, or a local line through the points just found), its gradient peak of the
 //! edge's polarity interpolated to sub-pixel. Stops where the edge fades (pool, glare, image border). No fitting, no state.
 
-use super::pixels::{GrayView, V2};
+use super::lines::V2;
+use crate::vision::grey::GreyView;
 
 /// An edge's own frame: s along the edge from `origin` along `d`, t across it along `n` (into the bead).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,7 +54,7 @@ pub(crate) const MIN_PEAK: f64 = 2.0;
 
 /// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample the 1-2-1
 /// mean of three points along the edge; `None` when the profile leaves the image.
-fn derivative(img: &GrayView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<f64>) -> bool {
+fn derivative(img: &GreyView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<f64>) -> bool {
     out.clear();
     let c = f.at(s, tc);
     let (first, last) = (c + f.n * (-(r as f64) - 1.0), c + f.n * (r as f64 + 1.0));
@@ -101,7 +102,7 @@ fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64)> {
 
 /// The edge's polarity near (s0, t0): +1 when the grey rises into the bead, −1 when it falls;
 /// from the summed peaks of a few profiles either side of the anchor.
-pub(crate) fn polarity_at(img: &GrayView, f: &Frame, s0: f64, t0: f64, r: i32) -> Option<f64> {
+pub(crate) fn polarity_at(img: &GreyView, f: &Frame, s0: f64, t0: f64, r: i32) -> Option<f64> {
     let mut d = Vec::new();
     let (mut up, mut down) = (0.0, 0.0);
     for k in -6..=6 {
@@ -135,7 +136,7 @@ fn extrapolate(recent: &[(f64, f64)], s: f64, slope0: f64) -> f64 {
 /// predicts t up to the offset the edge has moved by since; elsewhere a line through the last
 /// few points does. Points come back sorted by s.
 pub(crate) fn trace(
-    img: &GrayView,
+    img: &GreyView,
     f: &Frame,
     (s0, t0): (f64, f64),
     slope0: f64,
@@ -251,7 +252,7 @@ mod tests {
     #[test]
     fn a_rippled_edge_is_traced_across_the_image() {
         let (mat, upper) = rippled();
-        let img = GrayView::of(&mat).unwrap();
+        let img = GreyView::of(&mat).unwrap();
         let f = Frame {
             origin: V2::new(100.0, 40.0),
             d: V2::new(1.0, 0.0),

@@ -1,5 +1,6 @@
-//! A small seeded random source (SplitMix64 + Box–Muller) so every synthetic scene is reproducible.
-//! Owns randomness for the renderer only; nothing that measures may depend on it.
+//! The one seeded random source (SplitMix64 + Box–Muller): reproducible synthetic scenes and
+//! test inputs, and the sample draws of the robust fits (RANSAC), which must give the same answer
+//! for the same points every time.
 
 #[derive(Debug, Clone)]
 pub struct Rng(u64);
@@ -25,6 +26,16 @@ impl Rng {
     /// Uniform in [lo, hi).
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.uniform()
+    }
+
+    /// The upper 32 bits of the next draw.
+    pub fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+
+    /// Uniform index in `0..n` (`0` when `n` is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n.max(1) as u64) as usize
     }
 
     /// Standard normal.

@@ -29,7 +29,7 @@ static void wv_silent(j_common_ptr cinfo) { (void)cinfo; }
  * rows: height flags, in: 1 for a row wanted; out: 1 for every row decoded (whole row groups are
  * decoded when any of their rows is wanted). NULL: every row.
  * x0, x1: the columns wanted, [x0, x1); x1 == 0: all. *cx0, *cx1: the columns decoded. */
-int wv_jpeg_gray(const unsigned char *data, unsigned long len, unsigned char *out,
+int wv_jpeg_grey(const unsigned char *data, unsigned long len, unsigned char *out,
                  size_t stride, unsigned width, unsigned height, unsigned char *rows,
                  unsigned x0, unsigned x1, unsigned *cx0, unsigned *cx1, char *msg,
                  size_t msglen) {
