@@ -598,15 +598,24 @@ function runStream(start, files, model) {
   $("#live-start").disabled = true; $("#live-stop").disabled = false;
   $("#stat-measured").textContent = "0"; $("#stat-errors").textContent = "0"; $("#stat-skipped").textContent = "0";
   $("#live-warnings").textContent = "";
-  const sendNext = async () => {
-    if (next >= files.length) {
-      if (!stopped) { stopped = true; socket.send(JSON.stringify({ type: "stop" })); }
-      return;
-    }
-    const i = next++;
-    sentAt.set(i, performance.now());
-    socket.send(await files[i].arrayBuffer());
+  // One send at a time, in order: a frame's bytes are read before the next frame (or the stop)
+  // goes, so the stop never overtakes the last frame and frames never pass each other.
+  let sending = Promise.resolve();
+  const stop = () => {
+    if (!stopped) { stopped = true; socket.send(JSON.stringify({ type: "stop" })); }
   };
+  const sendNext = () => (sending = sending.then(async () => {
+    if (next >= files.length) { stop(); return; }
+    const i = next++;
+    const bytes = await files[i].arrayBuffer();
+    sentAt.set(i, performance.now());
+    socket.send(bytes);
+  }).catch((e) => {
+    // A file that cannot be read ends the stream with what was sent, and says why.
+    status.textContent = `stopped: frame ${next} could not be read (${e.message || e})`;
+    next = files.length;
+    stop();
+  }));
   socket.onopen = () => { status.textContent = "connected"; socket.send(JSON.stringify(start)); };
   socket.onmessage = async (ev) => {
     const m = JSON.parse(ev.data);

@@ -18,6 +18,31 @@ mkdirSync(OUT, { recursive: true });
 const work = mkdtempSync(join(tmpdir(), "weldvision-browser-"));
 const step = (what) => console.log(`-- ${what}`);
 
+// The dashboard renders after the event the test waits for: the plots on the next animation
+// frame, the frame view once its bitmap decodes, lists and details once their fetch returns. An
+// assertion about what the page shows therefore runs again until it holds or `ms` pass (never a
+// fixed sleep); past the deadline it fails with its own message and values, the state it last saw,
+// and what `context` (if given) reads then. Only assertion failures are retried.
+async function eventually(check, { ms = 15000, context } = {}) {
+  const deadline = Date.now() + ms;
+  for (;;) {
+    try {
+      return await check();
+    } catch (e) {
+      if (!(e instanceof assert.AssertionError) || Date.now() >= deadline) {
+        if (e instanceof assert.AssertionError) {
+          const seen = `\n(still so after waiting ${ms} ms${context ? `; ${await context().catch((c) => c.message)}` : ""})`;
+          e.message += seen;
+          // The stack (what the error prints) was written with the message before this.
+          if (e.stack) e.stack = e.stack.replace(/\n    at /, `${seen}\n    at `);
+        }
+        throw e;
+      }
+    }
+    await new Promise((r) => setTimeout(r, 50));
+  }
+}
+
 // Synthetic data with known truth: 12 chessboard views, 12 bead frames with their torch camera.
 const VIEWS = 12, FRAMES = 12;
 execFileSync(BIN, ["synth", "calib", join(work, "calib"), "--views", String(VIEWS)], { stdio: "inherit" });
@@ -29,7 +54,7 @@ const server = spawn(BIN, ["serve", "--addr", `127.0.0.1:${port}`, "--data", joi
   stdio: ["ignore", "inherit", "inherit"],
   env: { ...process.env, RUST_LOG: "warn" },
 });
-let browser;
+let browser, page;
 const cleanup = async () => {
   if (browser) await browser.close().catch(() => {});
   server.kill();
@@ -52,7 +77,7 @@ try {
     headless: true,
     args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"],
   });
-  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
   const consoleErrors = [];
   page.on("pageerror", (e) => consoleErrors.push(e.message));
   page.on("console", (m) => m.type() === "error" && consoleErrors.push(m.text()));
@@ -80,6 +105,12 @@ try {
   await calib.getByLabel("Model name").fill("synthetic wide-angle");
   await calib.getByRole("button", { name: "Calibrate" }).click();
   await calib.getByRole("status").filter({ hasText: "calibrated" }).waitFor({ timeout: 120000 });
+  // "calibrated" shows before the page reloads the model list and shows the new model, which
+  // draws its calibration again (and hides the view figure): wait for that before clicking a view.
+  await eventually(async () => {
+    const shown = await page.evaluate(() => document.querySelector("#model-detail h2")?.textContent ?? "(no model shown)");
+    assert.match(shown, /^synthetic wide-angle /, `the model list reloaded with the new model shown (${shown})`);
+  });
   assert.equal(await alert.isVisible(), false, "no error after a good calibration");
   const chart = calib.getByRole("img", { name: /Reprojection error per view/ });
   await chart.locator("canvas").first().waitFor();
@@ -88,7 +119,8 @@ try {
   await coverage.waitFor();
   // The calibration's expected projection uncertainty, cell by cell (API.md "Uncertainty").
   await calib.getByRole("img", { name: /Projection uncertainty map: median \d+\.\d+ px, \d+ cells poorly constrained/ }).waitFor();
-  assert.equal(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").count(), VIEWS);
+  await eventually(async () =>
+    assert.equal(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").count(), VIEWS, "one row per view"));
   // Each view says which detector found it (a chessboard set: the classic detector or SB).
   assert.match(await calib.getByRole("table", { name: "Calibration views" }).locator("tbody tr").first().innerText(), /chessboard_(classic|sb)/);
   await calib.getByRole("button", { name: "view 1", exact: true }).click();
@@ -108,12 +140,16 @@ try {
   await live.getByRole("button", { name: "Start" }).click();
   await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
   const pxPlot = live.getByRole("img", { name: "Width and confidence over frames" });
-  await page
-    .waitForFunction((n) => Number(document.querySelector("#width-plot").dataset.points) >= n, FRAMES, { timeout: 10000 })
-    .catch(() => {});
+  // What the stream says about itself, for a failure message.
+  const liveState = async () => `status "${await live.locator("#live-status").textContent()}", `
+    + `frames measured ${await live.locator("#stat-measured").textContent()}, errors ${await live.locator("#stat-errors").textContent()}`;
+  // The plots redraw on the animation frame after the last measurement, which may come after
+  // "done" shows: wait for the plot to hold every frame's point.
   // Every synthetic frame shows the bead, so every frame gives a width in pixels.
-  const pxPoints = Number(await pxPlot.getAttribute("data-points"));
-  assert.equal(pxPoints, FRAMES, `every frame gave a width point in px without a pose (${pxPoints})`);
+  await eventually(async () => {
+    const pxPoints = Number(await pxPlot.getAttribute("data-points"));
+    assert.equal(pxPoints, FRAMES, `every frame gave a width point in px without a pose (${pxPoints})`);
+  }, { context: liveState });
   const yLabel = await pxPlot.getAttribute("data-y-label");
   assert.match(yLabel, /\bpx\b/, `the width axis says px (${yLabel})`);
   assert.match(await pxPlot.locator(".u-legend").textContent(), /width \(px\)/, "the legend says px");
@@ -123,13 +159,16 @@ try {
   const [pxMean, pxMin, pxMax] = [await figure("#stat-width"), await figure("#stat-width-min"), await figure("#stat-width-max")];
   assert.ok(pxMean > 10 && pxMin <= pxMean && pxMean <= pxMax, `width ${pxMean} px within ${pxMin}–${pxMax} px`);
   assert.ok(Number.isFinite(await figure("#stat-width-ripple")), "a ripple in px");
-  // The frame view draws asynchronously: wait for the last frame's sections.
-  await page.waitForFunction(() => Number(document.querySelector("#live-canvas").dataset.sections) > 5, null, { timeout: 10000 })
-    .catch(() => {});
-  const sections = Number(await live.locator("#live-canvas").getAttribute("data-sections"));
-  assert.ok(sections > 5, `the edge curves and their measuring sections were drawn (${sections} sections)`);
-  assert.ok(Number(await live.getByRole("img", { name: "Width profile of the latest frame" }).getAttribute("data-points")) > 5,
-    "the latest frame's width profile was plotted");
+  // The frame view draws once the frame's bitmap decodes, after its measurement: wait for it.
+  await eventually(async () => {
+    const sections = Number(await live.locator("#live-canvas").getAttribute("data-sections"));
+    assert.ok(sections > 5, `the edge curves and their measuring sections were drawn (${sections} sections)`);
+  });
+  // The profile plot redraws on the same animation frame as the width plot.
+  await eventually(async () => {
+    const profilePoints = Number(await live.getByRole("img", { name: "Width profile of the latest frame" }).getAttribute("data-points"));
+    assert.ok(profilePoints > 5, `the latest frame's width profile was plotted (${profilePoints} points)`);
+  });
   await page.screenshot({ path: join(OUT, "live-px.png"), fullPage: true });
 
   step("set the pose of the torch camera through the page");
@@ -148,9 +187,21 @@ try {
   await pose.getByLabel("Square size (mm)").fill(String(pattern.square_mm));
   await pose.getByRole("button", { name: "Set pose" }).click();
   await pose.getByRole("status").filter({ hasText: "pose set" }).waitFor({ timeout: 60000 });
-  const poseText = await pose.getByRole("table", { name: "Pose" }).textContent();
-  assert.match(poseText, /Euler/);
+  // "pose set" shows before the page fetches the model and fills the pose table.
+  await eventually(async () => {
+    const poseText = await pose.getByRole("table", { name: "Pose" }).textContent();
+    assert.match(poseText, /Euler/);
+  });
   await pose.getByRole("img", { name: /Grid origin and axes over working\.png/ }).waitFor();
+  // Then it reloads the model list, shows this model with its pose and selects the Pose tab once
+  // more: wait for that before leaving the tab, or the late switch hides the Live tab again.
+  await eventually(async () => {
+    const shown = await page.evaluate(() => {
+      const pose = [...document.querySelectorAll("#model-detail th")].find((th) => th.textContent === "pose");
+      return `${document.querySelector("#model-detail h2")?.textContent ?? "(no model shown)"}; pose: ${pose?.nextElementSibling?.textContent ?? "(none)"}`;
+    });
+    assert.ok(shown.startsWith(`${torch.name} `) && shown.includes("; pose: camera at"), `the model list reloaded with the posed model shown (${shown})`);
+  });
   await page.screenshot({ path: join(OUT, "pose.png"), fullPage: true });
 
   step("stream the bead frames and watch the width plot fill");
@@ -161,12 +212,12 @@ try {
   await live.getByRole("button", { name: "Start" }).click();
   await live.getByRole("status").filter({ hasText: "done" }).waitFor({ timeout: 60000 });
   const plot = live.getByRole("img", { name: "Width and confidence over frames" });
-  // The plot redraws on the next animation frame, which may come just after "done" shows.
-  await page
-    .waitForFunction((n) => Number(document.querySelector("#width-plot").dataset.points) >= n, FRAMES, { timeout: 10000 })
-    .catch(() => {});
-  const points = Number(await plot.getAttribute("data-points"));
-  assert.equal(points, FRAMES, `every frame gave a width point (${points})`);
+  // The plot redraws on the animation frame after the last measurement, which may come after
+  // "done" shows. The figures below are written with each measurement, so they are final by then.
+  await eventually(async () => {
+    const points = Number(await plot.getAttribute("data-points"));
+    assert.equal(points, FRAMES, `every frame gave a width point (${points})`);
+  }, { context: liveState });
   // "5.82 ± 0.004" when the model carries its uncertainty, "5.82" when not.
   const [width, u] = (await live.locator("#stat-width").textContent()).split("±").map(Number);
   const truth = JSON.parse(readFileSync(join(work, "bead", "truth.json"), "utf8"));
@@ -188,11 +239,15 @@ try {
   const welds = page.getByRole("tabpanel", { name: "Welds" });
   await welds.getByRole("button", { name: "P-1/seam-1" }).click();
   const weldPlot = welds.getByRole("img", { name: "Width along the seam with its tolerance band" });
-  await page.waitForFunction(() => Number(document.querySelector("#weld-plot").dataset.points) > 0, null, { timeout: 10000 });
-  assert.equal(Number(await weldPlot.getAttribute("data-points")), FRAMES, "one point per frame");
-  assert.equal(await weldPlot.getAttribute("data-events"), "1", "the event shaded");
-  assert.match(await welds.getByRole("table", { name: "Weld statistics" }).textContent(), /width_mm/);
-  assert.equal(await welds.getByRole("table", { name: "Out-of-tolerance events" }).locator("tbody tr").count(), 1);
+  // The record's detail draws once its frames are fetched.
+  await eventually(async () => {
+    const weldPoints = Number(await weldPlot.getAttribute("data-points"));
+    assert.equal(weldPoints, FRAMES, `one point per frame (${weldPoints})`);
+  }, { context: async () => `the record says "${await welds.locator("#weld-title").textContent()}"` });
+  await eventually(async () => assert.equal(await weldPlot.getAttribute("data-events"), "1", "the event shaded"));
+  await eventually(async () => assert.match(await welds.getByRole("table", { name: "Weld statistics" }).textContent(), /width_mm/));
+  await eventually(async () =>
+    assert.equal(await welds.getByRole("table", { name: "Out-of-tolerance events" }).locator("tbody tr").count(), 1, "one event row"));
   await page.screenshot({ path: join(OUT, "welds.png"), fullPage: true });
   await page.getByRole("tab", { name: "Live" }).click();
   for (const field of ["Weld id", "Part", "Width tolerance lo,hi (mm)"]) await live.getByLabel(field).fill("");
@@ -202,16 +257,28 @@ try {
     "--seeds", readFileSync(join(work, "bead", "seeds.txt"), "utf8").trim(), "--count", "200", "--rate", "20", join(work, "bead")],
     { stdio: ["ignore", "ignore", "inherit"] });
   try {
+    let fed;
     for (let i = 0; ; i++) {
-      if ((await (await fetch(`${base}/v1/sessions`)).json()).length) break;
+      [fed] = await (await fetch(`${base}/v1/sessions`)).json();
+      if (fed) break;
       if (i > 100) throw new Error("the feeding client did not start a session");
       await new Promise((r) => setTimeout(r, 100));
     }
     await live.getByRole("button", { name: "Refresh sessions" }).click();
-    await live.getByLabel("Running session").selectOption({ index: 0 });
+    // The list refills once its fetch returns; until then it holds the Live tab's earlier answer
+    // ("no session is running"), and watching that would be refused.
+    const sessionChoice = live.getByLabel("Running session");
+    await eventually(async () => {
+      const offered = await sessionChoice.locator("option").evaluateAll((os) => os.map((o) => o.value));
+      assert.equal(offered[0], fed.session_id, `the running session is offered first (${JSON.stringify(offered)})`);
+    });
+    await sessionChoice.selectOption({ index: 0 });
     await live.getByRole("button", { name: "Watch" }).click();
     await live.getByRole("status").filter({ hasText: "watching" }).waitFor();
-    await page.waitForFunction(() => Number(document.querySelector("#width-plot").dataset.points) >= 10, null, { timeout: 30000 });
+    await eventually(async () => {
+      const watched = Number(await live.getByRole("img", { name: "Width and confidence over frames" }).getAttribute("data-points"));
+      assert.ok(watched >= 10, `the watched session's widths were plotted (${watched} points)`);
+    }, { ms: 30000, context: liveState });
     await page.screenshot({ path: join(OUT, "watch.png"), fullPage: true });
   } finally {
     feeder.kill();
@@ -240,7 +307,8 @@ try {
   assert.equal(await models.getByRole("table", { name: "Camera models" }).locator("tbody tr").count(), 2, "dismissed: kept");
   page.once("dialog", (d) => d.accept());
   await models.getByRole("button", { name: "Delete model" }).click();
-  await page.waitForFunction(() => document.querySelectorAll("#model-rows tr").length === 1);
+  await eventually(async () =>
+    assert.equal(await models.getByRole("table", { name: "Camera models" }).locator("tbody tr").count(), 1, "accepted: deleted"));
   await page.screenshot({ path: join(OUT, "models.png"), fullPage: true });
 
   step("a service with tokens: the page asks for one, then works with it");
@@ -271,6 +339,8 @@ try {
   await cleanup();
 } catch (e) {
   console.error(e);
+  // What the page showed when it failed.
+  if (page) await page.screenshot({ path: join(OUT, "failure.png"), fullPage: true }).catch(() => {});
   await cleanup();
   process.exit(1);
 }
