@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Calibration speed, weldvision against OpenCV-Python on the very same images, in one run:
-# the criterion bench (service/benches/calibration.rs) dumps its 15 synthetic PNGs, then
+# the criterion bench (service/measure/benches/calibration.rs) dumps its 15 synthetic PNGs, then
 # benches/opencv_calibrate.py times the classic and SB detectors on those and on the udacity
 # photos, and a table sets the figures side by side. Owns only this comparison.
 #
@@ -10,7 +10,7 @@
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-DATA="$ROOT/service/tests/data/chessboard-udacity"
+DATA="$ROOT/service/testkit/data/chessboard-udacity"
 PY="${PYTHON:-python3}"
 
 # The project's shared, warm target directory when it exists (a cold release build takes ~10 min).
@@ -34,11 +34,11 @@ CRIT="$TARGET/criterion/calibrate"
 LOAD_BEFORE="$(cut -d' ' -f1-3 /proc/loadavg)"
 
 echo "== building the bench (target dir $TARGET)"
-cargo bench -p weldvision --bench calibration --no-run --manifest-path "$ROOT/Cargo.toml"
+cargo bench -p weldvision-measure --bench calibration --no-run --manifest-path "$ROOT/Cargo.toml"
 
 echo "== weldvision: criterion bench"
 rm -rf "$CRIT"/*/new
-WV_BENCH_DUMP="$SYNTH" cargo bench -p weldvision --bench calibration --manifest-path "$ROOT/Cargo.toml" \
+WV_BENCH_DUMP="$SYNTH" cargo bench -p weldvision-measure --bench calibration --manifest-path "$ROOT/Cargo.toml" \
   | tee "$WORK/rust.log"
 grep -o 'WV_RESULT {.*}' "$WORK/rust.log" | sed 's/^WV_RESULT //' >"$WORK/rust.jsonl"
 

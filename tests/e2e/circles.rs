@@ -3,8 +3,8 @@
 //! principal point on the rendered truth. Owns only this check.
 
 use serde_json::Value;
-use weldvision::synth::circle_look::{generate, rig_camera, CircleLook};
 use weldvision_api::Pattern;
+use weldvision_synth::circle_look::{generate, rig_camera, CircleLook};
 
 use crate::harness::{client, form, Server};
 

@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision_api::Pattern;
+use weldvision_synth::{CalibScene, RenderOptions, Renderer};
 
 /// The real image sets: the udacity photos in the repository; the others found or skipped.
-pub use crate::common::{real_data, udacity};
+pub use weldvision_testkit::{real_data, udacity};
 
 pub struct Server {
     child: Child,
@@ -193,8 +193,8 @@ pub fn client() -> reqwest::blocking::Client {
 /// `n` PNG views of a 9×6 chessboard (20 mm squares) by the wide-angle synthetic camera.
 pub fn synthetic_views(n: usize, seed: u64) -> Vec<(String, Vec<u8>)> {
     let pattern = Pattern::chessboard(9, 6, 20.0);
-    let target = synth::target::for_pattern(&pattern).unwrap();
-    let (camera, w, h) = synth::calib::wide_angle_camera();
+    let target = weldvision_synth::target::for_pattern(&pattern).unwrap();
+    let (camera, w, h) = weldvision_synth::calib::wide_angle_camera();
     CalibScene::generate(
         Renderer::new(camera, w, h, 2),
         pattern,

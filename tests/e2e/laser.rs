@@ -3,13 +3,13 @@
 //! stream asking for width and depth together on a frame with a pool. Owns no product code.
 
 use serde_json::{json, Value};
-use weldvision::synth::laser::{render, HeightField, LaserLook, LaserRig};
+use weldvision_synth::laser::{render, HeightField, LaserLook, LaserRig};
 
 use crate::harness::Server;
 use crate::stream::{connect, png, recv, send};
 
 fn import(server: &Server, rig: &LaserRig) -> String {
-    let model = crate::common::posed(rig.truth()).unwrap();
+    let model = weldvision_measure::tool_pose::posed(rig.truth().model, rig.truth().pose).unwrap();
     let pose = model.pose.unwrap();
     let body = json!({
         "name": "laser sensor",
@@ -180,7 +180,8 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         let server_url = server.url.clone();
         move || {
             let rig = LaserRig::paper_like();
-            let model = crate::common::posed(rig.truth()).unwrap();
+            let model =
+                weldvision_measure::tool_pose::posed(rig.truth().model, rig.truth().pose).unwrap();
             let body = json!({"image_size": model.image_size, "K": model.k, "dist": model.dist});
             let v: Value = reqwest::blocking::Client::new()
                 .post(format!("{server_url}/v1/models"))
@@ -211,8 +212,8 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
 /// on every frame, each against the renderer's truth.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn width_and_depth_both_measured_on_frames_that_show_bead_and_line() {
-    use weldvision::synth::bead::{BeadOptions, BeadScene};
-    use weldvision::synth::laser::overlay;
+    use weldvision_synth::bead::{BeadOptions, BeadScene};
+    use weldvision_synth::laser::overlay;
     let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
     let scene = BeadScene::generate(4, 23, 0.0, &BeadOptions::default()).unwrap();
     let rig = LaserRig::on_torch(&scene, -4.0);
@@ -292,10 +293,10 @@ async fn width_and_depth_both_measured_on_frames_that_show_bead_and_line() {
 /// The structured-light paper's set-up: camera 74.46 mm from the cross-hair at 26.7°, laser
 /// 50 mm at 25°.
 fn paper_crosshair_setup() -> (
-    weldvision::geometry::crosshair::CameraGeometry,
-    weldvision::geometry::crosshair::LaserGeometry,
+    weldvision_geometry::crosshair::CameraGeometry,
+    weldvision_geometry::crosshair::LaserGeometry,
 ) {
-    use weldvision::geometry::crosshair::{CameraGeometry, LaserGeometry};
+    use weldvision_geometry::crosshair::{CameraGeometry, LaserGeometry};
     let (e, range) = (26.7f64.to_radians(), 74.46);
     let a = 25f64.to_radians();
     (
@@ -315,7 +316,7 @@ fn paper_crosshair_setup() -> (
 
 #[test]
 fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
-    use weldvision::geometry::crosshair::render_points;
+    use weldvision_geometry::crosshair::render_points;
     let server = Server::start();
     let id = import(&server, &LaserRig::paper_like());
     // The paper's set-up: camera 74.46 mm at 26.7°, x′ 27.42 mm, 7 µm pixels; laser 50 mm at 25°, fan 10°.
@@ -484,8 +485,8 @@ fn the_board_method_over_http_on_the_real_photos() {
 #[test]
 fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
     use base64::Engine;
-    use weldvision::geometry::crosshair::render_points;
-    use weldvision::synth::crosshair::{render_image, CrosshairLook};
+    use weldvision_geometry::crosshair::render_points;
+    use weldvision_synth::crosshair::{render_image, CrosshairLook};
     let server = Server::start();
     let http = reqwest::blocking::Client::new();
     // A band-pass camera with the paper's pinhole: f = x′ / pitch = 27.42 / 0.007 px, no distortion.

@@ -4,13 +4,12 @@
 mod auth;
 mod bad_input;
 mod circles;
-// Where the real image sets are (shared with service/tests).
-#[path = "../../service/tests/common/mod.rs"]
-mod common;
 mod docs;
 mod harness;
+mod hostile;
 mod laser;
 mod limits;
+mod manifests;
 mod models;
 mod mqtt;
 mod offline;

@@ -226,7 +226,10 @@ fn the_curl_walkthrough_runs_as_written() {
     for (name, bytes) in synthetic_views(10, 5) {
         std::fs::write(dir.path().join(name), bytes).unwrap();
     }
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/curl/walkthrough.sh");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tests/curl/walkthrough.sh"
+    );
     let out = Command::new("bash")
         .arg(script)
         .arg(dir.path())

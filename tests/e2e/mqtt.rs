@@ -14,7 +14,7 @@ use rumqttc::{AsyncClient, Event, Incoming, MqttOptions, QoS};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
 
-use weldvision::synth::torch::TorchRig;
+use weldvision_synth::torch::TorchRig;
 
 use crate::harness::Server;
 use crate::stream::{beads, calibrated_and_posed, seeds, started};

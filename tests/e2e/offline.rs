@@ -5,7 +5,7 @@ use std::process::Command;
 
 use opencv::prelude::*;
 use serde_json::Value;
-use weldvision::synth::bead::{BeadOptions, BeadScene};
+use weldvision_synth::bead::{BeadOptions, BeadScene};
 
 use crate::harness::{client, Server};
 

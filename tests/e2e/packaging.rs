@@ -5,7 +5,7 @@ use std::collections::BTreeSet;
 use std::process::Command;
 
 fn root(path: &str) -> String {
-    std::fs::read_to_string(format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    std::fs::read_to_string(format!("{}/../../{path}", env!("CARGO_MANIFEST_DIR"))).unwrap()
 }
 
 /// The words after `apt-get install` up to the end of that shell command, per Dockerfile stage.

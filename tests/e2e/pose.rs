@@ -404,7 +404,7 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
 
 #[test]
 fn extrinsics_from_a_grid_image_over_http_find_the_camera_on_the_torch() {
-    use weldvision::synth::{self, torch::TorchRig, RenderOptions, Renderer};
+    use weldvision_synth::{torch::TorchRig, RenderOptions, Renderer};
     let server = Server::start();
     let http = client();
     let rig = TorchRig::paw_like(18.0);
@@ -423,7 +423,7 @@ fn extrinsics_from_a_grid_image_over_http_find_the_camera_on_the_torch() {
         .json()
         .unwrap();
     let id = model["id"].as_str().unwrap();
-    let target = synth::target::for_pattern(&rig.grid).unwrap();
+    let target = weldvision_synth::target::for_pattern(&rig.grid).unwrap();
     let view = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2)
         .render(target.as_ref(), &rig.cw(), &RenderOptions::default())
         .unwrap();

@@ -3,8 +3,8 @@
 //! with their laser ranges mapped to robot coordinates. Owns no product code.
 
 use serde_json::{json, Value};
-use weldvision::synth::endface::{EndFace, EndFaceRig};
 use weldvision_api::{encode_envelope, FrameHeader};
+use weldvision_synth::endface::{EndFace, EndFaceRig};
 
 use crate::harness::Server;
 use crate::stream::{connect, png, recv, send};

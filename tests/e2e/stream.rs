@@ -7,10 +7,10 @@ use std::time::Duration;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
-use weldvision::synth::bead::{BeadOptions, BeadScene};
-use weldvision::synth::torch::TorchRig;
-use weldvision::synth::{self, CalibScene, RenderOptions, Renderer};
 use weldvision_api::{encode_envelope, FrameHeader};
+use weldvision_synth::bead::{BeadOptions, BeadScene};
+use weldvision_synth::torch::TorchRig;
+use weldvision_synth::{CalibScene, RenderOptions, Renderer};
 
 use crate::harness::Server;
 
@@ -28,7 +28,7 @@ pub(crate) fn png(img: &opencv::core::Mat) -> Vec<u8> {
 /// HTTP as a client would; returns the model id.
 pub(crate) async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> String {
     let http = reqwest::Client::new();
-    let target = synth::target::for_pattern(&rig.grid).unwrap();
+    let target = weldvision_synth::target::for_pattern(&rig.grid).unwrap();
     let renderer = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2);
     let scene = CalibScene::generate(
         renderer,

@@ -5,7 +5,7 @@
 use futures_util::SinkExt;
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
-use weldvision::synth::torch::TorchRig;
+use weldvision_synth::torch::TorchRig;
 
 use crate::harness::Server;
 use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send, until_summary};

@@ -8,9 +8,9 @@ use std::time::Duration;
 use futures_util::SinkExt;
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
-use weldvision::synth::bead::BeadScene;
-use weldvision::synth::torch::TorchRig;
 use weldvision_api::{encode_envelope, FrameHeader};
+use weldvision_synth::bead::BeadScene;
+use weldvision_synth::torch::TorchRig;
 
 use crate::harness::Server;
 use crate::stream::{

@@ -5,8 +5,8 @@
 use futures_util::SinkExt;
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
-use weldvision::synth::bead::{pixel_on_plane, BeadOptions, BeadScene};
-use weldvision::synth::torch::TorchRig;
+use weldvision_synth::bead::{pixel_on_plane, BeadOptions, BeadScene};
+use weldvision_synth::torch::TorchRig;
 
 use crate::harness::Server;
 use crate::stream::{

@@ -1,0 +1,14 @@
+//! Accuracy against known truth (rendered scenes) and against references on real images: the
+//! calibration, circle grids, the pose, the light plane and depth, positioning, uncertainty, the
+//! bead width, and partial JPEG decodes. One test binary, a module per subject.
+
+mod calibration;
+mod circles;
+mod common;
+mod laser;
+mod laser_rig;
+mod partial_decode;
+mod pose;
+mod position;
+mod uncertainty;
+mod width;

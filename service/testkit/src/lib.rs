@@ -1,0 +1,82 @@
+//! Test helpers for weldvision: where the real image sets are, and the loud skip when one is
+//! missing.
+//!
+//! The one place that knows where real images are. Sets whose licence allows it are in the
+//! repository (`service/testkit/data/`, e.g. the MIT udacity chessboard); sets that may not be
+//! redistributed are looked for in `$WELDVISION_TEST_DATA`, then in `shared/data` beside the
+//! repository. A test whose set is absent says so loudly on stderr (`SKIPPED <test>: <reason>`,
+//! also appended to `$WELDVISION_SKIP_LOG`, which scripts/test prints at the end) and skips,
+//! except under CI (`CI` set), which has the data: there it fails. A dev-dependency only.
+
+use std::path::{Path, PathBuf};
+
+/// The real sets kept in the repository: `service/testkit/data/`.
+pub fn repo_data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data")
+}
+
+/// The udacity chessboard photos (MIT, in the repository: always there).
+pub fn udacity() -> PathBuf {
+    repo_data_dir().join("chessboard-udacity")
+}
+
+/// Where a set that is not in the repository may be: `$WELDVISION_TEST_DATA/NAME`, then
+/// `shared/data/NAME` beside the repository.
+fn candidates(name: &str) -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(root) = std::env::var_os("WELDVISION_TEST_DATA") {
+        dirs.push(PathBuf::from(root).join(name));
+    }
+    // CARGO_MANIFEST_DIR is REPO/service/testkit: shared/ sits beside REPO.
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let beside = manifest.ancestors().nth(3).unwrap_or(manifest);
+    dirs.push(beside.join("shared/data").join(name));
+    dirs
+}
+
+/// The folder of the real set `name` for `test`, or `None` after saying on stderr which test was
+/// skipped and why. Under CI a missing set fails the test instead: CI has every set.
+pub fn real_data(test: &str, name: &str) -> Option<PathBuf> {
+    let in_repo = repo_data_dir().join(name);
+    if in_repo.is_dir() {
+        return Some(in_repo);
+    }
+    let dirs = candidates(name);
+    if let Some(dir) = dirs.iter().find(|d| d.is_dir()) {
+        return Some(dir.clone());
+    }
+    let looked: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+    let reason = format!(
+        "the real image set {name}/ is not here (looked in {}); it may not be redistributed, so \
+         the repository does not carry it: set WELDVISION_TEST_DATA to the folder holding {name}/",
+        looked.join(", ")
+    );
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{test}: {reason} (CI is set, and CI must have every real set)"
+    );
+    eprintln!("SKIPPED {test}: {reason}");
+    // cargo test hides a passing test's stderr: scripts/test names the skips again at the end.
+    if let Some(log) = std::env::var_os("WELDVISION_SKIP_LOG") {
+        use std::io::Write;
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+        {
+            let _ = writeln!(f, "SKIPPED {test}: {reason}");
+        }
+    }
+    None
+}
+
+/// The `.jpg` files of a folder, sorted by name.
+pub fn jpgs(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .collect();
+    files.sort();
+    files
+}

@@ -1,0 +1,242 @@
+//! One edge in one frame: from the coarse line (or the last frame's curve) to sub-pixel points traced along the whole
+//! visible edge and the robust curve through them ([`curve`]); the plausibility gates. Owns no state between frames.
+
+use super::coarse::Segment;
+use super::curve::{self, Curve};
+use super::lines::V2;
+use super::trace::{self, Frame, Reach};
+use crate::grey::GreyView;
+
+/// One tracked edge: its landmark, direction, the normal into the bead, what is known of it and
+/// the last curve found (which guides the next frame's profiles).
+#[derive(Debug, Clone)]
+pub(super) struct Edge {
+    pub p: V2,
+    pub d: V2,
+    pub inward: V2,
+    pub polarity: Option<f64>,
+    /// Running mean of the edge's gradient peak, grey levels per pixel.
+    pub contrast: Option<f64>,
+    pub lost: u32,
+    pub curve: Option<EdgeCurve>,
+}
+
+impl Edge {
+    /// A new edge at `p` running along `d`, with `inward` pointing into the bead.
+    pub fn at(p: V2, d: V2, inward: V2, polarity: Option<f64>) -> Self {
+        Self {
+            p,
+            d,
+            inward,
+            polarity,
+            contrast: None,
+            lost: 0,
+            curve: None,
+        }
+    }
+}
+
+/// The curve of one edge in one frame, in the edge's own frame, and the points behind it.
+#[derive(Debug, Clone)]
+pub(crate) struct EdgeCurve {
+    pub frame: Frame,
+    pub curve: Curve,
+    /// The inliers' s, sorted.
+    pub s_in: Vec<f64>,
+    /// The inlier points, raw pixels.
+    pub points: Vec<[f64; 2]>,
+    /// Profiles traced with an edge found, and how many the curve kept.
+    pub attempted: usize,
+    pub inliers: usize,
+    /// RMS of the inliers about the curve, pixels.
+    pub rms: f64,
+    /// Median gradient peak of the inliers, grey levels per pixel.
+    pub contrast: f64,
+    /// +1 when the grey rises into the bead, −1 when it falls.
+    pub polarity: f64,
+    /// The knot spacing of the curve, pixels.
+    pub knot: f64,
+}
+
+impl EdgeCurve {
+    pub fn t(&self, s: f64) -> f64 {
+        self.curve.eval(s)
+    }
+
+    pub fn point(&self, s: f64) -> V2 {
+        self.frame.at(s, self.t(s))
+    }
+
+    /// The unit tangent at s.
+    pub fn tangent(&self, s: f64) -> V2 {
+        let v = self.frame.d + self.frame.n * self.curve.slope(s);
+        v / v.norm().max(1e-12)
+    }
+
+    /// Whether an inlier lies within `reach` of s (the curve is data there, not a bridge).
+    pub fn covered(&self, s: f64, reach: f64) -> bool {
+        let i = self.s_in.partition_point(|&v| v < s);
+        let near = |j: usize| self.s_in.get(j).is_some_and(|&v| (v - s).abs() <= reach);
+        near(i) || (i > 0 && near(i - 1))
+    }
+
+    /// The range of s the inliers span.
+    pub fn span(&self) -> (f64, f64) {
+        (
+            self.s_in.first().copied().unwrap_or(0.0),
+            self.s_in.last().copied().unwrap_or(0.0),
+        )
+    }
+}
+
+/// How far an edge may move across itself between two frames, pixels (times 1 + frames lost).
+const JUMP_PX: f64 = 12.0;
+/// The least inlier share of the traced points, and the least inliers, that make an edge.
+const MIN_SHARE: f64 = 0.5;
+const MIN_INLIERS: usize = 12;
+
+pub(super) fn perp(v: V2) -> V2 {
+    V2::new(-v.y, v.x)
+}
+
+/// Why a fitted edge cannot be the tracked one, if it cannot: too few of the traced points on
+/// one smooth curve, much weaker than the edge has been, or moved across itself more than a
+/// bead edge does between frames (the paper's second assumption), measured between the curves.
+pub(super) fn implausible(prev: &Edge, new: &EdgeCurve, fresh: bool) -> Option<String> {
+    let share = new.inliers as f64 / new.attempted.max(1) as f64;
+    if share < MIN_SHARE || new.inliers < MIN_INLIERS {
+        return Some(format!(
+            "the sub-pixel points do not follow one smooth edge ({}/{} on the curve, {:.1} px RMS)",
+            new.inliers, new.attempted, new.rms
+        ));
+    }
+    if let Some(c) = prev.contrast {
+        if new.contrast < 0.4 * c {
+            return Some(format!(
+                "the edge found is much weaker than the edge has been ({:.0} against {:.0} grey levels per pixel)",
+                new.contrast, c
+            ));
+        }
+    }
+    if fresh {
+        return None;
+    }
+    let old = prev.curve.as_ref()?;
+    // The median shift across the edge over the stretch both curves cover.
+    let (lo, hi) = old.span();
+    let (nlo, nhi) = new.span();
+    let (a, b) = (lo.max(nlo), hi.min(nhi));
+    if b <= a {
+        return None;
+    }
+    let mut shifts: Vec<f64> = (0..=16)
+        .map(|k| {
+            let s = a + (b - a) * k as f64 / 16.0;
+            (new.point(s) - old.point(s)).dot(&old.frame.n)
+        })
+        .collect();
+    shifts.sort_by(|x, y| x.total_cmp(y));
+    let jump = shifts[shifts.len() / 2];
+    let grace = 1.0 + prev.lost as f64;
+    if jump.abs() > JUMP_PX * grace {
+        return Some(format!(
+            "the edge found is {jump:.0} px from the edge's last position, more than the {:.0} px it may move",
+            JUMP_PX * grace
+        ));
+    }
+    None
+}
+
+/// Sub-pixel points along the whole visible edge and the robust curve through them. The trace
+/// starts at the coarse segment's point next to the last landmark (or, tracking, at the last
+/// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels.
+pub(super) fn refine_edge(
+    img: &GreyView,
+    e: &Edge,
+    seg: Option<&Segment>,
+    knot: f64,
+    guided: bool,
+) -> Option<EdgeCurve> {
+    let diagonal = ((img.width * img.width + img.height * img.height) as f64).sqrt();
+    let (frame, start, slope0, guide_curve) = match (&e.curve, seg) {
+        (Some(c), _) if guided => {
+            let (s0, _) = c.frame.coords(e.p);
+            (c.frame, (s0, c.t(s0)), c.curve.slope(s0), Some(c))
+        }
+        (_, Some(seg)) => {
+            let (a, b) = (V2::new(seg[0][0], seg[0][1]), V2::new(seg[1][0], seg[1][1]));
+            let mut d = (b - a).try_normalize(1e-9)?;
+            if d.dot(&e.d) < 0.0 {
+                d = -d;
+            }
+            let mut n = perp(d);
+            if n.dot(&e.inward) < 0.0 {
+                n = -n;
+            }
+            let centre = (a + b) / 2.0;
+            let origin = centre + d * (e.p - centre).dot(&d);
+            (Frame { origin, d, n }, (0.0, 0.0), 0.0, None)
+        }
+        _ => {
+            let mut n = perp(e.d);
+            if n.dot(&e.inward) < 0.0 {
+                n = -n;
+            }
+            let frame = Frame {
+                origin: e.p,
+                d: e.d,
+                n,
+            };
+            (frame, (0.0, 0.0), 0.0, None)
+        }
+    };
+    let lost = e.lost.min(3) as i32;
+    let reach = Reach {
+        step: trace::STEP,
+        radius: if guide_curve.is_some() { 5 } else { 7 } + 2 * lost,
+        max_miss: if guide_curve.is_some() { 12 } else { 8 },
+        max_s: diagonal,
+    };
+    let polarity = match e.polarity {
+        Some(p) => p,
+        None => trace::polarity_at(img, &frame, start.0, start.1, reach.radius)?,
+    };
+    let guide = guide_curve.map(|c| {
+        let (lo, hi) = c.span();
+        move |s: f64| (s >= lo - 2.0 * c.knot && s <= hi + 2.0 * c.knot).then(|| c.t(s))
+    });
+    let guide_ref: Option<&dyn Fn(f64) -> Option<f64>> =
+        guide.as_ref().map(|g| g as &dyn Fn(f64) -> Option<f64>);
+    let pts = trace::trace(img, &frame, start, slope0, polarity, guide_ref, &reach);
+    if pts.len() < MIN_INLIERS {
+        return None;
+    }
+    let s: Vec<f64> = pts.iter().map(|p| p.s).collect();
+    let t: Vec<f64> = pts.iter().map(|p| p.t).collect();
+    let c = curve::fit(&s, &t, knot)?;
+    let mut peaks = Vec::with_capacity(pts.len());
+    let mut s_in = Vec::with_capacity(pts.len());
+    let mut points = Vec::with_capacity(pts.len());
+    for (p, &keep) in pts.iter().zip(&c.inliers) {
+        if keep {
+            peaks.push(p.peak);
+            s_in.push(p.s);
+            let q = frame.at(p.s, p.t);
+            points.push([q.x, q.y]);
+        }
+    }
+    peaks.sort_by(|a, b| a.total_cmp(b));
+    let contrast = *peaks.get(peaks.len() / 2)?;
+    Some(EdgeCurve {
+        frame,
+        attempted: pts.len(),
+        inliers: points.len(),
+        rms: c.rms,
+        curve: c,
+        s_in,
+        points,
+        contrast,
+        polarity,
+        knot,
+    })
+}

@@ -1,0 +1,544 @@
+//! Bead-width tracking on RAW grey frames (PAW paper IV-C, then edges as curves, tracking, confidence): owns the
+//! per-frame edge curves in raw pixels and the state between frames; never undistorts, never converts to mm.
+//!
+//! Per frame and edge: on a fresh start a window around the landmark (the seed at first) and the
+//! paper's smoothing → Canny → Otsu → Hough → three selection rules ([`coarse`]) give a line;
+//! then grey profiles across the edge are traced along the whole visible edge ([`trace`]),
+//! centred on the last frame's curve once tracking, and a robust smoothing curve is fitted
+//! through their sub-pixel gradient peaks ([`curve`]): real edges ripple. The measuring run
+//! ([`run`]) is where both curves are data and bound a band; both edges go out sampled at
+//! matched sections from the pool end, and `width_profile` turns them into local widths on the
+//! work surface. Without seeds the bead is found first ([`find`]).
+
+pub mod coarse;
+mod curve;
+mod edge;
+mod find;
+mod lines;
+mod run;
+mod trace;
+
+use opencv::core::{Mat, CV_8UC1, CV_8UC3, CV_8UC4};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+use self::coarse::Prior;
+use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
+use self::lines::V2;
+use crate::grey::GreyView;
+use crate::region::{DecodedPart, Reads, Region};
+use crate::VisionError;
+
+/// How to start: two pixels, one on each bead edge (the PAW paper's two clicks); `None` finds
+/// the bead automatically.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WidthConfig {
+    pub seeds: Option<[[f64; 2]; 2]>,
+}
+
+/// What a Rerun view would draw for one frame (raw pixels).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WidthDebug {
+    /// The coarse windows, x, y, w, h.
+    pub windows: Vec<[i32; 4]>,
+    /// Every Hough segment of the right orientation (and the automatic finder's lines).
+    pub candidate_lines: Vec<[[f64; 2]; 2]>,
+    /// The segments step 7 chose, one per edge found.
+    pub chosen_lines: Vec<[[f64; 2]; 2]>,
+    /// Each window's filtered image and edge map, only while images are captured
+    /// ([`WidthTracker::capture_images`]).
+    pub images: Vec<coarse::WindowImages>,
+}
+
+/// One frame's result.
+#[derive(Debug, Clone)]
+pub struct WidthFrame {
+    /// Sub-pixel points on each edge (inliers of the curve fits), raw pixels, in seed order;
+    /// `None` when an edge was not found in this frame (never a stale value).
+    pub edges: Option<[Vec<[f64; 2]>; 2]>,
+    /// Both edge curves sampled at matched sections over the measuring run, raw pixels, from the
+    /// end nearest the pool (edge 1, edge 2); `None` with `edges`.
+    pub curves: Option<[Vec<[f64; 2]>; 2]>,
+    /// Standard uncertainty of the mean width from the edge fits, pixels.
+    pub u_px: f64,
+    /// Whether the run's first end is the pool (a bright end was seen there).
+    pub pool_seen: bool,
+    /// 0..1: inlier share × fit residual × edge contrast × band contrast × run length (see
+    /// [`frame_confidence`]); 0 when the edges were not found.
+    pub confidence: f64,
+    /// (code, message): `bead_not_found`, `edge_lost`, `edges_implausible`, `low_confidence`.
+    pub warnings: Vec<(&'static str, String)>,
+    pub debug: WidthDebug,
+}
+
+/// The tracker: the two edges carried frame to frame.
+#[derive(Debug, Clone)]
+pub struct WidthTracker {
+    width: u32,
+    height: u32,
+    seeded: bool,
+    edges: Option<[Edge; 2]>,
+    /// No frame has been measured since the start or the last (re)acquisition.
+    fresh: bool,
+    /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
+    capture: bool,
+    /// What the last frame's measurement read (the next frames' decode region).
+    reads: Reads,
+}
+
+/// Side of the coarse window, pixels (grows while an edge is lost).
+const WINDOW: i32 = 128;
+/// Rows the decode region reaches beyond what the last frame read, above and below: what the
+/// edges and the pool move between frames (a frame that needs more is decoded whole). On the
+/// Xiris footage 8 rows had 23–29 of 150 frames decoded again, 24 rows 9–14, 32 rows 8–12.
+const REGION_MARGIN: usize = 24;
+/// Frames with an edge lost after which an automatic tracker looks for the bead afresh.
+const REACQUIRE_AFTER: u32 = 3;
+
+/// The confidence of a frame, 0..1: the product of
+/// - the inlier share of the traced points (1 at ≥ 80 %, 0 at ≤ 40 %), the worse edge;
+/// - how densely the edge was found along the run (1 when at least 85 % of the profiles there
+///   have a point on the curve, 0 at ≤ 45 %), the worse edge: texture is found in patches;
+/// - the scatter about the curves: 1 / (1 + (RMS / 1.5 px)²), the worse edge (a curve through
+///   texture scatters; a real soft edge's points scatter by a few tenths);
+/// - the edge contrast against the profiles' noise (1 at ≥ 4 grey levels per pixel of
+///   gradient, 0 at ≤ 1), the worse edge;
+/// - the band's contrast against both sides (1 at ≥ 10 grey levels, 0 at ≤ 3);
+/// - the run's length (1 at ≥ one bead width, 0 at none): a short run is a guess;
+/// - the band's shape: 1 / (1 + (spread / 0.12)²) with spread the local widths' standard
+///   deviation over their mean (a bead's ripple is a few per cent of its width; a pool's
+///   outline or a column of arc light widens and narrows by tens of per cent).
+pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run) -> f64 {
+    let (width_px, spread) = width_spread(r);
+    let run_px = polyline_length(&r.curves[0]);
+    let band = r.band_contrast;
+    let share = |c: &EdgeCurve| {
+        let s = c.inliers as f64 / c.attempted.max(1) as f64;
+        ((s - 0.4) / 0.4).clamp(0.0, 1.0)
+    };
+    let resid = |c: &EdgeCurve| 1.0 / (1.0 + (c.rms / 1.5).powi(2));
+    let contrast = |c: &EdgeCurve| ((c.contrast - 1.0) / 3.0).clamp(0.0, 1.0);
+    let band = ((band - 3.0) / 7.0).clamp(0.0, 1.0);
+    let length = (run_px / width_px.max(1.0)).clamp(0.0, 1.0);
+    let shape = 1.0 / (1.0 + (spread / 0.12).powi(2));
+    let density = |c: &EdgeCurve, (lo, hi): (f64, f64)| {
+        let found = c.s_in.iter().filter(|&&s| s >= lo && s <= hi).count() as f64;
+        let d = found * trace::STEP / (hi - lo + trace::STEP);
+        ((d - 0.45) / 0.4).clamp(0.0, 1.0)
+    };
+    density(a, r.s_range[0]).min(density(b, r.s_range[1]))
+        * share(a).min(share(b))
+        * resid(a).min(resid(b))
+        * contrast(a).min(contrast(b))
+        * band
+        * length
+        * shape
+}
+
+/// The mean distance between the run's matched edge points (pixels), and their standard
+/// deviation over the mean.
+fn width_spread(r: &run::Run) -> (f64, f64) {
+    let w: Vec<f64> = r.curves[0]
+        .iter()
+        .zip(&r.curves[1])
+        .map(|(p, q)| ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt())
+        .collect();
+    let n = w.len().max(1) as f64;
+    let mean = w.iter().sum::<f64>() / n;
+    let var = w.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt() / mean.max(1e-9))
+}
+
+/// The knot spacing of the edge curves for a bead whose edges are at these landmarks: about a
+/// twelfth of its width, 10 to 32 px (ripple a few millimetres long is followed, noise is not).
+fn knot_for(edges: &[Edge; 2]) -> f64 {
+    (0.08 * (edges[1].p - edges[0].p).norm()).clamp(10.0, 32.0)
+}
+
+/// The length of a polyline, pixels.
+fn polyline_length(p: &[[f64; 2]]) -> f64 {
+    p.windows(2)
+        .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+        .sum()
+}
+
+impl WidthTracker {
+    /// A tracker for `width`×`height` frames; refuses seeds outside the image or on one spot.
+    pub fn new(config: WidthConfig, width: u32, height: u32) -> Result<Self, VisionError> {
+        if width < 32 || height < 32 || width > 16_384 || height > 16_384 {
+            return Err(VisionError::InvalidParameter(format!(
+                "a {width}×{height} frame cannot be measured; frames must be 32 to 16384 pixels a side"
+            )));
+        }
+        let edges = match config.seeds {
+            None => None,
+            Some([a, b]) => {
+                for (i, s) in [a, b].iter().enumerate() {
+                    let inside = s.iter().all(|v| v.is_finite())
+                        && s[0] >= 0.0
+                        && s[1] >= 0.0
+                        && s[0] <= width as f64 - 1.0
+                        && s[1] <= height as f64 - 1.0;
+                    if !inside {
+                        return Err(VisionError::InvalidParameter(format!(
+                            "width seed {} [{}, {}] is outside the {width}×{height} image; click a pixel on each bead edge",
+                            i + 1,
+                            s[0],
+                            s[1]
+                        )));
+                    }
+                }
+                let (pa, pb) = (V2::new(a[0], a[1]), V2::new(b[0], b[1]));
+                let gap = (pb - pa).norm();
+                if gap < 4.0 {
+                    return Err(VisionError::InvalidParameter(format!(
+                        "the two width seeds are {gap:.1} pixels apart; put one on each edge of the bead"
+                    )));
+                }
+                let m = (pb - pa) / gap;
+                let d = perp(m);
+                Some([Edge::at(pa, d, m, None), Edge::at(pb, d, -m, None)])
+            }
+        };
+        Ok(Self {
+            width,
+            height,
+            seeded: config.seeds.is_some(),
+            edges,
+            fresh: true,
+            capture: false,
+            reads: Reads::new(height as usize),
+        })
+    }
+
+    /// Keeps (or stops keeping) each window's filtered image and edge map for a debug view;
+    /// off by default, as the copies cost time a stream without Rerun need not spend.
+    pub fn capture_images(&mut self, on: bool) {
+        self.capture = on;
+    }
+
+    /// Finds the bead without seeds: each of the finder's candidates is traced as a first frame
+    /// would be, and the one with the best confidence over the longest run is taken.
+    fn acquire(
+        &self,
+        mat: &Mat,
+        view: &GreyView,
+        debug: &mut WidthDebug,
+    ) -> Result<Option<[Edge; 2]>, VisionError> {
+        let mut best: Option<(f64, [Edge; 2])> = None;
+        for f in find::find_beads(mat, &mut debug.candidate_lines)? {
+            let m = perp(f.dir);
+            let edges = [
+                Edge::at(f.seeds[0], f.dir, m, Some(f.polarity)),
+                Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
+            ];
+            let knot = knot_for(&edges);
+            let (Some(a), Some(b)) = (
+                refine_edge(view, &edges[0], None, knot, false),
+                refine_edge(view, &edges[1], None, knot, false),
+            ) else {
+                continue;
+            };
+            let Ok(r) = run::measuring_run(view, &a, &b) else {
+                continue;
+            };
+            // A bead runs on for several of its widths; a pool or a light column does not.
+            let run_px = polyline_length(&r.curves[0]);
+            let score = frame_confidence(&a, &b, &r) * (run_px / width_spread(&r).0).min(8.0);
+            if score > 0.0 && best.as_ref().is_none_or(|x| score > x.0) {
+                best = Some((score, edges));
+            }
+        }
+        Ok(best.map(|b| b.1))
+    }
+
+    /// The coarse line near `e` (the PAW paper's steps), logged into `debug`.
+    fn coarse_line(
+        &self,
+        mat: &Mat,
+        e: &Edge,
+        debug: &mut WidthDebug,
+    ) -> Result<Option<coarse::Segment>, VisionError> {
+        let prior = Prior {
+            p: e.p,
+            inward: e.inward,
+            polarity: e.polarity,
+            tol_deg: if self.fresh {
+                if self.seeded {
+                    25.0
+                } else {
+                    8.0
+                }
+            } else {
+                10.0 + 5.0 * e.lost.min(2) as f64
+            },
+            gate_px: if self.fresh {
+                12.0
+            } else {
+                6.0 + 4.0 * e.lost.min(4) as f64
+            },
+        };
+        let size = (WINDOW as f64 * (1.0 + 0.5 * e.lost.min(4) as f64)) as i32;
+        let c = coarse::locate(mat, &prior, size, self.capture)?;
+        debug.windows.push(c.window);
+        debug.images.extend(c.images);
+        debug.candidate_lines.extend_from_slice(&c.candidates);
+        if let Some(seg) = c.chosen {
+            debug.chosen_lines.push(seg);
+        }
+        Ok(c.chosen)
+    }
+
+    /// One edge in this frame: along the last curve when tracking, else from the coarse line
+    /// (or, when Hough finds none, from the landmark's own line).
+    fn edge_in_frame(
+        &self,
+        mat: &Mat,
+        view: &GreyView,
+        e: &Edge,
+        knot: f64,
+        debug: &mut WidthDebug,
+    ) -> Result<Result<EdgeCurve, String>, VisionError> {
+        let tracking = !self.fresh && e.lost == 0 && e.curve.is_some();
+        if tracking {
+            if let Some(c) = refine_edge(view, e, None, knot, true) {
+                if implausible(e, &c, false).is_none() {
+                    return Ok(Ok(c));
+                }
+            }
+        }
+        // Just found automatically: the finder's line is the start (its probe traced from it).
+        if self.fresh && !self.seeded {
+            if let Some(c) = refine_edge(view, e, None, knot, false) {
+                if implausible(e, &c, true).is_none() {
+                    return Ok(Ok(c));
+                }
+            }
+        }
+        // The coarse search filters a window of the frame as an image: a partial frame has none.
+        if view.partial() {
+            return Err(VisionError::PartialFrame);
+        }
+        let seg = self.coarse_line(mat, e, debug)?;
+        let found = refine_edge(view, e, seg.as_ref(), knot, false)
+            .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false)));
+        Ok(match found {
+            None => Err(match seg {
+                Some(_) => "too few sub-pixel edge points were found along the edge".into(),
+                None => "no edge of the bead's orientation near its last position".into(),
+            }),
+            Some(c) => match implausible(e, &c, self.fresh) {
+                Some(why) => Err(why),
+                None => Ok(c),
+            },
+        })
+    }
+
+    /// Measures one raw grey frame (8-bit; colour frames are turned grey).
+    pub fn measure(&mut self, grey: &Mat) -> Result<WidthFrame, VisionError> {
+        self.measure_covered(grey, None)
+    }
+
+    /// Whether the next frame can be measured from part of it: the edges are being tracked
+    /// (no search for the bead or for a lost edge, which filter whole windows).
+    fn tracking(&self) -> bool {
+        !self.fresh
+            && self
+                .edges
+                .as_ref()
+                .is_some_and(|e| e.iter().all(|e| e.lost == 0 && e.curve.is_some()))
+    }
+
+    /// The rows the next frames should decode (every column): the rows this frame read and
+    /// [`REGION_MARGIN`] around them; `None` (decode whole) unless tracking.
+    pub fn region(&self) -> Option<Region> {
+        if !self.tracking() {
+            return None;
+        }
+        self.reads
+            .region(self.width as usize, self.height as usize, REGION_MARGIN)
+    }
+
+    /// As [`Self::measure`], of a frame of which only `coverage` was decoded (`None`: all of
+    /// it). [`VisionError::PartialFrame`], the tracker unchanged, when the measurement needs
+    /// pixels it lacks: measure the whole frame then. Otherwise the result is a whole frame's.
+    pub fn measure_covered(
+        &mut self,
+        grey: &Mat,
+        coverage: Option<&DecodedPart>,
+    ) -> Result<WidthFrame, VisionError> {
+        if coverage.is_some() && !self.tracking() {
+            return Err(VisionError::PartialFrame);
+        }
+        let converted = self.grey_frame(grey)?;
+        let mat = converted.as_ref().unwrap_or(grey);
+        self.reads.clear();
+        let view = GreyView::covered(mat, coverage, Some(&self.reads))?;
+        let mut out = WidthFrame {
+            edges: None,
+            curves: None,
+            u_px: 0.0,
+            pool_seen: false,
+            confidence: 0.0,
+            warnings: Vec::new(),
+            debug: WidthDebug::default(),
+        };
+        if self.edges.is_none() {
+            match self.acquire(mat, &view, &mut out.debug)? {
+                Some(edges) => {
+                    self.edges = Some(edges);
+                    self.fresh = true;
+                }
+                None => {
+                    out.warnings.push((
+                        "bead_not_found",
+                        "no band darker or brighter than both its sides, with two long parallel edges, was found; \
+                         give two seeds, one on each bead edge"
+                            .into(),
+                    ));
+                    return Ok(out);
+                }
+            }
+        }
+        let Some(prev) = self.edges.clone() else {
+            return Err(VisionError::Internal(
+                "the width tracker lost its state".into(),
+            ));
+        };
+        let knot = knot_for(&prev);
+        let mut fits: [Result<EdgeCurve, String>; 2] = [Err(String::new()), Err(String::new())];
+        for (i, e) in prev.iter().enumerate() {
+            fits[i] = self.edge_in_frame(mat, &view, e, knot, &mut out.debug)?;
+        }
+        let mut run = None;
+        if let [Ok(a), Ok(b)] = &fits {
+            let apart = (b.point(b.frame.coords(prev[1].p).0)
+                - a.point(a.frame.coords(prev[0].p).0))
+            .dot(&a.frame.n);
+            let found = if apart < 4.0 {
+                Err(format!(
+                    "the two edges found are {apart:.1} px apart across the bead; not a bead"
+                ))
+            } else {
+                run::measuring_run(&view, a, b)
+            };
+            match found {
+                Ok(r) => run = Some(r),
+                Err(why) => {
+                    out.warnings.push(("edges_implausible", why.clone()));
+                    fits = [
+                        Err(format!("rejected: {why}")),
+                        Err(format!("rejected: {why}")),
+                    ];
+                }
+            }
+        }
+        if self.reads.missed() {
+            return Err(VisionError::PartialFrame);
+        }
+        let mut next = prev;
+        for i in 0..2 {
+            match &fits[i] {
+                Ok(c) => {
+                    let s = run
+                        .as_ref()
+                        .map_or(c.frame.coords(next[i].p).0, |r| r.mid_s[i]);
+                    let d = c.tangent(s);
+                    let mut inward = perp(d);
+                    if inward.dot(&c.frame.n) < 0.0 {
+                        inward = -inward;
+                    }
+                    let e = &mut next[i];
+                    e.p = c.point(s);
+                    e.d = d;
+                    e.inward = inward;
+                    e.polarity = Some(c.polarity);
+                    e.contrast = Some(
+                        e.contrast
+                            .map_or(c.contrast, |v| 0.8 * v + 0.2 * c.contrast),
+                    );
+                    e.lost = 0;
+                    e.curve = Some(c.clone());
+                }
+                Err(why) => {
+                    let e = &mut next[i];
+                    e.lost += 1;
+                    e.curve = None;
+                    out.warnings.push((
+                        "edge_lost",
+                        format!(
+                            "bead edge {} was not found in this frame ({why}); the tracker searches a wider window next frame",
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
+            let (width_px, spread) = width_spread(&r);
+            let run_px = polyline_length(&r.curves[0]);
+            out.confidence = frame_confidence(a, b, &r).clamp(0.0, 1.0);
+            // Neighbouring profiles share blur and the 1-2-1 mean: count every second as independent.
+            let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
+            out.u_px = (se2(a) + se2(b)).sqrt();
+            out.edges = Some([a.points.clone(), b.points.clone()]);
+            out.pool_seen = r.pool_seen;
+            out.curves = Some(r.curves);
+            if out.confidence < 0.5 {
+                out.warnings.push((
+                    "low_confidence",
+                    format!(
+                        "confidence {:.2}: edge points {}/{} and {}/{} on the curves, residual {:.2}/{:.2} px, \
+                         edge contrast {:.0}/{:.0} grey/px, band contrast {:.0} grey, run {:.0} px, \
+                         width {width_px:.1} px ± {:.0} %",
+                        out.confidence, a.inliers, a.attempted, b.inliers, b.attempted, a.rms, b.rms,
+                        a.contrast, b.contrast, r.band_contrast, run_px, 100.0 * spread
+                    ),
+                ));
+            }
+            self.fresh = false;
+        }
+        let give_up = !self.seeded && next.iter().any(|e| e.lost >= REACQUIRE_AFTER);
+        self.edges = if give_up { None } else { Some(next) };
+        Ok(out)
+    }
+
+    /// Checks the frame; `Some` holds a converted copy when it is not already a continuous
+    /// 8-bit grey Mat of the configured size (which is used as it is, without a copy).
+    fn grey_frame(&self, grey: &Mat) -> Result<Option<Mat>, VisionError> {
+        if grey.empty() {
+            return Err(VisionError::InvalidParameter("the frame is empty".into()));
+        }
+        if grey.cols() != self.width as i32 || grey.rows() != self.height as i32 {
+            return Err(VisionError::InvalidParameter(format!(
+                "the frame is {}×{} pixels but the width tracker was started for {}×{}",
+                grey.cols(),
+                grey.rows(),
+                self.width,
+                self.height
+            )));
+        }
+        let code = match grey.typ() {
+            CV_8UC1 => None,
+            CV_8UC3 => Some(imgproc::COLOR_BGR2GRAY),
+            CV_8UC4 => Some(imgproc::COLOR_BGRA2GRAY),
+            t => {
+                return Err(VisionError::InvalidParameter(format!(
+                "the frame has OpenCV type {t}; the width tracker needs 8-bit grey (or BGR) pixels"
+            )))
+            }
+        };
+        match code {
+            Some(c) => {
+                let mut g = Mat::default();
+                imgproc::cvt_color(grey, &mut g, c, 0)?;
+                Ok(Some(g))
+            }
+            None if grey.is_continuous() => Ok(None),
+            None => Ok(Some(grey.try_clone()?)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

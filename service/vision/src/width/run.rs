@@ -1,0 +1,283 @@
+//! The measuring run of one frame: the stretch along the bead where both edge curves are data (not bridges) and bound
+//! a band unlike both sides, the end nearest the pool, and the two edges sampled at matched sections (raw pixels).
+//! Owns where a width may be measured; the sections on the work surface are `width_profile`'s.
+
+use super::edge::EdgeCurve;
+use super::lines::V2;
+use crate::grey::GreyView;
+
+/// Both edges sampled at the same places along the bead, from the pool end.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Run {
+    /// Points on edge 1 and edge 2 at matched sections, raw pixels, pool end first.
+    pub curves: [Vec<[f64; 2]>; 2],
+    /// Each edge's s (in its own frame) at the middle section: the landmarks.
+    pub mid_s: [f64; 2],
+    /// Each edge's s at the run's two ends (in its own frame, ascending).
+    pub s_range: [(f64, f64); 2],
+    /// The median of the band's weaker side contrast over the run, grey levels.
+    pub band_contrast: f64,
+    /// Whether the pool (a bright end) was seen at the run's first end.
+    pub pool_seen: bool,
+}
+
+/// Spacing of the sections along the bead axis, pixels.
+const STEP: f64 = 3.0;
+/// Sections in a row that may fail inside a run (a spatter dot, a tint stripe).
+const MAX_GAP: usize = 4;
+/// The least grey difference between the band and each side at a section.
+const MIN_SIDE_CONTRAST: f64 = 3.0;
+/// Grey at or above which the band's inside is glare or pool, not bead.
+const SATURATED: f64 = 245.0;
+
+/// The point of `c` whose projection on the axis (through `o` along `a`) is `x`: Newton on s.
+fn at_axis(c: &EdgeCurve, o: V2, a: V2, x: f64) -> Option<(f64, V2)> {
+    let mut s = x - (c.frame.origin - o).dot(&a);
+    s /= c.frame.d.dot(&a).max(0.2);
+    for _ in 0..4 {
+        let p = c.point(s);
+        let g = (p - o).dot(&a) - x;
+        let dg = c.tangent(s).dot(&a);
+        if dg.abs() < 0.2 {
+            return None;
+        }
+        s -= g / dg;
+        if g.abs() < 1e-3 {
+            break;
+        }
+    }
+    let p = c.point(s);
+    (p.x.is_finite() && p.y.is_finite()).then_some((s, p))
+}
+
+/// The mean grey over `n` points from `a` to `b`, those inside the image.
+fn mean_along(img: &GreyView, a: V2, b: V2, n: usize) -> Option<f64> {
+    if img.readable(&[a, b]) {
+        // The whole segment is readable (one check for all its points; the same values).
+        let sum: f64 = (0..n)
+            .map(|i| {
+                let p = a + (b - a) * (i as f64 / (n - 1).max(1) as f64);
+                img.bilinear_inside(p.x, p.y)
+            })
+            .sum();
+        return Some(sum / n as f64);
+    }
+    let (mut sum, mut k) = (0.0, 0usize);
+    for i in 0..n {
+        let p = a + (b - a) * (i as f64 / (n - 1).max(1) as f64);
+        if let Some(g) = img.bilinear(p.x, p.y) {
+            sum += g;
+            k += 1;
+        }
+    }
+    (k * 2 >= n).then(|| sum / k as f64)
+}
+
+/// One section's band test: (weaker side's contrast, inside grey), with `pol` +1 for a bead
+/// brighter than the base metal.
+fn band_at(img: &GreyView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
+    let v = pb - pa;
+    let w = v.norm();
+    if w < 4.0 {
+        return None;
+    }
+    let u = v / w;
+    let reach = (0.3 * w).clamp(3.0, 20.0);
+    let inside = mean_along(img, pa + v * 0.2, pa + v * 0.8, 7)?;
+    let out_a = mean_along(img, pa - u * 2.0, pa - u * (2.0 + reach), 5)?;
+    let out_b = mean_along(img, pb + u * 2.0, pb + u * (2.0 + reach), 5)?;
+    let weaker = (pol * (inside - out_a)).min(pol * (inside - out_b));
+    Some((weaker, inside))
+}
+
+/// One section's row: (s on edge 1, its point, s on edge 2, its point, band contrast, width).
+type Row = (f64, V2, f64, V2, f64, f64);
+
+/// The stretches of measured sections as index ranges: a gap of more than [`MAX_GAP`] sections,
+/// or a jump of the width between neighbours by more than a fifth (at least 4 px), ends one.
+fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut start: Option<usize> = None;
+    let mut last: Option<(usize, f64)> = None;
+    for (i, r) in rows.iter().enumerate() {
+        let Some(r) = r else {
+            continue;
+        };
+        let w = r.5;
+        let joins = last
+            .is_some_and(|(j, lw)| i - j <= MAX_GAP + 1 && (w - lw).abs() <= (0.2 * lw).max(4.0));
+        if !joins {
+            if let (Some(s), Some((j, _))) = (start, last) {
+                out.push((s, j));
+            }
+            start = Some(i);
+        }
+        last = Some((i, w));
+    }
+    if let (Some(s), Some((j, _))) = (start, last) {
+        out.push((s, j));
+    }
+    out
+}
+
+/// Finds the run; `Err` says why there is none. A section is measured where both curves are
+/// data and bound a band brighter (or darker, as the edges say) than both sides by at least
+/// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such.
+pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Result<Run, String> {
+    if a.polarity != b.polarity {
+        return Err(
+            "the two edges are not the two sides of one band (one rises into it, the other falls)"
+                .into(),
+        );
+    }
+    let mut db = b.frame.d;
+    if db.dot(&a.frame.d) < 0.0 {
+        db = -db;
+    }
+    let axis = (a.frame.d + db)
+        .try_normalize(1e-9)
+        .ok_or("edges opposed")?;
+    let o = (a.frame.origin + b.frame.origin) / 2.0;
+    let proj = |c: &EdgeCurve| {
+        let (lo, hi) = c.span();
+        let (x0, x1) = ((c.point(lo) - o).dot(&axis), (c.point(hi) - o).dot(&axis));
+        (x0.min(x1), x0.max(x1))
+    };
+    let (pa, pb) = (proj(a), proj(b));
+    let (x0, x1) = (pa.0.max(pb.0), pa.1.min(pb.1));
+    if x1 - x0 < 4.0 * STEP {
+        return Err(format!(
+            "the two edges were seen side by side over {:.0} px only",
+            (x1 - x0).max(0.0)
+        ));
+    }
+    let n = ((x1 - x0) / STEP).floor() as usize + 1;
+    // Per section: the two points, their s, the band test and the local width.
+    let mut rows: Vec<Option<Row>> = Vec::with_capacity(n);
+    for k in 0..n {
+        let x = x0 + STEP * k as f64;
+        let row = match (at_axis(a, o, axis, x), at_axis(b, o, axis, x)) {
+            (Some((sa, qa)), Some((sb, qb)))
+                if a.covered(sa, 2.0 * a.knot) && b.covered(sb, 2.0 * b.knot) =>
+            {
+                // A band the wrong way round (the pool's light inside a dark bead) or saturated
+                // is no bead; a weak one (a tint stripe across it) may be, if its stretch
+                // is mostly clear (see `stretches`).
+                band_at(img, qa, qb, a.polarity)
+                    .filter(|&(c, inside)| c > -MIN_SIDE_CONTRAST && inside < SATURATED)
+                    .map(|(c, _)| (sa, qa, sb, qb, c, (qb - qa).norm()))
+            }
+            _ => None,
+        };
+        rows.push(row);
+    }
+    // Stretches of sections, split at gaps and where the width jumps (the bead running into a
+    // narrower seam ahead of the pool); within each, sections far from its median width are an
+    // edge off the bead. The bead is the stretch with the most band: length × width.
+    let stretches = stretches(&rows);
+    let best = stretches
+        .iter()
+        .filter_map(|&(i0, i1)| {
+            let mut w: Vec<f64> = rows[i0..=i1].iter().flatten().map(|r| r.5).collect();
+            if w.len() < 4 {
+                return None;
+            }
+            w.sort_by(|x, y| x.total_cmp(y));
+            let med = w[w.len() / 2];
+            let mut keep: Vec<usize> = (i0..=i1)
+                .filter(|&i| rows[i].is_some_and(|r| (r.5 - med).abs() <= (0.25 * med).max(4.0)))
+                .collect();
+            // The run ends on clear sections, and most of it is clear.
+            let clear = |i: &usize| rows[*i].is_some_and(|r| r.4 >= MIN_SIDE_CONTRAST);
+            let first = keep.iter().position(clear)?;
+            let last = keep.iter().rposition(clear)?;
+            keep = keep[first..=last].to_vec();
+            let clear_share = keep.iter().filter(|i| clear(i)).count() as f64 / keep.len() as f64;
+            (keep.len() >= 4 && clear_share >= 0.5).then_some((
+                keep.len() as f64 * STEP * med,
+                med,
+                keep,
+            ))
+        })
+        .max_by(|x, y| x.0.total_cmp(&y.0));
+    let Some((_, med, keep)) = best else {
+        return Err("no stretch of bead where both edges bound a band unlike both sides".into());
+    };
+    let kept: Vec<&Row> = keep.iter().filter_map(|&i| rows[i].as_ref()).collect();
+    // A bead seen over less than half its width is a guess, not a measurement.
+    let seen = kept.len() as f64 * STEP;
+    if seen < 0.5 * med {
+        return Err(format!(
+            "the two edges bound a band over {seen:.0} px only, less than half its width ({med:.0} px)"
+        ));
+    }
+    let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
+    contrasts.sort_by(|x, y| x.total_cmp(y));
+    let band_contrast = contrasts[contrasts.len() / 2];
+    // The pool: the end beyond which the band's middle is brighter (an end at the image's
+    // border is the bead running out of view, not the pool).
+    let brightness_beyond = |r: &Row, out: f64| -> Option<f64> {
+        let mid = (r.1 + r.3) / 2.0;
+        let (from, to) = (
+            mid + axis * (out * 6.0),
+            mid + axis * (out * (6.0 + 0.5 * med)),
+        );
+        if !(img.inside(from) && img.inside(to)) {
+            return None;
+        }
+        mean_along(img, from, to, 6)
+    };
+    let (first, last) = (kept[0], kept[kept.len() - 1]);
+    let before = brightness_beyond(first, -1.0);
+    let after = brightness_beyond(last, 1.0);
+    let inside_mean = {
+        let mid = |r: &Row| (r.1 + r.3) / 2.0;
+        mean_along(img, mid(first), mid(last), 16).unwrap_or(0.0)
+    };
+    let pool_first = match (before, after) {
+        (Some(x), Some(y)) => x >= y,
+        (Some(_), None) => true,
+        (None, Some(_)) => false,
+        (None, None) => true,
+    };
+    let pool_seen = if pool_first { before } else { after }.is_some_and(|g| g > inside_mean + 10.0);
+    let mut ea: Vec<[f64; 2]> = kept.iter().map(|r| [r.1.x, r.1.y]).collect();
+    let mut eb: Vec<[f64; 2]> = kept.iter().map(|r| [r.3.x, r.3.y]).collect();
+    if !pool_first {
+        ea.reverse();
+        eb.reverse();
+    }
+    let m = kept[kept.len() / 2];
+    let range = |a: f64, b: f64| (a.min(b), a.max(b));
+    Ok(Run {
+        curves: [ea, eb],
+        mid_s: [m.0, m.2],
+        s_range: [range(first.0, last.0), range(first.2, last.2)],
+        band_contrast,
+        pool_seen,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stretches_bridge_short_gaps_and_split_at_width_jumps() {
+        let row = |w: f64| Some((0.0, V2::zeros(), 0.0, V2::zeros(), 10.0, w));
+        let rows = |s: &str| -> Vec<Option<Row>> {
+            s.chars()
+                .map(|c| match c {
+                    '#' => row(30.0),
+                    's' => row(10.0),
+                    _ => None,
+                })
+                .collect()
+        };
+        assert_eq!(stretches(&rows("##..###.####")), vec![(0, 11)]);
+        assert_eq!(stretches(&rows("##......####")), vec![(0, 1), (8, 11)]);
+        // A seam (narrow) straight into the bead (wide): two stretches, no gap needed.
+        assert_eq!(stretches(&rows("ssss####")), vec![(0, 3), (4, 7)]);
+        assert!(stretches(&rows("....")).is_empty());
+    }
+}

@@ -1,0 +1,287 @@
+//! Sub-pixel points along one bead edge, traced outward from an anchor: each grey profile across the edge is centred
+//! on a prediction (the last frame's curve, or a local line through the points just found), its gradient peak of the
+//! edge's polarity interpolated to sub-pixel. Stops where the edge fades (pool, glare, image border). No fitting, no state.
+
+use super::lines::V2;
+use crate::grey::GreyView;
+
+/// An edge's own frame: s along the edge from `origin` along `d`, t across it along `n` (into the bead).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Frame {
+    pub origin: V2,
+    pub d: V2,
+    pub n: V2,
+}
+
+impl Frame {
+    pub fn at(&self, s: f64, t: f64) -> V2 {
+        self.origin + self.d * s + self.n * t
+    }
+
+    /// (s, t) of a pixel.
+    pub fn coords(&self, p: V2) -> (f64, f64) {
+        let q = p - self.origin;
+        (q.dot(&self.d), q.dot(&self.n))
+    }
+}
+
+/// One sub-pixel edge point in the frame and its gradient peak (grey levels per pixel).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Point {
+    pub s: f64,
+    pub t: f64,
+    pub peak: f64,
+}
+
+/// How to trace.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Reach {
+    /// Spacing of the profiles along the edge, pixels.
+    pub step: f64,
+    /// Half-length of each profile, pixels.
+    pub radius: i32,
+    /// Profiles in a row without an edge after which the trace stops.
+    pub max_miss: usize,
+    /// Farthest the trace goes from the anchor on each side, pixels.
+    pub max_s: f64,
+}
+
+/// Spacing of the profiles along the edge, pixels.
+pub(crate) const STEP: f64 = 3.0;
+
+/// The smallest gradient peak taken for an edge, grey levels per pixel.
+pub(crate) const MIN_PEAK: f64 = 2.0;
+
+/// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample the 1-2-1
+/// mean of three points along the edge; `None` when the profile leaves the image.
+fn derivative(img: &GreyView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<f64>) -> bool {
+    out.clear();
+    let c = f.at(s, tc);
+    let (first, last) = (c + f.n * (-(r as f64) - 1.0), c + f.n * (r as f64 + 1.0));
+    if !img.readable(&[first - f.d, first + f.d, last - f.d, last + f.d]) {
+        return false;
+    }
+    let grey = |j: i32| {
+        let p = c + f.n * j as f64;
+        let (a, b) = (p - f.d, p + f.d);
+        0.25 * img.bilinear_inside(a.x, a.y)
+            + 0.5 * img.bilinear_inside(p.x, p.y)
+            + 0.25 * img.bilinear_inside(b.x, b.y)
+    };
+    let mut prev = grey(-r - 1);
+    let mut here = grey(-r);
+    for j in -r..=r {
+        let next = grey(j + 1);
+        out.push(0.5 * (next - prev));
+        prev = here;
+        here = next;
+    }
+    true
+}
+
+/// The strongest peak of `pol`·derivative strictly inside the profile, sub-pixel: (t offset
+/// from the profile's centre, peak).
+fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64)> {
+    let (j, y0) = d
+        .iter()
+        .enumerate()
+        .map(|(j, v)| (j, pol * v))
+        .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    if j == 0 || j + 1 >= d.len() {
+        return None;
+    }
+    let (ym, yp) = (pol * d[j - 1], pol * d[j + 1]);
+    let den = ym - 2.0 * y0 + yp;
+    let delta = if den < -1e-9 {
+        (0.5 * (ym - yp) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Some((j as f64 - r as f64 + delta, y0))
+}
+
+/// The edge's polarity near (s0, t0): +1 when the grey rises into the bead, −1 when it falls;
+/// from the summed peaks of a few profiles either side of the anchor.
+pub(crate) fn polarity_at(img: &GreyView, f: &Frame, s0: f64, t0: f64, r: i32) -> Option<f64> {
+    let mut d = Vec::new();
+    let (mut up, mut down) = (0.0, 0.0);
+    for k in -6..=6 {
+        if derivative(img, f, s0 + 3.0 * k as f64, t0, r, &mut d) {
+            up += d.iter().cloned().fold(0.0, f64::max);
+            down += d.iter().map(|v| -v).fold(0.0, f64::max);
+        }
+    }
+    (up + down > 0.0).then_some(if up >= down { 1.0 } else { -1.0 })
+}
+
+/// Least-squares line t = a + b·s through the last points, predicted at s.
+fn extrapolate(recent: &[(f64, f64)], s: f64, slope0: f64) -> f64 {
+    let n = recent.len() as f64;
+    let (ms, mt) = recent
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+    if recent.len() < 3 {
+        return mt + slope0 * (s - ms);
+    }
+    let (mut sst, mut sss) = (0.0, 0.0);
+    for p in recent {
+        sst += (p.0 - ms) * (p.1 - mt);
+        sss += (p.0 - ms) * (p.0 - ms);
+    }
+    let b = if sss > 1e-9 { sst / sss } else { slope0 };
+    mt + b * (s - ms)
+}
+
+/// Traces the edge both ways from (s0, t0). `guide` (the last frame's curve, where it reaches)
+/// predicts t up to the offset the edge has moved by since; elsewhere a line through the last
+/// few points does. Points come back sorted by s.
+pub(crate) fn trace(
+    img: &GreyView,
+    f: &Frame,
+    (s0, t0): (f64, f64),
+    slope0: f64,
+    pol: f64,
+    guide: Option<&dyn Fn(f64) -> Option<f64>>,
+    reach: &Reach,
+) -> Vec<Point> {
+    const RECENT: usize = 6;
+    let r = reach.radius.max(2);
+    let mut d = Vec::with_capacity(2 * r as usize + 1);
+    let mut out: Vec<Point> = Vec::new();
+    let mut strength_sum = 0.0;
+    let mut strength_n = 0usize;
+    for dir in [1.0, -1.0] {
+        // The anchor may be a click a pixel or two off: it predicts only until points are found,
+        // and the way back starts from the points found next to it on the way out.
+        let mut recent: Vec<(f64, f64)> = if dir < 0.0 && !out.is_empty() {
+            out.iter().take(RECENT).rev().map(|p| (p.s, p.t)).collect()
+        } else {
+            vec![(s0, t0)]
+        };
+        let mut anchor_only = recent.len() == 1 && out.is_empty();
+        let mut offsets: Vec<f64> = Vec::new();
+        if let Some(g) = guide.and_then(|g| g(s0)) {
+            offsets.push(t0 - g);
+        }
+        let mut miss = 0usize;
+        let mut k = if dir > 0.0 { 0 } else { 1 };
+        loop {
+            let s = s0 + dir * reach.step * k as f64;
+            k += 1;
+            if (s - s0).abs() > reach.max_s {
+                break;
+            }
+            let guided = guide.and_then(|g| g(s)).filter(|_| !offsets.is_empty());
+            let pred = match guided {
+                Some(g) => {
+                    let mut o: Vec<f64> = offsets.iter().rev().take(5).cloned().collect();
+                    o.sort_by(|a, b| a.total_cmp(b));
+                    g + o[o.len() / 2]
+                }
+                None => extrapolate(&recent, s, slope0),
+            };
+            if !derivative(img, f, s, pred, r, &mut d) {
+                break;
+            }
+            // Once the edge's strength is known, a much weaker peak is texture and a much
+            // stronger one is glare or spatter (whose outline the trace must not follow).
+            let (floor, ceiling) = if strength_n >= 6 {
+                let m = strength_sum / strength_n as f64;
+                ((0.3 * m).max(MIN_PEAK), 3.0 * m)
+            } else {
+                (MIN_PEAK, f64::INFINITY)
+            };
+            match peak(&d, pol, r).filter(|p| p.1 >= floor && p.1 <= ceiling) {
+                Some((dt, y)) => {
+                    let t = pred + dt;
+                    out.push(Point { s, t, peak: y });
+                    strength_sum += y;
+                    strength_n += 1;
+                    miss = 0;
+                    if anchor_only {
+                        recent.clear();
+                        anchor_only = false;
+                    }
+                    recent.push((s, t));
+                    if recent.len() > RECENT {
+                        recent.remove(0);
+                    }
+                    if let Some(g) = guide.and_then(|g| g(s)) {
+                        offsets.push(t - g);
+                    }
+                }
+                None => {
+                    miss += 1;
+                    if miss >= reach.max_miss {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| a.s.total_cmp(&b.s));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::Mat;
+    use opencv::prelude::*;
+
+    /// A bright band between two rippled edges, 200 × 120 pixels.
+    fn rippled() -> (Mat, impl Fn(f64) -> f64) {
+        let upper = |x: f64| 40.0 + 4.0 * (x / 50.0 * std::f64::consts::TAU).sin();
+        let (w, h) = (200usize, 120usize);
+        let buf: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let m = (y - upper(x) + 0.5).clamp(0.0, 1.0) * (90.0 - y + 0.5).clamp(0.0, 1.0);
+                (50.0 + 100.0 * m).round() as u8
+            })
+            .collect();
+        let mat = Mat::from_slice(&buf)
+            .unwrap()
+            .reshape(1, h as i32)
+            .unwrap()
+            .try_clone()
+            .unwrap();
+        (mat, upper)
+    }
+
+    #[test]
+    fn a_rippled_edge_is_traced_across_the_image() {
+        let (mat, upper) = rippled();
+        let img = GreyView::of(&mat).unwrap();
+        let f = Frame {
+            origin: V2::new(100.0, 40.0),
+            d: V2::new(1.0, 0.0),
+            n: V2::new(0.0, 1.0),
+        };
+        assert_eq!(
+            polarity_at(&img, &f, 0.0, upper(100.0) - 40.0, 6),
+            Some(1.0)
+        );
+        let reach = Reach {
+            step: 3.0,
+            radius: 6,
+            max_miss: 6,
+            max_s: 400.0,
+        };
+        let pts = trace(&img, &f, (0.0, upper(100.0) - 40.0), 0.0, 1.0, None, &reach);
+        assert!(pts.len() > 55, "{} points", pts.len());
+        let span = pts.last().unwrap().s - pts[0].s;
+        assert!(span > 180.0, "traced {span} px");
+        for p in &pts {
+            let truth = upper(100.0 + p.s) - 40.0;
+            assert!(
+                (p.t - truth).abs() < 0.6,
+                "at s {}: {} vs {truth}",
+                p.s,
+                p.t
+            );
+        }
+        // The other polarity finds nothing here.
+        assert!(trace(&img, &f, (0.0, 0.0), 0.0, -1.0, None, &reach).len() < 5);
+    }
+}
