@@ -30,7 +30,7 @@ spec:
         app.kubernetes.io/name: weldvision
         app.kubernetes.io/component: server
     spec:
-      # What the binary does on SIGTERM (service/src/cli/serve.rs, `shutdown_signal`): while
+      # What the binary does on SIGTERM (service/server/src/cli/serve.rs, `shutdown_signal`): while
       # stream sessions are open it goes on serving (each stream ends as its client ends it,
       # with its `summary` and its weld record judged), for at most --drain-seconds (840 below);
       # then, or once no stream is open, axum's graceful shutdown finishes the plain HTTP

@@ -2,7 +2,7 @@
 //! and multipart forms on every route that takes them. Whatever arrives, the answer is never a
 //! 5xx, never a panic or a hang, errors are problem+json, and what was stored before is intact.
 //! Cases per property: PROPTEST_CASES (default 256). The WVF1 envelope has its own proptest
-//! next to its parser (service/src/stream/frame.rs).
+//! next to its parser (service/server/src/stream/frame.rs).
 
 use std::sync::LazyLock;
 use std::time::Duration;

@@ -7,7 +7,11 @@ use nalgebra::{Matrix2, Matrix3, Point2, Vector2, Vector3};
 /// (missing trailing terms are zero).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraModel {
+    /// K: the 3 × 3 intrinsic matrix in px, `[fx s cx; 0 fy cy; 0 0 1]`; the skew s (K₀₁) is
+    /// honoured by [`Self::project`] and [`Self::undistort`].
     pub k: Matrix3<f64>,
+    /// Distortion coefficients in OpenCV order `[k1, k2, p1, p2, k3, k4, k5, k6]`, acting on
+    /// normalised coordinates (dimensionless); terms the model does not use are zero.
     pub dist: [f64; 8],
 }
 
@@ -21,15 +25,19 @@ impl CameraModel {
         Self { k, dist: d }
     }
 
+    /// Focal length along image u (x), px: K₀₀.
     pub fn fx(&self) -> f64 {
         self.k[(0, 0)]
     }
+    /// Focal length along image v (y), px: K₁₁.
     pub fn fy(&self) -> f64 {
         self.k[(1, 1)]
     }
+    /// Principal point's u coordinate (where the optical axis images), px: K₀₂.
     pub fn cx(&self) -> f64 {
         self.k[(0, 2)]
     }
+    /// Principal point's v coordinate, px: K₁₂.
     pub fn cy(&self) -> f64 {
         self.k[(1, 2)]
     }

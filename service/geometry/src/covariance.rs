@@ -24,8 +24,11 @@ pub struct FreeIntrinsics {
     pub n_dist: usize,
     /// fx / fy held at its start value: fx and fy move together.
     pub fix_aspect: bool,
+    /// cx, cy held at their start values (no variance).
     pub fix_principal_point: bool,
+    /// p1, p2 held at zero (OpenCV's `CALIB_ZERO_TANGENT_DIST`).
     pub zero_tangential: bool,
+    /// k3 held at its start value (OpenCV's `CALIB_FIX_K3`).
     pub fix_k3: bool,
 }
 
@@ -167,8 +170,11 @@ fn project_with_jacobian(
 
 /// One used calibration view: its solved pose and its points.
 pub struct ViewObservations<'a> {
+    /// The view's solved grid → camera transform T_CW (x_C = R · x_W + t, mm).
     pub pose: Rigid,
+    /// The detected pattern points as imaged (distorted), px, one per `object` point.
     pub image: &'a [Point2<f64>],
+    /// The pattern's points in the grid frame W, mm, in the order of `image`.
     pub object: &'a [[f64; 3]],
 }
 

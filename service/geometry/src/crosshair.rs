@@ -148,47 +148,97 @@ pub struct LaserGeometry {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CrosshairError {
     /// An input number is NaN or infinite.
-    NotFinite { field: &'static str },
+    NotFinite {
+        /// Which input, as the user knows it, e.g. `top point` or `fan angle`.
+        field: &'static str,
+    },
     /// A length, the pixel size or x′ is zero or negative.
-    NotPositive { field: &'static str, value: f64 },
+    NotPositive {
+        /// Which input, e.g. `arm length l1 (top)` or `pixel size`.
+        field: &'static str,
+        /// The value given (mm, or mm per pixel for the pixel size).
+        value: f64,
+    },
     /// The fan angle is not strictly between 0 and 180 degrees.
-    FanAngleOutOfRange { fan_deg: f64 },
+    FanAngleOutOfRange {
+        /// The full fan angle given, degrees.
+        fan_deg: f64,
+    },
     /// An imaged arm end coincides (or nearly) with the imaged centre.
-    ArmTooShortInImage { point: &'static str, length_px: f64 },
+    ArmTooShortInImage {
+        /// Which arm end: `top`, `bottom`, `left` or `right`.
+        point: &'static str,
+        /// Its image distance from the centre point, px (below [`MIN_ARM_PX`]).
+        length_px: f64,
+    },
     /// The imaged top–centre–bottom or left–centre–right points do not make a straight line.
-    NotStraight { line: &'static str, bend_deg: f64 },
+    NotStraight {
+        /// Which line: `top-centre-bottom` or `left-centre-right`.
+        line: &'static str,
+        /// Angle between the line's two halves in the image, degrees (above [`MAX_SKEW_DEG`]).
+        bend_deg: f64,
+    },
     /// The imaged top–bottom and left–right lines are not perpendicular.
-    NotPerpendicular { angle_deg: f64 },
+    NotPerpendicular {
+        /// Angle at which the two imaged lines meet, degrees (more than [`MAX_SKEW_DEG`] from 90).
+        angle_deg: f64,
+    },
     /// The two across arms give different lens-to-centre ranges.
     CameraRangeMismatch {
+        /// Lens-to-centre range x from l3 and the imaged left arm (eq. 2), mm.
         from_left_mm: f64,
+        /// Lens-to-centre range x from l4 and the imaged right arm (the arm eq. 2 uses), mm.
         from_right_mm: f64,
     },
     /// Eq. 5 has no solution: x·sin θ / l1 exceeds 1.
-    NoCameraSolution { sine: f64 },
+    NoCameraSolution {
+        /// x·sin θ / l1, the law-of-sines value for sin θ1 in eq. 5 (above 1).
+        sine: f64,
+    },
     /// The solution puts the camera past the vertical over the cross-hair.
-    CameraPastVertical { elevation_deg: f64 },
+    CameraPastVertical {
+        /// θ3 = θ + θ1: elevation of the line of sight from the cross-hair centre to the lens,
+        /// degrees (above 90).
+        elevation_deg: f64,
+    },
     /// The bottom arm's imaged angle does not match the one predicted from the top arm.
     BottomArmMismatch {
+        /// Angle at the lens between the rays to the centre and bottom points, from the image,
+        /// degrees.
         measured_deg: f64,
+        /// The same angle predicted from x, θ3 and l2, degrees.
         expected_deg: f64,
     },
     /// The left and right arm lengths differ, which a laser tilted along the top–bottom arm cannot do.
-    AcrossArmsDiffer { l3_mm: f64, l4_mm: f64 },
+    AcrossArmsDiffer {
+        /// Left arm length l3 given, mm.
+        l3_mm: f64,
+        /// Right arm length l4 given, mm.
+        l4_mm: f64,
+    },
     /// No laser tilt produces these arms with this fan angle.
     NoLaserSolution {
+        /// The longer of l1 and l2 (the arm pointing away from the laser), mm.
         long_arm_mm: f64,
+        /// Mean of the across arms, (l3 + l4) / 2, mm.
         across_arm_mm: f64,
+        /// The full fan angle given, degrees.
         fan_deg: f64,
     },
     /// The shorter top/bottom arm does not match the one predicted from the other arms.
     LaserArmMismatch {
+        /// Which arm: `top (l1)` or `bottom (l2)`, whichever is the shorter.
         arm: &'static str,
+        /// Its length given, mm.
         measured_mm: f64,
+        /// Its length predicted by the solution, xl·sin α / sin(α5 + α), mm.
         expected_mm: f64,
     },
     /// A result came out non-finite (should not happen after the checks above).
-    Numerical { quantity: &'static str },
+    Numerical {
+        /// What came out non-finite, e.g. `camera height` or `image up direction`.
+        quantity: &'static str,
+    },
 }
 
 impl fmt::Display for CrosshairError {

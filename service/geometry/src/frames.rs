@@ -59,6 +59,8 @@ impl AxisMap {
         self.grid_in_machine.transpose()
     }
 
+    /// Gᵀ: a vector in grid axes → the same vector in machine axes (columns: grid X, Y, Z in
+    /// machine axes).
     pub fn grid_to_machine(&self) -> Matrix3<f64> {
         self.grid_in_machine
     }

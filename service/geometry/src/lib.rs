@@ -6,6 +6,8 @@
 //! scale fits, covariances and sigma points, and the papers' closed forms (laser ranging,
 //! cross-hair, positioning). Its tests build with nothing but nalgebra.
 
+#![warn(missing_docs)]
+
 pub mod camera;
 pub mod covariance;
 pub mod crosshair;

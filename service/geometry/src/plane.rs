@@ -8,7 +8,10 @@ use super::Rigid;
 /// A plane n · x = d with unit n.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
+    /// n: the unit normal; its sign decides which side [`Self::distance`] counts as positive.
     pub n: Vector3<f64>,
+    /// d: the plane's signed distance from the frame's origin along n, in the frame's length
+    /// unit (mm).
     pub d: f64,
 }
 
@@ -41,8 +44,10 @@ impl Plane {
 /// Why a ray does not meet a plane.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum RayError {
+    /// m · n vanishes (below 1e-12 · |m|): the ray runs along the plane and never crosses it.
     #[error("the pixel's ray runs parallel to the plane and never meets it")]
     Parallel,
+    /// The crossing is at λ ≤ 0: behind the ray's origin (the camera), not in front of it.
     #[error("the plane is behind the camera along the pixel's ray")]
     Behind,
 }

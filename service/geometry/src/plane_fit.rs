@@ -8,14 +8,31 @@ use super::Plane;
 /// Why no plane could be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlaneFitError {
+    /// Fewer points than the robust fit needs.
     #[error("{found} points cannot fix a plane; at least {needed} are needed")]
-    TooFewPoints { found: usize, needed: usize },
+    TooFewPoints {
+        /// Points given.
+        found: usize,
+        /// Least number of points the fit accepts (6).
+        needed: usize,
+    },
+    /// The points, or the inliers of the consensus plane, lie too close to a line: their spread
+    /// across its main direction is below `min_spread`.
     #[error("the points lie on a line (spread across it {spread_mm:.4} mm), so the plane through them is not fixed; add points off that line (for a light plane: images at another tool height)")]
-    Collinear { spread_mm: f64 },
+    Collinear {
+        /// RMS spread across the main direction (second principal spread), mm; 0 when no
+        /// candidate plane could be formed at all.
+        spread_mm: f64,
+    },
+    /// Fewer than 6 points, or fewer than half of them, lie within the threshold of the best
+    /// plane found.
     #[error("only {inliers} of {total} points agree on one plane within {threshold_mm} mm")]
     NoConsensus {
+        /// Points within the threshold of the consensus plane.
         inliers: usize,
+        /// Points given.
         total: usize,
+        /// The inlier distance used (`threshold` of [`fit_robust`]), mm.
         threshold_mm: f64,
     },
 }
@@ -23,6 +40,8 @@ pub enum PlaneFitError {
 /// A fitted plane and how well the points agree with it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlaneFit {
+    /// The least-squares plane of the inliers, in the points' frame (the normal's sign is
+    /// whichever the eigen-decomposition gave).
     pub plane: Plane,
     /// RMS distance of the inliers to the plane.
     pub rms: f64,

@@ -31,12 +31,15 @@ use std::fmt;
 /// Sign with which a face axis maps onto the parallel robot axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AxisSign {
+    /// The robot axis points the same way as the face axis (eq. 19 as printed).
     #[default]
     Plus,
+    /// The robot axis points against the face axis.
     Minus,
 }
 
 impl AxisSign {
+    /// The sign as the factor applied to a face offset: +1.0 or −1.0 (a diagonal entry of S).
     pub fn value(self) -> f64 {
         match self {
             Self::Plus => 1.0,
@@ -108,9 +111,17 @@ pub struct FaceOrigin {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PositionError {
     /// An input is NaN or infinite.
-    NonFinite { name: &'static str },
+    NonFinite {
+        /// Which input, by its field or argument name (e.g. `target_px`, `K`).
+        name: &'static str,
+    },
     /// An input that must be strictly positive is not (after the laser offset, for ranges).
-    NotPositive { name: &'static str, value: f64 },
+    NotPositive {
+        /// Which input, e.g. `f_px_per_mm` or `range_mm + laser_to_camera_mm`.
+        name: &'static str,
+        /// The offending value (mm for ranges, px/mm for the scale).
+        value: f64,
+    },
     /// K has no inverse.
     SingularIntrinsics,
     /// The camera's centre lies on the face plane.

@@ -21,12 +21,25 @@ use std::fmt;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RangeError {
     /// An input is NaN or infinite.
-    NonFinite { name: &'static str, value: f64 },
+    NonFinite {
+        /// Which argument, with its symbol in eq. 1, e.g. `baseline_mm (s)`.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
     /// An input that must be strictly positive is zero or negative.
-    NotPositive { name: &'static str, value: f64 },
+    NotPositive {
+        /// Which argument, with its symbol in eq. 1, e.g. `image_offset (X)`.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
     /// β is outside (0, π) or so close to 0 or π that sin β vanishes: the beam runs along the
     /// baseline and never crosses the imager's view.
-    DegenerateAngle { beta_rad: f64 },
+    DegenerateAngle {
+        /// The beam angle β given, radians.
+        beta_rad: f64,
+    },
     /// The inputs are valid but the range overflows (an offset X far too small).
     Overflow,
 }

@@ -6,11 +6,15 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 /// x_to = R · x_from + t: the transform from one frame into another.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rigid {
+    /// R: rotation matrix turning a vector's from-frame coordinates into to-frame coordinates.
     pub r: Matrix3<f64>,
+    /// t: the from-frame's origin in to-frame coordinates (mm for the camera, grid and nozzle
+    /// frames).
     pub t: Vector3<f64>,
 }
 
 impl Rigid {
+    /// From R and t as given; R is neither checked nor re-orthonormalised.
     pub fn new(r: Matrix3<f64>, t: Vector3<f64>) -> Self {
         Self { r, t }
     }
@@ -28,10 +32,12 @@ impl Rigid {
         Rotation3::from_matrix_unchecked(self.r).scaled_axis()
     }
 
+    /// Maps a point from the from-frame into the to-frame: R · p + t.
     pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.r * p + self.t
     }
 
+    /// The reverse transform, to-frame → from-frame: (Rᵀ, −Rᵀ · t); assumes R is a rotation.
     pub fn inverse(&self) -> Self {
         let rt = self.r.transpose();
         Self {

@@ -2,14 +2,19 @@
 //! test inputs, and the sample draws of the robust fits (RANSAC), which must give the same answer
 //! for the same points every time.
 
+/// A SplitMix64 generator (its 64-bit state); one seed always gives one sequence.
 #[derive(Debug, Clone)]
 pub struct Rng(u64);
 
 impl Rng {
+    /// A generator whose whole sequence is fixed by `seed` (mixed with the golden-ratio
+    /// constant first).
     pub fn new(seed: u64) -> Self {
         Self(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
 
+    /// Advances the state and returns the next 64 uniformly distributed bits; every other draw
+    /// is built on it.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;

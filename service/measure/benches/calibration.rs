@@ -1,5 +1,5 @@
 //! Calibration speed benchmark (criterion): decode + detect + solve on 15 synthetic 800×600 views and the 20 udacity photos.
-//! Owns only this bench; must not touch service/src, the HTTP layer or tests. Compared with OpenCV-Python by benches/compare_calibration.sh.
+//! Owns only this bench; must not touch the library crates, the HTTP layer or tests. Compared with OpenCV-Python by benches/compare_calibration.sh.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

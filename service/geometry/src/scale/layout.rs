@@ -43,6 +43,7 @@ pub struct MatchOptions {
     pub tolerance: f64,
     /// How the world frame sits against the image; a mirrored match is never tried otherwise.
     pub handedness: Handedness,
+    /// Whether a symmetric layout resolves to the smallest rotation or is refused.
     pub symmetry: Symmetry,
 }
 
@@ -61,25 +62,56 @@ impl MatchOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub enum MatchError {
     /// Fewer than 2 world marks.
-    TooFewMarks { got: usize },
+    TooFewMarks {
+        /// Marks given (for [`match_by_distances`](super::match_by_distances): marks the pairs
+        /// name).
+        got: usize,
+    },
     /// A coordinate is NaN or infinite; `what` is "detected" or "world".
-    NonFinite { what: &'static str, index: usize },
+    NonFinite {
+        /// Which list: `detected` (px) or `world` (mm).
+        what: &'static str,
+        /// Index of the offending point in that list.
+        index: usize,
+    },
     /// Two marks share one world position.
-    CoincidentWorld { a: usize, b: usize },
+    CoincidentWorld {
+        /// Index of the first of the two marks (closer than 1e-6 mm).
+        a: usize,
+        /// Index of the second mark.
+        b: usize,
+    },
     /// The tolerance is not in (0, 0.5).
-    BadTolerance { value: f64 },
+    BadTolerance {
+        /// The tolerance given, as a fraction of the smallest mark spacing.
+        value: f64,
+    },
     /// More than [`MAX_DETECTIONS`] detections or [`MAX_MARKS`] marks; `what` says which.
     TooMany {
+        /// Which list: `detected`, `world` or `distance-layout`.
         what: &'static str,
+        /// How many points it holds.
         got: usize,
+        /// The limit for that list.
         max: usize,
     },
     /// The best placement of the layout found no blob for these marks.
-    Unmatched { marks: Vec<usize>, matched: usize },
+    Unmatched {
+        /// Indices of the marks left without a blob.
+        marks: Vec<usize>,
+        /// How many marks the best placement did match.
+        matched: usize,
+    },
     /// The layout is symmetric: assignments with these rotations (degrees) fit equally well.
-    Symmetric { rotations_deg: Vec<f64> },
+    Symmetric {
+        /// Rotation of each equally good assignment, degrees, smallest |rotation| first.
+        rotations_deg: Vec<f64>,
+    },
     /// Different sets of blobs fit the layout equally well.
-    AmbiguousBlobs { candidates: usize },
+    AmbiguousBlobs {
+        /// Number of equally good assignments.
+        candidates: usize,
+    },
 }
 
 impl fmt::Display for MatchError {

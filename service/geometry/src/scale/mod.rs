@@ -51,8 +51,12 @@ pub enum Handedness {
 /// Standard deviation (over n − 1), minimum and maximum of a set of values.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scatter {
+    /// Sample standard deviation (divisor n − 1; 0 for a single value), in the values' unit
+    /// (px/mm for the pair ratios of eq. 13).
     pub std: f64,
+    /// Smallest value (+∞ for an empty set).
     pub min: f64,
+    /// Largest value (−∞ for an empty set).
     pub max: f64,
 }
 
@@ -118,21 +122,58 @@ pub struct PairScale {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ScaleError {
     /// Fewer marks than the fit needs.
-    TooFewMarks { got: usize, need: usize },
+    TooFewMarks {
+        /// Marks given.
+        got: usize,
+        /// Least number of marks the fit accepts (2).
+        need: usize,
+    },
     /// Pixel and world lists differ in length.
-    CountMismatch { pixels: usize, world: usize },
+    CountMismatch {
+        /// Length of the pixel list.
+        pixels: usize,
+        /// Length of the world (mm) list.
+        world: usize,
+    },
     /// A coordinate is NaN or infinite; `what` is "pixel" or "world".
-    NonFinite { what: &'static str, index: usize },
+    NonFinite {
+        /// Which list: `pixel` or `world`.
+        what: &'static str,
+        /// Index of the offending mark in that list.
+        index: usize,
+    },
     /// Two marks share one world position.
-    CoincidentWorld { a: usize, b: usize },
+    CoincidentWorld {
+        /// Index of the first of the two marks (closer than 1e-6 mm).
+        a: usize,
+        /// Index of the second mark.
+        b: usize,
+    },
     /// Two marks share one pixel.
-    CoincidentPixels { a: usize, b: usize },
+    CoincidentPixels {
+        /// Index of one of the two marks (closer than 1e-6 px) in the pixel list.
+        a: usize,
+        /// Index of the other mark in the pixel list.
+        b: usize,
+    },
     /// No pairs were given.
     NoPairs,
     /// Pair `pair` names a mark that does not exist, or the same mark twice.
-    BadPair { pair: usize, a: usize, b: usize },
+    BadPair {
+        /// Position of the pair in the list given.
+        pair: usize,
+        /// First mark index the pair names (an index into the pixel list).
+        a: usize,
+        /// Second mark index the pair names.
+        b: usize,
+    },
     /// Pair `pair` has a distance that is not finite and positive.
-    BadDistance { pair: usize, value: f64 },
+    BadDistance {
+        /// Position of the pair in the list given.
+        pair: usize,
+        /// The real distance D_mn given for it, mm.
+        value: f64,
+    },
     /// The similarity fit broke down numerically (coordinates far too large).
     Degenerate,
 }

@@ -1,21 +1,11 @@
 //! Calibration accuracy against known truth: synthetic views from the renderer, and the real
 //! udacity photos (in the repository) against OpenCV's own reference numbers
-//! (`tests/data/chessboard-udacity/README.md`).
+//! (`service/testkit/data/chessboard-udacity/README.md`).
 
 use nalgebra::Vector3;
 use weldvision_api::{CalibrationOptions, MixedSizes, Pattern, PatternKind, ViewStatus};
-use weldvision_measure::calibration::{calibrate_model, Upload};
+use weldvision_measure::calibration::Upload;
 use weldvision_synth::{CalibScene, RenderOptions, Renderer};
-use weldvision_vision::decode::DecodeLimits;
-
-fn uploads(scene: &CalibScene) -> Vec<Upload> {
-    scene
-        .encode_png()
-        .unwrap()
-        .into_iter()
-        .map(|(file, bytes)| Upload { file, bytes })
-        .collect()
-}
 
 #[test]
 fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
@@ -37,14 +27,11 @@ fn wide_angle_synthetic_views_recover_the_true_intrinsics() {
         42,
     )
     .unwrap();
-    let model = calibrate_model(
-        &mut uploads(&scene),
+    let model = crate::common::calibrate(
+        &mut crate::common::uploads(&scene),
         &pattern,
         &CalibrationOptions::default(),
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
     )
-    .map(|c| c.model)
     .unwrap();
     let k = model.k;
     let rel = |a: f64, b: f64| (a - b).abs() / b;
@@ -108,15 +95,8 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
     uploads.sort_by(|a, b| a.file.cmp(&b.file));
     let pattern = Pattern::chessboard(9, 6, 1.0);
     // Mixed sizes are refused by default, naming the two odd images.
-    let err = calibrate_model(
-        &mut uploads,
-        &pattern,
-        &CalibrationOptions::default(),
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
-    )
-    .map(|c| c.model)
-    .unwrap_err();
+    let err = crate::common::calibrate(&mut uploads, &pattern, &CalibrationOptions::default())
+        .unwrap_err();
     let msg = err.to_string();
     assert!(
         msg.contains("calibration7.jpg")
@@ -128,15 +108,7 @@ fn udacity_photos_land_on_opencvs_reference_focal_length() {
         mixed_sizes: MixedSizes::DropMinority,
         ..Default::default()
     };
-    let model = calibrate_model(
-        &mut uploads,
-        &pattern,
-        &options,
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
-    )
-    .map(|c| c.model)
-    .unwrap();
+    let model = crate::common::calibrate(&mut uploads, &pattern, &options).unwrap();
     let view = |f: &str| model.per_view.iter().find(|v| v.file == f).unwrap();
     for f in [
         "calibration1.jpg",
@@ -221,14 +193,11 @@ fn calibrate_synthetic(
         21,
     )
     .unwrap();
-    let model = calibrate_model(
-        &mut uploads(&scene),
+    let model = crate::common::calibrate(
+        &mut crate::common::uploads(&scene),
         pattern,
         &CalibrationOptions::default(),
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
     )
-    .map(|c| c.model)
     .unwrap();
     (model, scene)
 }
@@ -358,20 +327,13 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         99,
     )
     .unwrap();
-    let mut files = uploads(&scene);
+    let mut files = crate::common::uploads(&scene);
     files.push(Upload {
         file: "other_lens.png".into(),
-        bytes: uploads(&odd).remove(0).bytes,
+        bytes: crate::common::uploads(&odd).remove(0).bytes,
     });
-    let model = calibrate_model(
-        &mut files,
-        &pattern,
-        &CalibrationOptions::default(),
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
-    )
-    .map(|c| c.model)
-    .unwrap();
+    let model =
+        crate::common::calibrate(&mut files, &pattern, &CalibrationOptions::default()).unwrap();
     let odd_view = model
         .per_view
         .iter()
@@ -397,15 +359,7 @@ fn a_view_from_another_lens_is_dropped_as_an_outlier_and_the_solve_repeated() {
         reject_outliers: false,
         ..Default::default()
     };
-    let kept = calibrate_model(
-        &mut files,
-        &pattern,
-        &keep,
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
-    )
-    .map(|c| c.model)
-    .unwrap();
+    let kept = crate::common::calibrate(&mut files, &pattern, &keep).unwrap();
     assert!(kept.per_view.iter().all(|v| v.status == ViewStatus::Used));
     assert!(kept.rms_px.unwrap() > 2.0 * model.rms_px.unwrap());
 }

@@ -12,12 +12,11 @@ use opencv::features2d::{Feature2D, SimpleBlobDetector, SimpleBlobDetector_Param
 use opencv::prelude::*;
 use weldvision_api::{CalibrationOptions, Pattern, PatternKind};
 use weldvision_geometry::{CameraModel, Rigid};
-use weldvision_measure::calibration::{calibrate_model, Upload};
+use weldvision_measure::calibration::Upload;
 use weldvision_synth::circle_look::{self, CircleLook};
 use weldvision_synth::{CalibScene, RenderOptions, Renderer};
 use weldvision_vision::board_plane::{fit_plane, fit_plane_radial};
 use weldvision_vision::circles::{circles_with, Centres};
-use weldvision_vision::decode::DecodeLimits;
 use weldvision_vision::detection::{grid_object_points, Detection};
 
 /// Views in each real-looking set.
@@ -227,14 +226,11 @@ fn real_looking_sets_calibrate_to_the_truth() {
     for kind in [PatternKind::AsymmetricCircles, PatternKind::Circles] {
         let set = real_set(kind);
         let t = Instant::now();
-        let model = calibrate_model(
+        let model = crate::common::calibrate(
             &mut uploads(set),
             &set.pattern,
             &CalibrationOptions::default(),
-            &DecodeLimits::default(),
-            crate::common::stamp(None),
         )
-        .map(|c| c.model)
         .unwrap();
         let c = &set.camera;
         let k = model.k;

@@ -2,9 +2,11 @@
 //! posed model.
 
 use weldvision_api::Model;
-use weldvision_measure::calibration::ModelStamp;
+use weldvision_measure::calibration::{calibrate_model, ModelStamp, Upload};
 use weldvision_measure::tool_pose::PoseError;
-use weldvision_synth::RigTruth;
+use weldvision_synth::{CalibScene, RigTruth};
+use weldvision_vision::decode::DecodeLimits;
+use weldvision_vision::VisionError;
 
 /// A test model's stamp: a fixed id and time (tests compare models, not clocks).
 pub fn stamp(name: Option<String>) -> ModelStamp {
@@ -19,4 +21,30 @@ pub fn stamp(name: Option<String>) -> ModelStamp {
 /// model for measuring a synthetic scene.
 pub fn posed(truth: RigTruth) -> Result<Model, PoseError> {
     weldvision_measure::tool_pose::posed(truth.model, truth.pose)
+}
+
+/// `uploads` calibrated as the route does (default decode limits), stamped [`stamp`]`(None)`.
+pub fn calibrate(
+    uploads: &mut [Upload],
+    pattern: &weldvision_api::Pattern,
+    options: &weldvision_api::CalibrationOptions,
+) -> Result<Model, VisionError> {
+    calibrate_model(
+        uploads,
+        pattern,
+        options,
+        &DecodeLimits::default(),
+        stamp(None),
+    )
+    .map(|c| c.model)
+}
+
+/// A rendered calibration set as the uploads a client sends: one PNG a view, named as rendered.
+pub fn uploads(scene: &CalibScene) -> Vec<Upload> {
+    scene
+        .encode_png()
+        .unwrap()
+        .into_iter()
+        .map(|(file, bytes)| Upload { file, bytes })
+        .collect()
 }

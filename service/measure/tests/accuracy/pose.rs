@@ -6,7 +6,6 @@ use nalgebra::{Matrix3, Vector3};
 use opencv::prelude::*;
 use weldvision_api::{CalibrationOptions, ProjectRequest};
 use weldvision_geometry::Rigid;
-use weldvision_measure::calibration::{calibrate_model, Upload};
 use weldvision_measure::tool_pose::{pose_from_image, project};
 use weldvision_synth::torch::TorchRig;
 use weldvision_synth::{CalibScene, RenderOptions, Renderer};
@@ -43,12 +42,7 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         5,
     )
     .unwrap();
-    let mut uploads: Vec<Upload> = scene
-        .encode_png()
-        .unwrap()
-        .into_iter()
-        .map(|(file, bytes)| Upload { file, bytes })
-        .collect();
+    let mut uploads = crate::common::uploads(&scene);
     let options = CalibrationOptions {
         fix_aspect_ratio: true,
         fix_principal_point: true,
@@ -56,15 +50,7 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         fix_k3: true,
         ..Default::default()
     };
-    let model = calibrate_model(
-        &mut uploads,
-        &pattern,
-        &options,
-        &DecodeLimits::default(),
-        crate::common::stamp(None),
-    )
-    .map(|c| c.model)
-    .unwrap();
+    let model = crate::common::calibrate(&mut uploads, &pattern, &options).unwrap();
     eprintln!(
         "narrow lens: f = {} (truth 8000), k1 = {}, rms {:?}",
         model.k[0][0], model.dist[0], model.rms_px

@@ -10,7 +10,7 @@ use opencv::prelude::*;
 use weldvision_api::{CalibrationOptions, MachineReadings, Pattern, ProjectRequest};
 use weldvision_geometry::rng::Rng;
 use weldvision_geometry::Rigid;
-use weldvision_measure::calibration::{calibrate_model, Upload};
+use weldvision_measure::calibration::Upload;
 use weldvision_measure::tool_pose::{pose_from_image, project};
 use weldvision_measure::uncertainty::Spread;
 use weldvision_synth::{CalibScene, RenderOptions, Renderer};
@@ -92,15 +92,9 @@ fn reported_sigma_matches_the_spread_of_repeated_calibrations() {
                 bytes: views[i].1.clone(),
             })
             .collect();
-        let mut model = calibrate_model(
-            &mut uploads,
-            &pattern,
-            &CalibrationOptions::default(),
-            &DecodeLimits::default(),
-            crate::common::stamp(None),
-        )
-        .map(|c| c.model)
-        .unwrap();
+        let mut model =
+            crate::common::calibrate(&mut uploads, &pattern, &CalibrationOptions::default())
+                .unwrap();
         let cov = model
             .covariance
             .clone()
