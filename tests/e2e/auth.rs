@@ -5,7 +5,7 @@ use std::process::Command;
 
 use serde_json::{json, Value};
 
-use crate::harness::{client, Server};
+use crate::harness::{client, Call, Server};
 
 const READ: &str = "read-0123456789abcdef";
 const ADMIN: &str = "admin-fedcba9876543210";
@@ -21,11 +21,7 @@ fn every_route_class_needs_the_right_token() {
     let http = client();
     // Operations stay open.
     for path in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/"] {
-        assert_eq!(
-            http.get(server.at(path)).send().unwrap().status(),
-            200,
-            "{path}"
-        );
+        assert_eq!(http.get(server.at(path)).answer().status, 200, "{path}");
     }
     let get = |token: Option<&str>| {
         let mut r = http.get(server.at("/v1/models"));
@@ -56,23 +52,18 @@ fn every_route_class_needs_the_right_token() {
         .post(server.at("/v1/models"))
         .bearer_auth(READ)
         .json(&body)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 403);
-    let p: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 403);
+    let p = res.body;
     assert_eq!(p["code"], "forbidden");
     assert!(p["detail"].as_str().unwrap().contains("admin"));
     let res = http
         .post(server.at("/v1/models"))
         .bearer_auth(ADMIN)
         .json(&body)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    let id = res.json::<Value>().unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+        .answer();
+    assert_eq!(res.status, 201);
+    let id = res.body["id"].as_str().unwrap().to_string();
     // Measuring one frame stores nothing: a read token may.
     let form = reqwest::blocking::multipart::Form::new()
         .part(
@@ -84,25 +75,18 @@ fn every_route_class_needs_the_right_token() {
         .post(server.at(&format!("/v1/models/{id}/measure")))
         .bearer_auth(READ)
         .multipart(form)
-        .send()
-        .unwrap();
-    assert!(
-        ![401, 403].contains(&res.status().as_u16()),
-        "{}",
-        res.status()
-    );
+        .answer();
+    assert!(![401, 403].contains(&res.status.as_u16()), "{}", res.status);
     let res = http
         .delete(server.at(&format!("/v1/models/{id}")))
         .bearer_auth(READ)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 403);
+        .answer();
+    assert_eq!(res.status, 403);
     let res = http
         .delete(server.at(&format!("/v1/models/{id}")))
         .bearer_auth(ADMIN)
-        .send()
-        .unwrap();
-    assert!(res.status().is_success(), "{}", res.status());
+        .answer();
+    assert!(res.status.is_success(), "{}", res.status);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -5,7 +5,9 @@ use reqwest::blocking::multipart::{Form, Part};
 use reqwest::blocking::Response;
 use serde_json::Value;
 
-use crate::harness::{client, form, real_data, synthetic_views, udacity, Server, PATTERN_9X6};
+use crate::harness::{
+    client, form, real_data, synthetic_views, udacity, Call, Server, PATTERN_9X6,
+};
 
 /// Asserts a problem+json answer with this status and code; returns its detail.
 fn problem(res: Response, status: u16, code: &str) -> String {
@@ -268,23 +270,10 @@ fn every_bad_request_is_a_clear_4xx_and_nothing_stored_changes() {
     );
 
     // Still serving, and the stored model is exactly as it was.
-    assert_eq!(
-        http.get(server.at("/healthz")).send().unwrap().status(),
-        200
-    );
-    let after: Value = http
-        .get(server.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    assert_eq!(http.get(server.at("/healthz")).answer().status, 200);
+    let after = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(after, stored);
-    let list: Value = http
-        .get(server.at("/v1/models"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let list = http.get(server.at("/v1/models")).ok_json();
     assert_eq!(
         list.as_array().unwrap().len(),
         1,

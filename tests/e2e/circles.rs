@@ -2,11 +2,10 @@
 //! through the HTTP route: every view found, each naming its detector, the focal length and the
 //! principal point on the rendered truth. Owns only this check.
 
-use serde_json::Value;
 use weldvision_api::Pattern;
 use weldvision_synth::circle_look::{generate, rig_camera, CircleLook};
 
-use crate::harness::{client, form, Server};
+use crate::harness::{client, form, Call, Server};
 
 #[test]
 fn a_real_looking_asymmetric_grid_calibrates_over_http() {
@@ -18,10 +17,9 @@ fn a_real_looking_asymmetric_grid_calibrates_over_http() {
     let res = client()
         .post(server.at("/v1/models/calibrate"))
         .multipart(form(&set.jpeg, &serde_json::to_string(&pattern).unwrap()))
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    let model: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 201);
+    let model = res.body;
     let views = model["per_view"].as_array().unwrap();
     assert_eq!(views.len(), 16);
     for v in views {

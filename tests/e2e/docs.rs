@@ -1,20 +1,13 @@
 //! The API description a client reads: /openapi.json (OpenAPI 3.1, every route of the contract
 //! this build serves) and /docs, which must work with no internet access (nothing from a CDN).
 
-use serde_json::Value;
-
-use crate::harness::{client, Server};
+use crate::harness::{client, Call, Server};
 
 #[test]
 fn openapi_describes_the_served_routes_and_docs_work_offline() {
     let server = Server::start();
     let http = client();
-    let doc: Value = http
-        .get(server.at("/openapi.json"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let doc = http.get(server.at("/openapi.json")).ok_json();
     assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
     let paths = doc["paths"].as_object().unwrap();
     for (path, methods) in [
@@ -186,13 +179,9 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
             "no external assets: {line}"
         );
     }
-    let js = http
-        .get(server.at("/docs/swagger-ui-bundle.js"))
-        .send()
-        .unwrap();
+    let js = http.get(server.at("/docs/swagger-ui-bundle.js")).answer();
     assert_eq!(
-        js.status(),
-        200,
+        js.status, 200,
         "the UI's script is served by the service itself"
     );
 }

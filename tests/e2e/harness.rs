@@ -222,3 +222,35 @@ pub fn form(files: &[(String, Vec<u8>)], pattern: &str) -> reqwest::blocking::mu
 }
 
 pub const PATTERN_9X6: &str = r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":20}"#;
+
+/// A call's answer as a client sees it: the status and the JSON body (`Null` when the body is
+/// empty or not JSON, e.g. a YAML export: read those with `.send()` and `.text()`).
+pub struct Answer {
+    pub status: reqwest::StatusCode,
+    pub body: serde_json::Value,
+}
+
+/// The two ways the tests send a request: for its answer whatever the status (`answer`), or for
+/// the JSON of a call that must succeed (`ok_json`, which names the status and body when not).
+pub trait Call {
+    /// Sends the request and reads the answer; panics only when the service cannot be reached.
+    fn answer(self) -> Answer;
+    /// Sends the request, asserts a 2xx status and returns the JSON body.
+    fn ok_json(self) -> serde_json::Value;
+}
+
+impl Call for reqwest::blocking::RequestBuilder {
+    fn answer(self) -> Answer {
+        let res = self.send().expect("the service answers");
+        let status = res.status();
+        let text = res.text().expect("the answer has a body");
+        let body = serde_json::from_str(&text).unwrap_or(serde_json::Value::Null);
+        Answer { status, body }
+    }
+
+    fn ok_json(self) -> serde_json::Value {
+        let Answer { status, body } = self.answer();
+        assert!(status.is_success(), "{status}: {body}");
+        body
+    }
+}

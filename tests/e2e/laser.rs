@@ -5,11 +5,12 @@
 use serde_json::{json, Value};
 use weldvision_synth::laser::{render, HeightField, LaserLook, LaserRig};
 
-use crate::harness::Server;
+use crate::harness::{Call, Server};
 use crate::stream::{connect, png, recv, send};
 
 fn import(server: &Server, rig: &LaserRig) -> String {
-    let model = weldvision_measure::tool_pose::posed(rig.truth().model, rig.truth().pose).unwrap();
+    let truth = rig.truth();
+    let model = weldvision_measure::tool_pose::posed(truth.model, truth.pose).unwrap();
     let pose = model.pose.unwrap();
     let body = json!({
         "name": "laser sensor",
@@ -21,13 +22,9 @@ fn import(server: &Server, rig: &LaserRig) -> String {
     let res = reqwest::blocking::Client::new()
         .post(server.at("/v1/models"))
         .json(&body)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    res.json::<Value>().unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string()
+        .answer();
+    assert_eq!(res.status, 201);
+    res.body["id"].as_str().unwrap().to_string()
 }
 
 fn plane_form(rig: &LaserRig, offsets: &[f64], sent: &str) -> reqwest::blocking::multipart::Form {
@@ -61,36 +58,28 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
         let res = http
             .post(&url)
             .multipart(plane_form(&rig, &[0.0, 2.0], "[0]"))
-            .send()
-            .unwrap();
-        assert_eq!(res.status(), 400);
+            .answer();
+        assert_eq!(res.status, 400);
         let res = http
             .post(&url)
             .multipart(plane_form(&rig, &[1.0, 1.0, 1.0], "[1,1,1]"))
-            .send()
-            .unwrap();
-        assert_eq!(res.status(), 422);
-        assert_eq!(res.json::<Value>().unwrap()["code"], "degenerate_geometry");
+            .answer();
+        assert_eq!(res.status, 422);
+        assert_eq!(res.body["code"], "degenerate_geometry");
         // Four raises: the plane.
         let res = http
             .post(&url)
             .multipart(plane_form(&rig, &[0.0, 2.0, 4.0, 6.0], "[0,2,4,6]"))
-            .send()
-            .unwrap();
-        assert_eq!(res.status(), 200);
-        let plane: Value = res.json().unwrap();
+            .answer();
+        assert_eq!(res.status, 200);
+        let plane = res.body;
         let truth = rig.light_plane_nozzle();
         let n: Vec<f64> = (0..3).map(|i| plane["n"][i].as_f64().unwrap()).collect();
         let dot = n[0] * truth.n.x + n[1] * truth.n.y + n[2] * truth.n.z;
         assert!(dot.abs().acos().to_degrees() < 0.05, "{plane}");
         assert!((plane["elevation_deg"].as_f64().unwrap() - 25.0).abs() < 0.05);
         assert_eq!(plane["per_image"].as_array().unwrap().len(), 4);
-        let model: Value = http
-            .get(server.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .json()
-            .unwrap();
+        let model = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
         assert_eq!(model["revision"], 2, "import, then the plane");
         assert_eq!(model["source"], "laser_plane");
         (server, id)
@@ -179,17 +168,13 @@ async fn a_light_plane_then_width_and_depth_in_one_stream() {
     let other = tokio::task::spawn_blocking({
         let server_url = server.url.clone();
         move || {
-            let rig = LaserRig::paper_like();
-            let model =
-                weldvision_measure::tool_pose::posed(rig.truth().model, rig.truth().pose).unwrap();
+            let truth = LaserRig::paper_like().truth();
+            let model = weldvision_measure::tool_pose::posed(truth.model, truth.pose).unwrap();
             let body = json!({"image_size": model.image_size, "K": model.k, "dist": model.dist});
-            let v: Value = reqwest::blocking::Client::new()
+            let v = reqwest::blocking::Client::new()
                 .post(format!("{server_url}/v1/models"))
                 .json(&body)
-                .send()
-                .unwrap()
-                .json()
-                .unwrap();
+                .ok_json();
             v["id"].as_str().unwrap().to_string()
         }
     })
@@ -331,10 +316,9 @@ fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
     let res = reqwest::blocking::Client::new()
         .post(&url)
         .json(&body)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 200);
-    let got: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 200);
+    let got = res.body;
     let near = |v: &Value, x: f64, tol: f64| (v.as_f64().unwrap() - x).abs() < tol;
     assert!(near(&got["camera"]["range_mm"], 74.46, 0.01), "{got}");
     assert!(near(&got["camera"]["tilt_deg"], 26.7, 0.01), "{got}");
@@ -346,60 +330,42 @@ fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
     let res = reqwest::blocking::Client::new()
         .post(&url)
         .json(&bad)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 422);
-    let problem: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 422);
+    let problem = res.body;
     assert_eq!(problem["code"], "crosshair_inconsistent");
     assert!(!problem["detail"].as_str().unwrap().is_empty());
 }
 
 #[test]
 fn the_board_method_over_http_on_the_real_photos() {
-    let Some(dir) = crate::harness::real_data(
-        "the_board_method_over_http_on_the_real_photos",
-        "laser-plane-board",
-    ) else {
+    use weldvision_testkit::laser_plane_board as set;
+    let Some(dir) =
+        crate::harness::real_data("the_board_method_over_http_on_the_real_photos", set::NAME)
+    else {
         return;
     };
     let server = Server::start();
     let http = reqwest::blocking::Client::new();
-    let k = [
-        [514.41205, 0.0, 329.83671],
-        [0.0, 685.92876, 237.71471],
-        [0.0, 0.0, 1.0],
-    ];
-    let dist = [-0.350373, 0.158447, 0.000735, -0.000231, 0.0];
-    let mut body = json!({"image_size": {"width": 640, "height": 480}, "K": k, "dist": dist});
-    let bare: Value = http
-        .post(server.at("/v1/models"))
-        .json(&body)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let (width, height) = set::SIZE;
+    let mut body = json!({"image_size": {"width": width, "height": height}, "K": set::K,
+                          "dist": set::DIST});
+    let (cols, rows, square) = set::BOARD;
+    let pattern =
+        json!({"kind": "chessboard", "cols": cols, "rows": rows, "square_mm": square}).to_string();
+    let bare = http.post(server.at("/v1/models")).json(&body).ok_json();
     // A pose found elsewhere: the camera looking straight down 300 mm above the grid origin.
     body["pose"] = json!({"R_cw": [[1,0,0],[0,1,0],[0,0,1]], "t_cw": [0,0,300],
                           "machine": {"cnc_origin": [0,0,0], "cnc_capture": [0,0,0]}});
-    let posed: Value = http
-        .post(server.at("/v1/models"))
-        .json(&body)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let posed = http.post(server.at("/v1/models")).json(&body).ok_json();
     let form = || {
         let mut f = reqwest::blocking::multipart::Form::new()
             .text("method", "board")
-            .text(
-                "pattern",
-                r#"{"kind":"chessboard","cols":8,"rows":6,"square_mm":40}"#,
-            );
-        for i in 0..6 {
-            let name = format!("{i}_right.jpg");
+            .text("pattern", pattern.clone());
+        for name in set::FILES {
             f = f.part(
                 "images",
-                reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(&name)).unwrap())
+                reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
                     .file_name(name),
             );
         }
@@ -411,9 +377,9 @@ fn the_board_method_over_http_on_the_real_photos() {
             m["id"].as_str().unwrap()
         ))
     };
-    let res = http.post(url(&bare)).multipart(form()).send().unwrap();
-    assert_eq!(res.status(), 404, "no pose, no nozzle frame");
-    assert_eq!(res.json::<Value>().unwrap()["code"], "no_pose");
+    let res = http.post(url(&bare)).multipart(form()).answer();
+    assert_eq!(res.status, 404, "no pose, no nozzle frame");
+    assert_eq!(res.body["code"], "no_pose");
     // Refusals, each saying what to change; nothing is stored by any of them.
     let part = |name: &str| {
         reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
@@ -423,7 +389,7 @@ fn the_board_method_over_http_on_the_real_photos() {
         (
             reqwest::blocking::multipart::Form::new()
                 .text("method", "sheet")
-                .part("images", part("0_right.jpg")),
+                .part("images", part(set::FILES[0])),
             400,
             "offsets (default) or board",
         ),
@@ -431,25 +397,22 @@ fn the_board_method_over_http_on_the_real_photos() {
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
                 .text("pattern", "{\"kind\":\"chessboard\"")
-                .part("images", part("0_right.jpg")),
+                .part("images", part(set::FILES[0])),
             400,
             "pattern",
         ),
         (
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
-                .part("images", part("0_right.jpg")),
+                .part("images", part(set::FILES[0])),
             400,
             "pattern",
         ),
         (
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
-                .text(
-                    "pattern",
-                    r#"{"kind":"chessboard","cols":8,"rows":6,"square_mm":40}"#,
-                )
-                .part("images", part("0_right.jpg")),
+                .text("pattern", pattern.clone())
+                .part("images", part(set::FILES[0])),
             422,
             "",
         ),
@@ -461,20 +424,20 @@ fn the_board_method_over_http_on_the_real_photos() {
         let detail = problem["detail"].as_str().unwrap_or_default();
         assert!(detail.contains(says), "{problem}");
     }
-    let model: Value = http
+    let model = http
         .get(server.at(&format!("/v1/models/{}", posed["id"].as_str().unwrap())))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(model["revision"], 1, "refusals store nothing");
-    let res = http.post(url(&posed)).multipart(form()).send().unwrap();
-    assert_eq!(res.status(), 200);
-    let plane: Value = res.json().unwrap();
+    let res = http.post(url(&posed)).multipart(form()).answer();
+    assert_eq!(res.status, 200);
+    let plane = res.body;
     assert_eq!(plane["method"], "board");
     let rms = plane["rms_mm"].as_f64().unwrap();
-    assert!((rms - 0.29).abs() < 0.05, "{plane}");
-    assert_eq!(plane["per_image"].as_array().unwrap().len(), 6);
+    assert!((rms - set::REFERENCE_RMS_MM).abs() < 0.05, "{plane}");
+    assert_eq!(
+        plane["per_image"].as_array().unwrap().len(),
+        set::FILES.len()
+    );
     // With R_cw = I the nozzle axes are the camera's: n is the README's reference (up to sign).
     let nx = plane["n"][0].as_f64().unwrap();
     assert!(nx.abs() > 0.999, "{plane}");
@@ -495,13 +458,7 @@ fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
     let body = json!({"name": "band-pass camera", "image_size": {"width": 1528, "height": 1200},
                       "K": [[f, 0.0, principal[0]], [0.0, f, principal[1]], [0.0, 0.0, 1.0]],
                       "dist": [0.0, 0.0, 0.0, 0.0, 0.0]});
-    let model: Value = http
-        .post(server.at("/v1/models"))
-        .json(&body)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let model = http.post(server.at("/v1/models")).json(&body).ok_json();
     let url = server.at(&format!(
         "/v1/models/{}/crosshair",
         model["id"].as_str().unwrap()
@@ -513,9 +470,9 @@ fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
     let b64 = |m: &opencv::core::Mat| base64::engine::general_purpose::STANDARD.encode(png(m));
     let request = json!({"image": b64(&image), "l_mm": l, "image_distance_mm": 27.42,
                          "pixel_mm": 0.007, "fan_deg": 10.0});
-    let res = http.post(&url).json(&request).send().unwrap();
-    assert_eq!(res.status(), 200);
-    let got: Value = res.json().unwrap();
+    let res = http.post(&url).json(&request).answer();
+    assert_eq!(res.status, 200);
+    let got = res.body;
     let err = |v: &Value, x: f64| (v.as_f64().unwrap() - x).abs();
     let worst_px = (0..5)
         .map(|k| {
@@ -563,9 +520,9 @@ fn the_cross_hair_image_gives_the_geometry_it_was_rendered_from() {
             "invalid_parameter",
         ),
     ] {
-        let res = http.post(&url).json(&body).send().unwrap();
-        assert_eq!(res.status(), status);
-        let problem: Value = res.json().unwrap();
+        let res = http.post(&url).json(&body).answer();
+        assert_eq!(res.status, status);
+        let problem = res.body;
         assert_eq!(problem["code"], code, "{problem}");
         assert!(!problem["detail"].as_str().unwrap().is_empty());
     }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::harness::{client, Server};
+use crate::harness::{client, Call, Server};
 
 #[test]
 fn a_client_over_the_request_rate_gets_429_and_monitoring_never_does() {
@@ -14,13 +14,7 @@ fn a_client_over_the_request_rate_gets_429_and_monitoring_never_does() {
     // The harness's own readiness polls used some of the burst: wait for a full bucket.
     std::thread::sleep(Duration::from_millis(1600));
     let statuses: Vec<u16> = (0..6)
-        .map(|_| {
-            http.get(server.at("/v1/models"))
-                .send()
-                .unwrap()
-                .status()
-                .as_u16()
-        })
+        .map(|_| http.get(server.at("/v1/models")).answer().status.as_u16())
         .collect();
     assert_eq!(&statuses[..3], &[200, 200, 200], "{statuses:?}");
     assert!(statuses[3..].iter().all(|&s| s == 429), "{statuses:?}");
@@ -36,21 +30,12 @@ fn a_client_over_the_request_rate_gets_429_and_monitoring_never_does() {
     assert_eq!(p["code"], "rate_limited");
     assert!(p["detail"].as_str().unwrap().contains("--rate-limit"));
     for _ in 0..20 {
-        assert_eq!(
-            http.get(server.at("/healthz")).send().unwrap().status(),
-            200
-        );
-        assert_eq!(
-            http.get(server.at("/metrics")).send().unwrap().status(),
-            200
-        );
+        assert_eq!(http.get(server.at("/healthz")).answer().status, 200);
+        assert_eq!(http.get(server.at("/metrics")).answer().status, 200);
     }
     // The bucket refills at the rate.
     std::thread::sleep(Duration::from_millis(600));
-    assert_eq!(
-        http.get(server.at("/v1/models")).send().unwrap().status(),
-        200
-    );
+    assert_eq!(http.get(server.at("/v1/models")).answer().status, 200);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -5,7 +5,7 @@ use std::process::Command;
 
 use serde_json::Value;
 
-use crate::harness::{client, form, synthetic_views, Server, PATTERN_9X6};
+use crate::harness::{client, form, synthetic_views, Call, Server, PATTERN_9X6};
 
 #[test]
 fn calibrate_read_export_and_delete_a_model() {
@@ -76,34 +76,21 @@ fn calibrate_read_export_and_delete_a_model() {
     assert!(worst < 1.0, "residuals are sub-pixel: {worst}");
     let res = http
         .get(server.at(&format!("/v1/images/{}", "0".repeat(64))))
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 404);
-    assert_eq!(res.json::<Value>().unwrap()["code"], "image_not_found");
+        .answer();
+    assert_eq!(res.status, 404);
+    assert_eq!(res.body["code"], "image_not_found");
 
-    let got: Value = http
-        .get(server.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let got = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(got, model);
-    let got1: Value = http
+    let got1 = http
         .get(server.at(&format!("/v1/models/{id}?revision=1")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(got1, model);
     let missing = http
         .get(server.at(&format!("/v1/models/{id}?revision=2")))
-        .send()
-        .unwrap();
-    assert_eq!(missing.status(), 404);
-    assert_eq!(
-        missing.json::<Value>().unwrap()["code"],
-        "revision_not_found"
-    );
+        .answer();
+    assert_eq!(missing.status, 404);
+    assert_eq!(missing.body["code"], "revision_not_found");
 
     let yaml = http
         .get(server.at(&format!("/v1/models/{id}?format=opencv-yaml")))
@@ -120,52 +107,36 @@ fn calibrate_read_export_and_delete_a_model() {
         .unwrap();
     assert!(ros.contains("camera_name: \"cell 4 camera\"") && ros.contains("projection_matrix:"));
 
-    let revs: Value = http
+    let revs = http
         .get(server.at(&format!("/v1/models/{id}/revisions")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(revs.as_array().unwrap().len(), 1);
     assert_eq!(revs[0]["source"], "calibrated");
 
-    let list: Value = http
-        .get(server.at("/v1/models"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let list = http.get(server.at("/v1/models")).ok_json();
     assert_eq!(list.as_array().unwrap().len(), 1);
     assert_eq!(list[0]["id"], id);
     assert_eq!(list[0]["rms_px"], model["rms_px"]);
 
     assert_eq!(
         http.delete(server.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .status(),
+            .answer()
+            .status,
         204
     );
     assert_eq!(
         http.get(server.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .status(),
+            .answer()
+            .status,
         404
     );
     assert_eq!(
         http.delete(server.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .status(),
+            .answer()
+            .status,
         404
     );
-    let list: Value = http
-        .get(server.at("/v1/models"))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let list = http.get(server.at("/v1/models")).ok_json();
     assert!(list.as_array().unwrap().is_empty());
 }
 
@@ -179,44 +150,27 @@ fn import_a_model_made_elsewhere_and_find_it_after_a_restart() {
         "K": [[8077.7, 0, 399.5], [0, 8077.7, 299.5], [0, 0, 1]],
         "dist": [2.95, 1755.86, 0, 0, 5.31]
     });
-    let res = http
-        .post(server.at("/v1/models"))
-        .json(&body)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    let model: Value = res.json().unwrap();
+    let res = http.post(server.at("/v1/models")).json(&body).answer();
+    assert_eq!(res.status, 201);
+    let model = res.body;
     assert_eq!(model["source"], "imported");
     assert_eq!(model["K"][0][0], 8077.7);
     assert_eq!(model["K"][1][2], 299.5);
     assert_eq!(model["rms_px"], Value::Null);
     let id = model["id"].as_str().unwrap();
-    let got: Value = http
-        .get(server.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let got = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(got, model);
 
     // Same data dir, new process: the model is still there.
     let data = tempfile::tempdir().unwrap();
     let model = {
         let first = Server::start_in(data.path(), &[]);
-        let res = http
-            .post(first.at("/v1/models"))
-            .json(&body)
-            .send()
-            .unwrap();
-        res.json::<Value>().unwrap()
+        http.post(first.at("/v1/models")).json(&body).ok_json()
     };
     let second = Server::start_in(data.path(), &[]);
-    let got: Value = http
+    let got = http
         .get(second.at(&format!("/v1/models/{}", model["id"].as_str().unwrap())))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(got, model);
 }
 #[test]

@@ -4,10 +4,9 @@
 use std::process::Command;
 
 use opencv::prelude::*;
-use serde_json::Value;
 use weldvision_synth::bead::{BeadOptions, BeadScene};
 
-use crate::harness::{client, Server};
+use crate::harness::{client, Call, Server};
 
 #[test]
 fn measure_prints_csv_widths_for_a_video_and_a_folder() {
@@ -23,13 +22,7 @@ fn measure_prints_csv_widths_for_a_video_and_a_folder() {
     });
     let server = Server::start();
     let http = client();
-    let model: Value = http
-        .post(server.at("/v1/models"))
-        .json(&body)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let model = http.post(server.at("/v1/models")).json(&body).ok_json();
     let dir = tempfile::tempdir().unwrap();
     let model_file = dir.path().join("model.json");
     std::fs::write(&model_file, model.to_string()).unwrap();

@@ -5,7 +5,7 @@ use opencv::core::{Mat, Point3d, Vector};
 use opencv::prelude::*;
 use serde_json::{json, Value};
 
-use crate::harness::{client, Server};
+use crate::harness::{client, Answer, Call, Server};
 
 fn paw_camera() -> Value {
     json!({
@@ -32,21 +32,17 @@ fn close(v: &Value, want: [f64; 3], tol: f64) -> bool {
 fn the_paw_papers_worked_numbers_through_put() {
     let server = Server::start();
     let http = client();
-    let model: Value = http
+    let model = http
         .post(server.at("/v1/models"))
         .json(&paw_camera())
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let id = model["id"].as_str().unwrap();
     let res = http
         .put(server.at(&format!("/v1/models/{id}/extrinsics")))
         .json(&paw_pose())
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 200);
-    let pose: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 200);
+    let pose = res.body;
     assert!(
         close(&pose["t_wn"], [18.20, 8.97, -2.89], 1e-9),
         "{}",
@@ -73,19 +69,13 @@ fn the_paw_papers_worked_numbers_through_put() {
     assert_eq!(pose["R_nc"][0][1], 0.0018);
     assert_eq!(pose["R_nc"][1][0], 0.0135);
 
-    let stored: Value = http
+    let stored = http
         .get(server.at(&format!("/v1/models/{id}/pose")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(stored, pose);
-    let revs: Value = http
+    let revs = http
         .get(server.at(&format!("/v1/models/{id}/revisions")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(revs.as_array().unwrap().len(), 2);
     assert_eq!(revs[1]["source"], "pose");
     let first: Value = http
@@ -141,13 +131,7 @@ fn pixels_round_trip_through_project_to_a_millionth_of_a_millimetre() {
     pose["R_cw"] = json!(exact);
     let mut camera = paw_camera();
     camera["pose"] = pose;
-    let model: Value = http
-        .post(server.at("/v1/models"))
-        .json(&camera)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let model = http.post(server.at("/v1/models")).json(&camera).ok_json();
     let id = model["id"].as_str().unwrap();
     assert_eq!(
         model["pose"]["source"], "external",
@@ -186,13 +170,10 @@ fn pixels_round_trip_through_project_to_a_millionth_of_a_millimetre() {
     .unwrap();
     let pixels: Vec<[f64; 2]> = px.iter().map(|p| [p.x, p.y]).collect();
 
-    let res: Value = http
+    let res = http
         .post(server.at(&format!("/v1/models/{id}/project")))
         .json(&json!({"pixels": pixels}))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let mut worst: f64 = 0.0;
     for (p, truth) in res["points"].as_array().unwrap().iter().zip(&grid) {
         for i in 0..3 {
@@ -210,13 +191,10 @@ fn pixels_round_trip_through_project_to_a_millionth_of_a_millimetre() {
         assert!((dot - dd).abs() < 1e-9);
     }
     // A plane 2 mm nearer the camera (nozzle frame, n along the surface normal).
-    let raised: Value = http
+    let raised = http
         .post(server.at(&format!("/v1/models/{id}/project")))
         .json(&json!({"pixels": [pixels[0]], "plane": {"n": res["plane"]["n"], "d": dd - 2.0}}))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let a = &res["points"][0]["grid_mm"];
     let b = &raised["points"][0]["grid_mm"];
     assert!(
@@ -226,9 +204,9 @@ fn pixels_round_trip_through_project_to_a_millionth_of_a_millimetre() {
 }
 
 /// Asserts a problem+json answer with this status and code.
-fn refused(res: reqwest::blocking::Response, status: u16, code: &str) -> String {
-    assert_eq!(res.status().as_u16(), status, "expected {code}");
-    let p: Value = res.json().unwrap();
+fn refused(res: Answer, status: u16, code: &str) -> String {
+    assert_eq!(res.status.as_u16(), status, "expected {code}");
+    let p = res.body;
     assert_eq!(p["code"], code, "{p}");
     p["detail"].as_str().unwrap().to_string()
 }
@@ -237,32 +215,26 @@ fn refused(res: reqwest::blocking::Response, status: u16, code: &str) -> String 
 fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
     let server = Server::start();
     let http = client();
-    let model: Value = http
+    let model = http
         .post(server.at("/v1/models"))
         .json(&paw_camera())
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let id = model["id"].as_str().unwrap();
     let put = |body: &Value| {
         http.put(server.at(&format!("/v1/models/{id}/extrinsics")))
             .json(body)
-            .send()
-            .unwrap()
+            .answer()
     };
     let project = |body: &Value| {
         http.post(server.at(&format!("/v1/models/{id}/project")))
             .json(body)
-            .send()
-            .unwrap()
+            .answer()
     };
 
     refused(project(&json!({"pixels": [[10, 10]]})), 404, "no_pose");
     refused(
         http.get(server.at(&format!("/v1/models/{id}/pose")))
-            .send()
-            .unwrap(),
+            .answer(),
         404,
         "no_pose",
     );
@@ -286,8 +258,7 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
         http.put(server.at(&format!("/v1/models/{id}/extrinsics")))
             .header("content-type", "application/json")
             .body(nan)
-            .send()
-            .unwrap(),
+            .answer(),
         400,
         "invalid_parameter",
     );
@@ -300,8 +271,7 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
     refused(
         http.put(server.at("/v1/models/nope/extrinsics"))
             .json(&paw_pose())
-            .send()
-            .unwrap(),
+            .answer(),
         404,
         "model_not_found",
     );
@@ -327,8 +297,7 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
     let post = |f| {
         http.post(server.at(&format!("/v1/models/{id}/extrinsics")))
             .multipart(f)
-            .send()
-            .unwrap()
+            .answer()
     };
     if let Some(weld) = weld {
         refused(post(form(weld)), 422, "image_size_mismatch");
@@ -359,7 +328,7 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
     assert!(d.contains("machine"), "{d}");
 
     // Now a good pose, then pixels whose rays miss.
-    assert_eq!(put(&paw_pose()).status(), 200);
+    assert_eq!(put(&paw_pose()).status, 200);
     let before: Value = http
         .get(server.at(&format!("/v1/models/{id}")))
         .send()
@@ -389,12 +358,9 @@ fn bad_poses_and_pixels_are_refused_and_nothing_stored_changes() {
         .json()
         .unwrap();
     assert_eq!(before, after);
-    let revs: Value = http
+    let revs = http
         .get(server.at(&format!("/v1/models/{id}/revisions")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert_eq!(
         revs.as_array().unwrap().len(),
         2,
@@ -415,13 +381,7 @@ fn extrinsics_from_a_grid_image_over_http_find_the_camera_on_the_torch() {
         "K": [[k[(0, 0)], 0, k[(0, 2)]], [0, k[(1, 1)], k[(1, 2)]], [0, 0, 1]],
         "dist": &rig.camera.dist[..5],
     });
-    let model: Value = http
-        .post(server.at("/v1/models"))
-        .json(&camera)
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let model = http.post(server.at("/v1/models")).json(&camera).ok_json();
     let id = model["id"].as_str().unwrap();
     let target = weldvision_synth::target::for_pattern(&rig.grid).unwrap();
     let view = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2)
@@ -439,10 +399,9 @@ fn extrinsics_from_a_grid_image_over_http_find_the_camera_on_the_torch() {
     let res = http
         .post(server.at(&format!("/v1/models/{id}/extrinsics")))
         .multipart(form)
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 200);
-    let pose: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 200);
+    let pose = res.body;
     let t = rig.nc.t;
     assert!(
         close(&pose["t_nc"], [t.x, t.y, t.z], 0.3),

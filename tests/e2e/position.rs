@@ -6,7 +6,7 @@ use serde_json::{json, Value};
 use weldvision_api::{encode_envelope, FrameHeader};
 use weldvision_synth::endface::{EndFace, EndFaceRig};
 
-use crate::harness::Server;
+use crate::harness::{Call, Server};
 use crate::stream::{connect, png, recv, send};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -29,13 +29,7 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
         let teaching = teaching.clone();
         move || {
             let http = reqwest::blocking::Client::new();
-            let model: Value = http
-                .post(server.at("/v1/models"))
-                .json(&body)
-                .send()
-                .unwrap()
-                .json()
-                .unwrap();
+            let model = http.post(server.at("/v1/models")).json(&body).ok_json();
             let id = model["id"].as_str().unwrap().to_string();
             let url = server.at(&format!("/v1/models/{id}/scale"));
             let form = |marks: &str, range: &str, image: &[u8]| {
@@ -70,19 +64,18 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
                 ),
                 (form(&marks_json, "200", &blank), 422, "marks_not_found"),
             ] {
-                let res = http.post(&url).multipart(f).send().unwrap();
-                assert_eq!(res.status(), status);
-                let p: Value = res.json().unwrap();
+                let res = http.post(&url).multipart(f).answer();
+                assert_eq!(res.status, status);
+                let p = res.body;
                 assert_eq!(p["code"], code, "{p}");
                 assert!(!p["detail"].as_str().unwrap().is_empty());
             }
             let res = http
                 .post(&url)
                 .multipart(form(&marks_json, "200", &teaching))
-                .send()
-                .unwrap();
-            assert_eq!(res.status(), 200);
-            let scale: Value = res.json().unwrap();
+                .answer();
+            assert_eq!(res.status, 200);
+            let scale = res.body;
             let f = scale["f_px_per_mm"].as_f64().unwrap();
             assert!((f - 6.742).abs() < 0.02, "{scale}");
             assert_eq!(scale["marks"].as_array().unwrap().len(), 5);
@@ -90,12 +83,7 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
                 scale["face_pose"]["tilt_deg"].as_f64().unwrap() < 0.3,
                 "{scale}"
             );
-            let model: Value = http
-                .get(server.at(&format!("/v1/models/{id}")))
-                .send()
-                .unwrap()
-                .json()
-                .unwrap();
+            let model = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
             assert_eq!(model["revision"], 2, "import, then the scale");
             assert_eq!(model["source"], "scale");
             (server, id)
@@ -202,10 +190,9 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
             let res = reqwest::blocking::Client::new()
                 .post(url)
                 .multipart(form)
-                .send()
-                .unwrap();
-            assert_eq!(res.status(), 200);
-            res.json().unwrap()
+                .answer();
+            assert_eq!(res.status, 200);
+            res.body
         }
     })
     .await
@@ -241,10 +228,9 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
             let res = reqwest::blocking::Client::new()
                 .post(url)
                 .multipart(form)
-                .send()
-                .unwrap();
-            assert_eq!(res.status(), 200);
-            res.json().unwrap()
+                .answer();
+            assert_eq!(res.status, 200);
+            res.body
         }
     })
     .await
@@ -260,15 +246,12 @@ async fn teach_the_scale_then_stream_targets_to_robot_coordinates() {
     let bare = tokio::task::spawn_blocking({
         let url = server.url.clone();
         move || {
-            let v: Value = reqwest::blocking::Client::new()
+            let v = reqwest::blocking::Client::new()
                 .post(format!("{url}/v1/models"))
                 .json(&json!({"image_size": {"width": 1280, "height": 1024},
                               "K": [[1347.0, 0.0, 640.0], [0.0, 1347.0, 512.0], [0.0, 0.0, 1.0]],
                               "dist": [0.0, 0.0, 0.0, 0.0, 0.0]}))
-                .send()
-                .unwrap()
-                .json()
-                .unwrap();
+                .ok_json();
             v["id"].as_str().unwrap().to_string()
         }
     })

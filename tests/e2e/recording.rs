@@ -235,14 +235,25 @@ async fn a_service_with_a_rerun_url_streams_every_session_to_the_viewer() {
         .port();
     let dir = tempfile::tempdir().unwrap();
     let saved = dir.path().join("viewer.rrd");
-    let mut viewer = Command::new(rerun_cli())
+    let mut viewer = Command::new(rerun_cli());
+    viewer
         .arg("--save")
         .arg(&saved)
         .args(["--port", &port.to_string()])
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("the Rerun CLI starts");
+        .stderr(std::process::Stdio::null());
+    // The CLI is stopped with SIGINT below. A test run from a background job of a
+    // non-interactive shell inherits SIGINT ignored, and the CLI (Python) then never sees it:
+    // the child gets the default disposition back, whoever started the suite.
+    // SAFETY: between fork and exec the closure only calls signal(2), which is
+    // async-signal-safe, and touches no memory of the parent.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut viewer, || {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut viewer = viewer.spawn().expect("the Rerun CLI starts");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(std::time::Instant::now() < deadline, "rerun never listened");

@@ -3,7 +3,7 @@
 
 use serde_json::{json, Value};
 
-use crate::harness::{client, form, synthetic_views, Server, PATTERN_9X6};
+use crate::harness::{client, form, synthetic_views, Call, Server, PATTERN_9X6};
 
 fn pose_with_z(z: f64) -> Value {
     json!({
@@ -21,20 +21,14 @@ fn a_model_calibrated_through_one_instance_is_served_by_the_other() {
     let res = http
         .post(a.at("/v1/models/calibrate"))
         .multipart(form(&synthetic_views(8, 41), PATTERN_9X6))
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    let model: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 201);
+    let model = res.body;
     let id = model["id"].as_str().unwrap();
 
-    let seen: Value = http
-        .get(b.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let seen = http.get(b.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(seen, model, "the replica serves the model as stored");
-    let list: Value = http.get(b.at("/v1/models")).send().unwrap().json().unwrap();
+    let list = http.get(b.at("/v1/models")).ok_json();
     assert!(list.as_array().unwrap().iter().any(|m| m["id"] == id));
     // The calibration images live in the database, so the replica has them too.
     let sha = model["per_view"][0]["sha256"].as_str().unwrap();
@@ -49,16 +43,12 @@ fn a_model_calibrated_through_one_instance_is_served_by_the_other() {
     // Deleted through B, gone through A.
     assert_eq!(
         http.delete(b.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .status(),
+            .answer()
+            .status,
         204
     );
     assert_eq!(
-        http.get(a.at(&format!("/v1/models/{id}")))
-            .send()
-            .unwrap()
-            .status(),
+        http.get(a.at(&format!("/v1/models/{id}"))).answer().status,
         404
     );
 }
@@ -68,7 +58,7 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
     let a = Server::start();
     let b = Server::start_sharing(&a, &[]);
     let http = client();
-    let model: Value = http
+    let model = http
         .post(a.at("/v1/models"))
         .json(&json!({
             "name": "shared camera",
@@ -76,10 +66,7 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
             "K": [[8077.7, 0, 399.5], [0, 8077.7, 299.5], [0, 0, 1]],
             "dist": [0, 0, 0, 0, 0]
         }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let id = model["id"].as_str().unwrap().to_string();
 
     let zs: Vec<f64> = (0..50).map(|i| 200.0 + i as f64).collect();
@@ -92,9 +79,8 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
                 s.spawn(move || {
                     http.put(server.at(&format!("/v1/models/{id}/extrinsics")))
                         .json(&pose_with_z(z))
-                        .send()
-                        .unwrap()
-                        .status()
+                        .answer()
+                        .status
                         .as_u16()
                 })
             })
@@ -106,12 +92,9 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
         "every writer stored its revision (retried on conflict): {statuses:?}"
     );
 
-    let revisions: Value = http
+    let revisions = http
         .get(b.at(&format!("/v1/models/{id}/revisions")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     let numbers: Vec<u64> = revisions
         .as_array()
         .unwrap()
@@ -124,12 +107,9 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
     // the pose one of those sent.
     let mut stored: Vec<f64> = (2..=51)
         .map(|r| {
-            let m: Value = http
+            let m = http
                 .get(a.at(&format!("/v1/models/{id}?revision={r}")))
-                .send()
-                .unwrap()
-                .json()
-                .unwrap();
+                .ok_json();
             assert_eq!(m["revision"], r);
             assert_eq!(m["K"], model["K"]);
             assert_eq!(m["source"], "pose");
@@ -138,11 +118,6 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
         .collect();
     stored.sort_by(f64::total_cmp);
     assert_eq!(stored, zs);
-    let latest: Value = http
-        .get(a.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let latest = http.get(a.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(latest["revision"], 51);
 }

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use serde_json::{json, Value};
 
-use crate::harness::{client, Server};
+use crate::harness::{client, Call, Server};
 use crate::stream::{recv, send, Ws};
 
 async fn started_server(args: &'static [&'static str]) -> Server {
@@ -29,9 +29,7 @@ async fn streaming_then_terminated(args: &'static [&'static str]) -> (Server, Ws
                 "K": [[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]],
                 "dist": [0.0, 0.0, 0.0, 0.0, 0.0],
             }))
-            .send()
-            .and_then(|r| r.json())
-            .expect("a model")
+            .ok_json()
     })
     .await
     .unwrap();

@@ -7,9 +7,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
-
-use crate::harness::{client, form, synthetic_views, Server, PATTERN_9X6};
+use crate::harness::{client, form, synthetic_views, Call, Server, PATTERN_9X6};
 
 /// `weldvision serve` with `DATABASE_URL=url` (run in `cwd`), on `data`.
 fn serve_on(data: &Path, url: &str, cwd: &Path) -> Server {
@@ -65,21 +63,16 @@ fn calibrate(server: &Server) -> String {
     let res = client()
         .post(server.at("/v1/models/calibrate"))
         .multipart(form(&synthetic_views(6, 17), PATTERN_9X6))
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    res.json::<Value>().unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string()
+        .answer();
+    assert_eq!(res.status, 201);
+    res.body["id"].as_str().unwrap().to_string()
 }
 
 fn has_model(server: &Server, id: &str) -> bool {
     client()
         .get(server.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .status()
+        .answer()
+        .status
         == 200
 }
 

@@ -7,7 +7,7 @@ use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
 use weldvision_synth::torch::TorchRig;
 
-use crate::harness::Server;
+use crate::harness::{Call, Server};
 use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send, until_summary};
 
 fn positive(v: &Value, what: &str) -> f64 {
@@ -120,7 +120,7 @@ async fn a_calibrated_posed_camera_states_the_uncertainty_of_every_millimetre() 
 fn an_imported_camera_claims_no_uncertainty() {
     let server = Server::start();
     let http = crate::harness::client();
-    let model: Value = http
+    let model = http
         .post(server.at("/v1/models"))
         .json(&json!({
             "image_size": {"width": 640, "height": 480},
@@ -129,10 +129,7 @@ fn an_imported_camera_claims_no_uncertainty() {
             "pose": {"R_cw": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t_cw": [0, 0, 300],
                      "machine": {"cnc_origin": [0, 0, 0], "cnc_capture": [0, 0, 0]}}
         }))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+        .ok_json();
     assert!(model.get("covariance").is_none() && model.get("projection_u_px").is_none());
     assert!(model["pose"]["t_nc_u_mm"].is_null());
     let id = model["id"].as_str().unwrap();

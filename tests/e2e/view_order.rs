@@ -7,7 +7,7 @@ use std::process::Command;
 use serde_json::Value;
 use weldvision_api::sha256_hex;
 
-use crate::harness::{client, form, synthetic_views, Server, PATTERN_9X6};
+use crate::harness::{client, form, synthetic_views, Call, Server, PATTERN_9X6};
 
 /// Six synthetic views under names whose upload order and string order are both wrong.
 fn named_views() -> Vec<(String, Vec<u8>)> {
@@ -48,19 +48,13 @@ fn views_come_in_the_natural_order_of_their_file_names() {
     let res = http
         .post(server.at("/v1/models/calibrate"))
         .multipart(form(&views, PATTERN_9X6))
-        .send()
-        .unwrap();
-    assert_eq!(res.status(), 201);
-    let model: Value = res.json().unwrap();
+        .answer();
+    assert_eq!(res.status, 201);
+    let model = res.body;
     assert_eq!(files_of(&model, &views), NATURAL);
     // Stored in that order too.
     let id = model["id"].as_str().unwrap();
-    let stored: Value = http
-        .get(server.at(&format!("/v1/models/{id}")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let stored = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(files_of(&stored, &views), NATURAL);
     // The exports hold the camera only, no list of views.
     for format in ["opencv-yaml", "ros-yaml"] {

@@ -12,15 +12,6 @@ use weldvision_measure::calibration::{calibrate_model, ModelStamp, Upload};
 use weldvision_synth::{CalibScene, RenderOptions, Renderer};
 use weldvision_vision::decode::DecodeLimits;
 
-/// A new model's stamp (the bench compares solves, not ids or clocks).
-fn stamp(name: Option<String>) -> ModelStamp {
-    ModelStamp {
-        id: "bench".into(),
-        name,
-        created_at: "2026-01-01T00:00:00Z".into(),
-    }
-}
-
 const SYNTH_VIEWS: usize = 15;
 const SYNTH_SEED: u64 = 7;
 
@@ -124,7 +115,7 @@ fn bench_calibration(c: &mut Criterion) {
                     &synth_pattern,
                     &synth_options,
                     &limits,
-                    stamp(None),
+                    ModelStamp::fixed("bench"),
                 )
                 .map(|c| c.model)
                 .expect("synthetic calibration"),
@@ -143,7 +134,7 @@ fn bench_calibration(c: &mut Criterion) {
                     &udacity_pattern,
                     &udacity_options,
                     &limits,
-                    stamp(None),
+                    ModelStamp::fixed("bench"),
                 )
                 .map(|c| c.model)
                 .expect("udacity calibration"),

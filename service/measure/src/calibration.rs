@@ -13,7 +13,9 @@ use weldvision_vision::VisionError;
 
 /// One image as received: its file name and bytes.
 pub struct Upload {
+    /// The file name as sent.
     pub file: String,
+    /// The image file's bytes as sent (still encoded).
     pub bytes: Vec<u8>,
 }
 
@@ -21,6 +23,7 @@ pub struct Upload {
 /// binary, not to the measuring library.
 #[derive(Debug, Clone)]
 pub struct ModelStamp {
+    /// The new model's id.
     pub id: String,
     /// The model's name; `None` names it after its image size.
     pub name: Option<String>,
@@ -28,10 +31,24 @@ pub struct ModelStamp {
     pub created_at: String,
 }
 
+impl ModelStamp {
+    /// A stamp with a fixed id and time, for callers that compare models by content (tests,
+    /// benchmarks), never for a model that is stored.
+    pub fn fixed(id: &str) -> Self {
+        Self {
+            id: id.into(),
+            name: None,
+            created_at: "2026-01-01T00:00:00Z".into(),
+        }
+    }
+}
+
 /// A calibration's two faces: the API model (revision 1) and the solve it came from (views,
 /// poses, detections), which a debug recording draws.
 pub struct Calibrated {
+    /// The API model, revision 1.
     pub model: Model,
+    /// The vision solve the model was made from.
     pub solve: Calibration,
 }
 

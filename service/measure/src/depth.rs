@@ -67,7 +67,9 @@ impl Reference {
 /// cannot be taken for the line, and a line down the image is read row by row.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StripeWindow {
+    /// The window as `[x, y, width, height]` in the image, px.
     pub rect: [i32; 4],
+    /// Which way the line runs in the window: one centre per column or per row.
     pub along: Along,
 }
 
@@ -78,7 +80,9 @@ pub const HEIGHT_RANGE_MM: f64 = 4.0;
 pub struct DepthFrame {
     /// `None` when the frame shows no usable line (see `warnings`).
     pub depth: Option<DepthMeasurement>,
+    /// The stripe centres found in the frame (raw px) and the stripe search's warnings.
     pub stripe: StripeFound,
+    /// The frame's warnings as `(code, message)`: the stripe search's and the depth's own.
     pub warnings: Vec<(&'static str, String)>,
 }
 
@@ -175,6 +179,8 @@ impl DepthGauge {
         Ok(n)
     }
 
+    /// The stripe window; `None` when the line never crosses the image and the whole frame is
+    /// searched.
     pub fn window(&self) -> Option<StripeWindow> {
         self.window
     }

@@ -27,7 +27,9 @@ pub fn doubtful(frame: &WeldFrame, min_confidence: f64) -> bool {
 /// What a frame did to the events.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Change {
+    /// An event opened: `min_frames` consecutive confident frames out of band (no end yet).
     Opened(WeldEvent),
+    /// An event closed, ending at its last out-of-band frame.
     Closed(WeldEvent),
 }
 
@@ -117,23 +119,36 @@ pub struct Judge {
     bands: Vec<Band>,
     values: BTreeMap<&'static str, Vec<f64>>,
     events: Vec<WeldEvent>,
+    /// Frames taken so far.
     pub frames: u64,
+    /// Frames taken so far that were not doubtful.
     pub measured: u64,
+    /// Doubtful frames taken so far (they moved no event).
     pub doubtful: u64,
 }
 
 /// What a judged record comes to.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Judgement {
+    /// Statistics of each judged quantity over the confident frames, by name (`width_mm`,
+    /// `max_depth_mm`); a quantity without values is left out.
     pub stats: BTreeMap<String, QuantityStats>,
+    /// Every event, ordered by its first frame, then by quantity.
     pub events: Vec<WeldEvent>,
+    /// `Incomplete` with fewer than `min_frames` confident frames, else `Fail` with any event and
+    /// `Pass` without.
     pub verdict: Verdict,
+    /// Frames judged in all.
     pub frames: u64,
+    /// Frames that were not doubtful.
     pub measured: u64,
+    /// Doubtful frames (they moved no event).
     pub doubtful: u64,
 }
 
 impl Judge {
+    /// A judge of `record`'s tolerance bands with its `min_frames` (at least 1) and
+    /// `min_confidence`.
     pub fn new(record: &RecordRequest) -> Self {
         Self {
             min_frames: record.min_frames.max(1),

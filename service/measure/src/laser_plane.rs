@@ -21,23 +21,31 @@ const MIN_SPREAD_MM: f64 = 0.05;
 /// Fewest stripe points an image must give to count.
 const MIN_POINTS: usize = 20;
 
+/// Why a light plane cannot be fitted.
 #[derive(Debug, thiserror::Error)]
 pub enum LaserError {
+    /// The input cannot be used as given (offsets, image kind, a degenerate work surface or grid
+    /// pose); the message says what to send.
     #[error("{0}")]
     Invalid(String),
     /// The images cannot fix a plane (too few points, one height only, a line).
     #[error("{0}")]
     Degenerate(String),
+    /// The model has no pose, or its stored pose cannot be used.
     #[error(transparent)]
     Pose(#[from] PoseError),
+    /// A vision step (OpenCV, the stripe or grid search) failed on an image.
     #[error(transparent)]
     Vision(#[from] VisionError),
 }
 
 /// One decoded calibration image.
 pub struct LaserImage {
+    /// The image's file name.
     pub file: String,
+    /// The SHA-256 of the image file's bytes, lower-case hex.
     pub sha256: String,
+    /// The decoded image, 8-bit grey.
     pub grey: Mat,
 }
 
@@ -216,7 +224,9 @@ fn distinct_heights(h: &[f64]) -> usize {
 /// One image of the laser line across the calibration grid (colour: the grid is found in the
 /// red channel, where a green line nearly vanishes; the line is green minus red).
 pub struct BoardImage {
+    /// The image's file name.
     pub file: String,
+    /// The SHA-256 of the image file's bytes, lower-case hex.
     pub sha256: String,
     /// BGR, 8-bit.
     pub color: Mat,

@@ -4,6 +4,7 @@
 //! Vision results and stored models in, the API's answers out, once; pure over images and
 //! numbers. No I/O, no clock, no ids, no routes: what the binary gives (a [`calibration::ModelStamp`])
 //! or adds (how to give a model what it lacks) stays there.
+#![warn(missing_docs)]
 
 pub mod calibration;
 pub mod convert;
@@ -15,5 +16,5 @@ pub mod natural_order;
 pub mod positioning;
 pub mod tool_pose;
 pub mod uncertainty;
-pub mod width_filter;
+mod width_filter;
 pub mod width_profile;

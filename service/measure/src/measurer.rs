@@ -27,14 +27,18 @@ const MOST_OF_A_FRAME: f64 = 0.875;
 /// Why a measuring session cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
+    /// The request, or an image it carries, cannot be used; the message says what to change.
     #[error("{0}")]
     Invalid(String),
     /// The model revision lacks what the request needs; `message` says what, the caller adds
     /// how to give it.
     #[error("{message}")]
     Lacks {
+        /// What the revision lacks.
         lack: Lack,
+        /// The model's id.
         model_id: String,
+        /// What is missing and what needed it.
         message: String,
     },
 }
@@ -110,6 +114,7 @@ pub struct FrameTrace {
 
 /// A model revision and the trackers that follow one stream of frames through it.
 pub struct Measurer {
+    /// The model revision the frames are measured against.
     pub model: Model,
     request: MeasureRequest,
     width: Option<WidthGauge>,
@@ -197,6 +202,7 @@ impl Measurer {
         })
     }
 
+    /// The request the session was started with.
     pub fn request(&self) -> &MeasureRequest {
         &self.request
     }

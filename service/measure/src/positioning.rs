@@ -21,6 +21,8 @@ use weldvision_vision::VisionError;
 /// Why a scale cannot be taught or a position not set up.
 #[derive(Debug, thiserror::Error)]
 pub enum PositioningError {
+    /// The request's numbers cannot be used (range, origin, marks, distances); the message says
+    /// what to send.
     #[error("{0}")]
     Invalid(String),
     /// The image shows no marks at all.
@@ -29,6 +31,7 @@ pub enum PositioningError {
     /// Blobs were found but they do not make the given layout.
     #[error("{0}")]
     Unmatched(String),
+    /// A vision step (OpenCV, the blob search) failed on the image.
     #[error(transparent)]
     Vision(#[from] VisionError),
 }

@@ -17,19 +17,28 @@ use weldvision_vision::decode::DecodeLimits;
 use weldvision_vision::pose::{find_grid, solve_grid_pose_both};
 use weldvision_vision::VisionError;
 
+/// Why a pose cannot be made, or pixels not projected through it.
 #[derive(Debug, thiserror::Error)]
 pub enum PoseError {
+    /// The input or the stored pose cannot be used; the message says what to change.
     #[error("{0}")]
     Invalid(String),
+    /// The model (its id) has no pose yet.
     #[error("model {0:?} has no pose yet; it comes from a grid image and CNC readings, or from R_cw and t_cw")]
     NoPose(String),
+    /// A pixel's ray does not meet the plane it is projected onto.
     #[error("pixel {index} [{u}, {v}]: {source}; pick pixels that image the plane, or give the plane they lie on")]
     RayMissed {
+        /// The pixel's index in the request.
         index: usize,
+        /// The pixel's column, raw px.
         u: f64,
+        /// The pixel's row, raw px.
         v: f64,
+        /// Why the ray misses: parallel to the plane, or meeting it behind the camera.
         source: RayError,
     },
+    /// A vision step (decoding, the grid search, the pose solve) failed on the image.
     #[error(transparent)]
     Vision(#[from] VisionError),
 }

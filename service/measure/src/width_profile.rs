@@ -34,11 +34,17 @@ impl Default for ProfileOptions {
 /// A frame's profile: the sections and their statistics (mm fields `None` without a pose).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Profile {
+    /// The measuring sections, in order from the pool end.
     pub sections: Vec<WidthSection>,
+    /// Mean of the sections' widths in the image, px.
     pub mean_px: f64,
+    /// Smallest section width in the image, px.
     pub min_px: f64,
+    /// Largest section width in the image, px.
     pub max_px: f64,
+    /// Standard deviation of the section widths in the image, px.
     pub ripple_px: f64,
+    /// The section widths' statistics on the work surface, mm (`None` without a pose).
     pub mm: Option<Stats>,
     /// The middle section's two edge points on the work surface, nozzle frame, mm.
     pub landmarks_nozzle_mm: Option<[[f64; 3]; 2]>,
@@ -49,9 +55,13 @@ pub struct Profile {
 /// Mean, smallest, largest and standard deviation of the local widths.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stats {
+    /// Mean of the local widths.
     pub mean: f64,
+    /// Smallest local width.
     pub min: f64,
+    /// Largest local width.
     pub max: f64,
+    /// Standard deviation of the local widths (population, divided by n).
     pub ripple: f64,
 }
 

@@ -6,10 +6,14 @@ use std::sync::Arc;
 
 use super::{ModelStore, StoreError};
 
+/// Where images are kept, each under the SHA-256 of its bytes: files or database rows.
 #[derive(Clone)]
 pub enum ImageStore {
     /// Files under the data directory (one machine's disk).
-    Files { root: PathBuf },
+    Files {
+        /// The folder the image files are under.
+        root: PathBuf,
+    },
     /// Rows of the database every replica shares.
     Database(Arc<dyn ModelStore>),
 }
@@ -37,6 +41,8 @@ impl ImageStore {
         Ok(sha)
     }
 
+    /// The bytes kept under `sha`; `ImageMissing` when there are none or `sha` is not 64 hex
+    /// digits.
     pub async fn get(&self, sha: &str) -> Result<Vec<u8>, StoreError> {
         if sha.len() != 64 || !sha.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(StoreError::ImageMissing(sha.to_string()));

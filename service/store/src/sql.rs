@@ -19,7 +19,9 @@ const SQLITE_PRAGMAS: &str =
 /// Which database a store talks to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
+    /// SQLite, from a `sqlite:` URL.
     Sqlite,
+    /// PostgreSQL, from a `postgres://` or `postgresql://` URL.
     Postgres,
 }
 
@@ -39,6 +41,7 @@ impl Backend {
         }
     }
 
+    /// The backend's name: `sqlite` or `postgres`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Sqlite => "sqlite",
@@ -139,6 +142,7 @@ impl SqlStore {
         Ok(Self { pool, backend })
     }
 
+    /// The database this store talks to.
     pub fn backend(&self) -> Backend {
         self.backend
     }

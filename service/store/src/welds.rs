@@ -9,10 +9,13 @@ use super::{StoreError, StoreFuture};
 /// Filters and page of `GET /v1/welds`.
 #[derive(Debug, Clone, Default)]
 pub struct WeldQuery {
+    /// Only records of this part.
     pub part: Option<String>,
+    /// Only records with this verdict.
     pub verdict: Option<Verdict>,
     /// RFC 3339: records started at or after it.
     pub since: Option<String>,
+    /// Most records on the page (clamped to 1–1000).
     pub limit: u32,
     /// Opaque: where the previous page ended.
     pub cursor: Option<String>,
@@ -40,6 +43,7 @@ pub trait WeldStore: Send + Sync {
     /// Replaces the record's body (a judged or interrupted record; its frame count is the
     /// store's).
     fn put_weld<'a>(&'a self, weld: &'a Weld) -> StoreFuture<'a, ()>;
+    /// The record and its heartbeat, ms since the epoch.
     fn get_weld<'a>(&'a self, weld_id: &'a str) -> StoreFuture<'a, (Weld, i64)>;
     /// A page of records, newest first, and the cursor of the next page.
     fn list_welds<'a>(&'a self, q: &'a WeldQuery) -> StoreFuture<'a, WeldPage>;
@@ -52,6 +56,7 @@ pub trait WeldStore: Send + Sync {
         after: Option<u64>,
         limit: u32,
     ) -> StoreFuture<'a, Vec<(u64, WeldFrame)>>;
+    /// Removes the record and all its frames.
     fn delete_weld<'a>(&'a self, weld_id: &'a str) -> StoreFuture<'a, ()>;
     /// Records still `running` whose heartbeat is older than `before_ms`.
     fn stale_welds(&self, before_ms: i64) -> StoreFuture<'_, Vec<String>>;

@@ -22,8 +22,9 @@ pub struct BeadOptions {
     pub drift_mm: f64,
     /// How far the work moves along the bead between frames, mm (texture and ripples travel).
     pub travel_mm_per_frame: f64,
-    /// Reflectance of the base metal and of the bead.
+    /// Reflectance of the base metal.
     pub base: f32,
+    /// Reflectance of the bead at `contrast` 1.
     pub bead: f32,
     /// Width of the linear reflectance ramp at the bead's toe, mm (symmetric about the true edge).
     pub toe_mm: f64,
@@ -33,6 +34,8 @@ pub struct BeadOptions {
     pub glare: bool,
     /// Spatter dots per frame.
     pub spatter: usize,
+    /// Renderer options (blur, noise, background, exposure); their `seed` is replaced by one
+    /// derived per frame from the scene's seed.
     pub render: RenderOptions,
     /// Renderer samples per pixel along each axis.
     pub supersample: usize,
@@ -208,25 +211,31 @@ impl BeadTruth {
 
 /// A sequence of bead frames seen through [`TorchRig::paw_like_sized`]`(18°, …)`.
 pub struct BeadScene {
+    /// The virtual torch whose camera sees the frames.
     pub rig: TorchRig,
     /// The bead's direction in the image at the image centre, degrees from +u towards +v.
     pub angle_deg: f64,
     /// The bead's direction on the work surface (grid frame), unit.
     pub dir_grid: [f64; 2],
+    /// The rendered frames in order, each with its truth.
     pub frames: Vec<BeadFrame>,
 }
 
 /// The bead as reflectance over the grid plane for one frame.
 pub struct BeadTarget {
-    /// A point of the sequence's reference centre line and the unit direction along the bead.
+    /// A point of the sequence's reference centre line, grid frame, mm.
     pub centre: Vector2<f64>,
+    /// Unit direction along the bead, grid frame.
     pub dir: Vector2<f64>,
     /// Sideways offset of this frame's centre line along the normal, mm.
     pub offset_mm: f64,
+    /// Half the bead's width before edge wave and ripple, mm.
     pub half_width_mm: f64,
     /// Along-bead shift of texture and ripples (the work travelling), mm.
     pub travel_mm: f64,
+    /// Reflectance of the base metal.
     pub base: f32,
+    /// Reflectance of the bead.
     pub bead: f32,
     /// Texture waves: (wave vector in cycles/mm along (s, t), phase, amplitude).
     base_waves: Vec<([f64; 2], f64, f64)>,

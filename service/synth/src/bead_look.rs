@@ -149,14 +149,17 @@ pub struct Glow {
 /// the arc glow, then the sensor noise the renderer would have added.
 #[derive(Debug, Clone)]
 pub struct Post {
-    /// Length of the line kernel, pixels, and its direction in the image (degrees, +u to +v).
+    /// Length of the travel blur's line kernel, pixels (below 1 = none).
     pub travel_blur_px: f64,
+    /// Direction of the travel blur in the image, degrees from +u towards +v.
     pub blur_angle_deg: f64,
     /// Corners at `1 − vignetting` of the centre, quadratic in the radius.
     pub vignetting: f64,
+    /// The arc glow over both edges near the pool, if any.
     pub glow: Option<Glow>,
-    /// Sensor noise sigma, grey levels, and the seed the renderer would have used for it.
+    /// Sensor-noise sigma, grey levels.
     pub noise: f64,
+    /// Seed of the sensor noise: the one the renderer would have used.
     pub noise_seed: u64,
 }
 

@@ -14,33 +14,48 @@ use weldvision_geometry::{CameraModel, Rigid};
 
 /// One rendered view with the pose it was rendered at.
 pub struct SynthView {
+    /// The view's file name (`view00.png`, …; `.jpg` in circle-look sets).
     pub name: String,
+    /// The true grid → camera pose it was rendered at (x_cam = R · x_grid + t, mm).
     pub grid_to_camera: Rigid,
+    /// The rendered image, 8-bit grey.
     pub image: Mat,
 }
 
 /// A camera, a pattern, and views of it with known truth.
 pub struct CalibScene {
+    /// The renderer: the camera and the image size.
     pub renderer: Renderer,
+    /// The calibration pattern the target shows.
     pub pattern: Pattern,
+    /// The rendered views with their true poses.
     pub views: Vec<SynthView>,
 }
 
 /// What a scene's truth file holds.
 #[derive(Serialize)]
 pub struct Truth {
+    /// Image width and height, px.
     pub image_size: [usize; 2],
+    /// The intrinsic matrix K, row-major, px (written as `K`).
     #[serde(rename = "K")]
     pub k: [[f64; 3]; 3],
+    /// The first five distortion coefficients in OpenCV order `[k1, k2, p1, p2, k3]`.
     pub dist: Vec<f64>,
+    /// The calibration pattern the views show.
     pub pattern: Pattern,
+    /// Every view's file and true pose, in view order.
     pub views: Vec<TruthView>,
 }
 
+/// One view in the truth file: its image file and its true grid → camera pose.
 #[derive(Serialize)]
 pub struct TruthView {
+    /// The view's image file name.
     pub file: String,
+    /// Rodrigues vector of the grid → camera rotation, radians.
     pub rvec: [f64; 3],
+    /// Grid → camera translation: the grid origin in the camera frame, mm.
     pub tvec: [f64; 3],
 }
 
@@ -150,6 +165,7 @@ impl CalibScene {
         })
     }
 
+    /// The scene's truth file: image size, K, distortion, pattern and every view's true pose.
     pub fn truth(&self) -> Truth {
         let k = self.renderer.camera.k;
         Truth {

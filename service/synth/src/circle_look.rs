@@ -31,15 +31,19 @@ pub fn rig_camera() -> (CameraModel, usize, usize) {
 pub struct CircleLook {
     /// Apparent dot diameter at the board's centre before tilt, pixels.
     pub dot_px: (f64, f64),
+    /// Largest tilt of the board from facing the camera, degrees (each view's: 0.2–1 of it).
     pub max_tilt_deg: f64,
     /// The image's mean grey level (the exposure is set to reach it).
     pub mean_grey: (f64, f64),
     /// Gaussian blur sigma, pixels (focus and a little motion).
     pub blur_px: (f64, f64),
-    /// Read noise sigma in grey levels; shot noise adds `shot · grey` to the variance.
+    /// Read-noise sigma, grey levels.
     pub read_noise: f64,
+    /// Shot-noise gain: each pixel's noise variance grows by `shot` times its grey level.
     pub shot: f64,
+    /// Least and greatest JPEG quality, inclusive.
     pub jpeg_quality: (i32, i32),
+    /// Renderer samples per pixel along each axis.
     pub supersample: usize,
 }
 
@@ -61,7 +65,9 @@ impl Default for CircleLook {
 /// A rendered set: the scene (views hold the decoded JPEG pixels, the truth is the scene's) and
 /// the JPEG files themselves.
 pub struct CircleSet {
+    /// The scene: camera, pattern, and views holding the decoded JPEG pixels and true poses.
     pub scene: CalibScene,
+    /// Each view's JPEG file as (file name, bytes), in view order.
     pub jpeg: Vec<(String, Vec<u8>)>,
 }
 

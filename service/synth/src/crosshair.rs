@@ -16,10 +16,15 @@ type P2 = [f64; 2];
 /// noise sigma (grey) and how many single bright speckles.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CrosshairLook {
+    /// Sigma of each arm's Gaussian profile across it, px.
     pub sigma: f64,
+    /// Sigma of the erf fall-off at each arm's end, px (50 % at the end point).
     pub fall: f64,
+    /// Background grey level.
     pub bg: f64,
+    /// Sensor-noise sigma, grey levels.
     pub noise: f64,
+    /// How many single pixels are set to a random bright grey (100–255).
     pub speckle: usize,
 }
 

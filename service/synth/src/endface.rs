@@ -20,8 +20,9 @@ const MARK: f32 = 0.12;
 /// A round end face with dark round marks.
 #[derive(Debug, Clone)]
 pub struct EndFace {
-    /// Centre and radius of the face, mm.
+    /// Centre of the face, face frame, mm.
     pub centre_mm: [f64; 2],
+    /// Radius of the face, mm.
     pub radius_mm: f64,
     /// Dark dots: centre and radius, mm.
     pub dots: Vec<([f64; 2], f64)>,
@@ -78,13 +79,17 @@ impl EndFace {
 
 /// The laser-ranging paper's camera (its tables 2 and 3: 1280×1024, f ≈ 1347 px).
 pub struct EndFaceRig {
+    /// The paper's lens: intrinsics and distortion.
     pub camera: CameraModel,
+    /// Image width, px.
     pub width: usize,
+    /// Image height, px.
     pub height: usize,
     renderer: Renderer,
 }
 
 impl EndFaceRig {
+    /// The paper's calibrated camera at 1280×1024, rendering 2×2 samples per pixel.
     pub fn paper_like() -> Self {
         let k = Matrix3::new(
             1347.110635037403,

@@ -21,6 +21,7 @@ use weldvision_geometry::{CameraModel, Plane, Rigid};
 /// The surface under the line, heights in mm above the flat work surface.
 #[derive(Debug, Clone, PartialEq)]
 pub enum HeightField {
+    /// The flat work surface: height 0 everywhere.
     Flat,
     /// The whole surface at this height (−h: the tool raised by h).
     Level(f64),
@@ -28,9 +29,13 @@ pub enum HeightField {
     Blocks(Vec<(f64, f64, f64)>),
     /// A round pool at `(cx, cy)` of `radius`: a parabolic dip (`depth` > 0) or bulge (< 0).
     Pool {
+        /// The pool centre's x in frame S, mm.
         cx: f64,
+        /// The pool centre's y in frame S, mm.
         cy: f64,
+        /// The pool's radius, mm.
         radius: f64,
+        /// Depth at the pool's centre, mm (a negative depth is a bulge of that height).
         depth: f64,
     },
     /// Another field moved up by `.0` mm (a thicker or thinner plate than the pose says).
@@ -38,6 +43,7 @@ pub enum HeightField {
 }
 
 impl HeightField {
+    /// Height of the surface at the point (x, y) of frame S, mm.
     pub fn height(&self, x: f64, y: f64) -> f64 {
         match self {
             HeightField::Flat => 0.0,
@@ -79,18 +85,23 @@ pub enum Mount {
 /// or the torch camera of the bead scenes with a line across the bead.
 #[derive(Debug, Clone)]
 pub struct LaserRig {
+    /// The camera's lens: intrinsics and distortion.
     pub camera: CameraModel,
+    /// Image width, px.
     pub width: usize,
+    /// Image height, px.
     pub height: usize,
     /// Surface frame → camera frame.
     pub cs: Rigid,
-    /// Laser distance along −y and height above the surface, mm.
+    /// Laser's distance from the cross-hair centre along −y, mm.
     pub laser_distance: f64,
+    /// Laser's height above the surface, mm.
     pub laser_height: f64,
     /// Length of the line on the surface, mm.
     pub line_mm: f64,
     /// Surface frame S → nozzle frame of [`Self::truth`].
     pub s_to_nozzle: Rigid,
+    /// What the camera is mounted on, which decides [`Self::truth`].
     pub mount: Mount,
 }
 
@@ -196,6 +207,8 @@ impl LaserRig {
             .collect()
     }
 
+    /// The pixel of a frame-S point (mm) through the lens, distortion included; `None` behind the
+    /// camera.
     pub fn pixel(&self, p: &Vector3<f64>) -> Option<Point2<f64>> {
         self.camera.project(&self.cs.apply(p))
     }
@@ -241,7 +254,9 @@ pub struct LaserLook {
     pub amplitude: f64,
     /// Line thickness, sigma in pixels.
     pub sigma_px: f64,
+    /// Background grey level without a base image (not added by [`overlay`]).
     pub background: f64,
+    /// Sensor-noise sigma, grey levels.
     pub noise: f64,
     /// A saturated arc blob at this pixel with this radius.
     pub arc: Option<([f64; 2], f64)>,
@@ -261,6 +276,7 @@ impl Default for LaserLook {
 
 /// One rendered frame and its truth.
 pub struct LaserFrame {
+    /// The rendered frame, 8-bit grey, the rig's size.
     pub image: Mat,
     /// The lit surface points, frame S, mm, in x order.
     pub curve: Vec<Vector3<f64>>,

@@ -3,15 +3,16 @@
 //!
 //! Owns rendering and the truth that goes with it (a rig's lens and true pose as a
 //! [`RigTruth`]); used by tests, the demo and benchmarks, never by measuring.
+#![warn(missing_docs)]
 
 pub mod bead;
-pub mod bead_look;
+mod bead_look;
 pub mod calib;
 pub mod circle_look;
 pub mod crosshair;
 pub mod endface;
 pub mod laser;
-pub mod render;
+mod render;
 pub mod target;
 pub mod torch;
 
@@ -24,7 +25,9 @@ pub use target::Target;
 /// model (revision 2) that a synthetic scene is measured through.
 #[derive(Debug, Clone)]
 pub struct RigTruth {
+    /// The camera as revision 1 of an imported model: image size, K and five distortion terms.
     pub model: weldvision_api::Model,
+    /// The camera's true grid → camera pose at capture, with the rig's machine readings.
     pub pose: weldvision_api::ExternalPose,
 }
 

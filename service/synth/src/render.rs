@@ -21,6 +21,7 @@ pub struct RenderOptions {
     pub background: f32,
     /// Light level: grey = 255 · exposure · reflectance.
     pub exposure: f32,
+    /// Seed of the sensor noise.
     pub seed: u64,
 }
 
@@ -38,8 +39,11 @@ impl Default for RenderOptions {
 
 /// A camera ready to render: the undistorted ray of every sub-pixel sample, computed once.
 pub struct Renderer {
+    /// The lens model every sample's ray is undistorted through.
     pub camera: CameraModel,
+    /// Image width, px.
     pub width: usize,
+    /// Image height, px.
     pub height: usize,
     /// Samples per pixel along each axis.
     pub supersample: usize,
@@ -47,6 +51,8 @@ pub struct Renderer {
 }
 
 impl Renderer {
+    /// Precomputes the rays for `camera` at `width` × `height` px with `supersample` samples per
+    /// pixel along each axis (at least 1).
     pub fn new(camera: CameraModel, width: usize, height: usize, supersample: usize) -> Self {
         let n = supersample.max(1);
         let rays = (0..height * n)

@@ -9,6 +9,7 @@ const WHITE: f32 = 0.92;
 
 /// A planar target: reflectance at a grid-frame point, `None` off the board.
 pub trait Target: Sync {
+    /// Reflectance at the grid-frame point (`x_mm`, `y_mm`), mm; `None` off the board.
     fn reflectance(&self, x_mm: f64, y_mm: f64) -> Option<f32>;
     /// The board's outline in grid-frame mm: (min x, min y, max x, max y).
     fn extent(&self) -> (f64, f64, f64, f64);
@@ -18,8 +19,11 @@ pub trait Target: Sync {
 /// is black, so the canonical origin of API.md is this grid's origin; one square of white
 /// margin all round.
 pub struct Chessboard {
+    /// Inner corners along grid X.
     pub cols: u32,
+    /// Inner corners along grid Y.
     pub rows: u32,
+    /// Side of one square, mm.
     pub square_mm: f64,
 }
 
@@ -51,9 +55,15 @@ impl Target for Chessboard {
 
 /// Black dots on white at OpenCV's circle-grid object points.
 pub struct CircleGrid {
+    /// Dots per row, along grid X.
     pub cols: u32,
+    /// Rows of dots, along grid Y.
     pub rows: u32,
+    /// Dot spacing, mm: the pitch of a symmetric grid; the row pitch and half the in-row pitch
+    /// of an asymmetric one.
     pub spacing_mm: f64,
+    /// OpenCV's asymmetric layout: odd rows shifted by one spacing, dots of radius 0.4
+    /// spacing instead of 0.3.
     pub asymmetric: bool,
 }
 
@@ -119,11 +129,15 @@ pub fn for_pattern(p: &Pattern) -> Option<Box<dyn Target>> {
 
 /// A texture (grey, row-major) laid over a rectangle of the board plane.
 pub struct Texture {
+    /// Grey levels, row-major `width × height`: 0 prints black, 255 white.
     pub pixels: Vec<u8>,
+    /// Texture width, pixels.
     pub width: usize,
+    /// Texture height, pixels.
     pub height: usize,
-    /// Grid-frame mm of the texture's top-left corner and its size in mm.
+    /// Grid-frame position of the texture's top-left corner (least X and Y), mm.
     pub origin_mm: (f64, f64),
+    /// Size of the texture on the board along grid X and Y, mm.
     pub size_mm: (f64, f64),
     /// White margin around the texture, mm.
     pub margin_mm: f64,

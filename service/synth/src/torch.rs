@@ -9,11 +9,17 @@ use weldvision_geometry::{AxisMap, CameraModel, Rigid};
 /// The rig: where the camera sits on the torch and the readings of the calibration routine.
 #[derive(Debug, Clone)]
 pub struct TorchRig {
+    /// The torch camera's lens: intrinsics and distortion.
     pub camera: CameraModel,
+    /// Image width, px.
     pub width: usize,
+    /// Image height, px.
     pub height: usize,
+    /// The calibration grid lying on the work surface.
     pub grid: Pattern,
+    /// The grid → machine axis map parsed from [`Self::grid_to_machine`].
     pub map: AxisMap,
+    /// Grid X and Y along machine axes, as text (`x,-y`: grid Y along machine −y).
     pub grid_to_machine: &'static str,
     /// The reading with the tip at the grid origin.
     pub cnc_origin: Vector3<f64>,
@@ -77,6 +83,7 @@ impl TorchRig {
         self.nc.inverse().compose(&self.wn().inverse())
     }
 
+    /// The two CNC readings and the axis map as the API's machine readings.
     pub fn machine(&self) -> MachineReadings {
         MachineReadings {
             cnc_origin: self.cnc_origin.into(),

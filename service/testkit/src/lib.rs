@@ -7,6 +7,7 @@
 //! repository. A test whose set is absent says so loudly on stderr (`SKIPPED <test>: <reason>`,
 //! also appended to `$WELDVISION_SKIP_LOG`, which scripts/test prints at the end) and skips,
 //! except under CI (`CI` set), which has the data: there it fails. A dev-dependency only.
+#![warn(missing_docs)]
 
 use std::path::{Path, PathBuf};
 
@@ -79,4 +80,39 @@ pub fn jpgs(dir: &Path) -> Vec<PathBuf> {
         .collect();
     files.sort();
     files
+}
+
+/// What `shared/data/laser-plane-board/README.md` says of that set (six 640×480 photos of an
+/// 8×6 chessboard with 40 mm squares and a green laser line): the source's own lens and the
+/// reference light plane, for the suites that check the board method against it.
+pub mod laser_plane_board {
+    /// The folder's name under the real data root.
+    pub const NAME: &str = "laser-plane-board";
+    /// The photos, in pose order.
+    pub const FILES: [&str; 6] = [
+        "0_right.jpg",
+        "1_right.jpg",
+        "2_right.jpg",
+        "3_right.jpg",
+        "4_right.jpg",
+        "5_right.jpg",
+    ];
+    /// Image size, px (width, height).
+    pub const SIZE: (u32, u32) = (640, 480);
+    /// The board's inner corners (along the long side, along the short) and square, mm.
+    pub const BOARD: (u32, u32, f64) = (8, 6, 40.0);
+    /// The source's camera matrix (non-square pixels).
+    pub const K: [[f64; 3]; 3] = [
+        [514.41205, 0.0, 329.83671],
+        [0.0, 685.92876, 237.71471],
+        [0.0, 0.0, 1.0],
+    ];
+    /// The source's distortion (k1, k2, p1, p2, k3).
+    pub const DIST: [f64; 5] = [-0.350373, 0.158447, 0.000735, -0.000231, 0.0];
+    /// The reference fit's plane normal in camera coordinates (not of unit length as printed).
+    pub const REFERENCE_N: [f64; 3] = [-0.9999, -0.0151, -0.0052];
+    /// The reference fit's distance of the plane from the camera centre, mm.
+    pub const REFERENCE_D_MM: f64 = 39.4;
+    /// The reference fit's residual, RMS mm (over about 1200 stripe points).
+    pub const REFERENCE_RMS_MM: f64 = 0.29;
 }

@@ -54,7 +54,10 @@ pub fn nearest(object: &[[f64; 3]], i: usize, k: usize) -> Vec<usize> {
 /// from the image centre c and r the distorted radius (the division model's inverse).
 #[derive(Debug, Clone, Copy)]
 pub struct PlaneModel {
+    /// Homography from board points (mm, z = 0) to undistorted image points (px).
     pub h: Matrix3<f64>,
+    /// The radial term λ of the division model, r² in units of the half diagonal squared (0: no
+    /// distortion).
     pub lambda: f64,
     centre: Vector2<f64>,
     s2: f64,
@@ -63,8 +66,11 @@ pub struct PlaneModel {
 /// A model with how far the found points lie from it, pixels.
 #[derive(Debug, Clone, Copy)]
 pub struct BoardFit {
+    /// The fitted model.
     pub model: PlaneModel,
+    /// RMS distance of the found points from the model's images of their board points, px.
     pub rms_px: f64,
+    /// Largest distance of a found point from the model's image of its board point, px.
     pub max_px: f64,
 }
 

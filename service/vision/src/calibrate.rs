@@ -18,18 +18,28 @@ use weldvision_geometry::{CameraModel, Rigid};
 
 /// One uploaded image.
 pub struct CalibInput<'a> {
+    /// File name of the image, naming it in its view outcome and in errors.
     pub file: &'a str,
+    /// The image file's encoded bytes (PNG, JPEG, BMP or TIFF).
     pub bytes: &'a [u8],
 }
 
 /// What became of one view.
 #[derive(Debug, Clone)]
 pub struct ViewOutcome {
+    /// File name of the uploaded image this view is.
     pub file: String,
+    /// Whether the view went into the final solve.
     pub used: bool,
+    /// Why the view was left out (size differs, pattern not found, outlier); `None` when used.
     pub reason: Option<String>,
+    /// RMS reprojection error of this view, px: from the final solve when used, from the solve that
+    /// dropped it as an outlier, else `None`.
     pub error_px: Option<f64>,
+    /// Number of pattern points detected in the view (0 when the pattern was not found).
     pub points: usize,
+    /// Name of the detector that found the pattern (e.g. `chessboard_classic`, `circles_default`);
+    /// `None` when not found.
     pub detector: Option<&'static str>,
     /// Grid-to-camera pose of a used view.
     pub pose: Option<Rigid>,
@@ -42,22 +52,34 @@ pub struct ViewOutcome {
 /// A note on the result, with a stable code.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Note {
+    /// Stable machine-readable code, e.g. `few_views` or `poor_coverage`.
     pub code: &'static str,
+    /// Human-readable explanation of the note.
     pub message: String,
 }
 
 /// A solved camera and everything that says how far to trust it.
 #[derive(Debug, Clone)]
 pub struct Calibration {
+    /// Size of the images the calibration was solved at, px.
     pub image_size: ImageSize,
+    /// Camera matrix: fx, fy, cx, cy in px.
     pub k: Matrix3<f64>,
+    /// OpenCV distortion coefficients k1, k2, p1, p2, k3 (then k4, k5, k6 with the rational model).
     pub dist: Vec<f64>,
+    /// RMS reprojection error of the final solve over all used views, px.
     pub rms_px: f64,
+    /// What became of each uploaded image, in upload order.
     pub views: Vec<ViewOutcome>,
     /// Standard deviations: fx, fy, cx, cy, then one per `dist` term.
     pub std: Vec<f64>,
+    /// Where the used views' detected points fell over the image.
     pub coverage: CoverageGrid,
+    /// Warnings on the result (`few_views`, `views_rejected`, `poor_coverage`, `fronto_parallel`,
+    /// `high_rms`, `unstable_distortion`).
     pub warnings: Vec<Note>,
+    /// True when, in any view the pattern was found in, the grid's origin could not be told from
+    /// its half-turned twin.
     pub origin_ambiguous: bool,
     /// The solve's covariance (intrinsics and view poses); `None` when the views do not pin it.
     pub covariance: Option<CalibrationCovariance>,
@@ -66,12 +88,16 @@ pub struct Calibration {
 /// Corner counts over a grid of image cells.
 #[derive(Debug, Clone)]
 pub struct CoverageGrid {
+    /// Number of cell columns across the image (8).
     pub cols: u32,
+    /// Number of cell rows down the image, matched to the image's aspect ratio (at least 1).
     pub rows: u32,
+    /// Detected points of the used views in each cell, indexed `[row][col]`.
     pub counts: Vec<Vec<u32>>,
 }
 
 impl CoverageGrid {
+    /// Share of cells holding at least one point, 0..1.
     pub fn fraction(&self) -> f64 {
         let covered = self.counts.iter().flatten().filter(|&&c| c > 0).count();
         covered as f64 / (self.cols * self.rows) as f64

@@ -20,18 +20,6 @@ const DERIVATIVE_HALF_PX: f64 = 0.5;
 /// Fewest edge points an ellipse is fitted to.
 const MIN_EDGE_POINTS: usize = 16;
 
-/// Refined centres of one grid, and what the refinement could do.
-#[derive(Debug, Clone)]
-pub struct Refined {
-    /// One per input centre, same order.
-    pub points: Vec<Point2<f64>>,
-    /// How many dots had an ellipse fitted to their edges (the others kept their blob centre,
-    /// still shifted).
-    pub fitted: usize,
-    /// The dots' radius on the board estimated from the ellipses, mm.
-    pub radius_mm: Option<f64>,
-}
-
 /// A grey image as f32 with bilinear sampling (pixel centres at integers).
 struct Image {
     data: Vec<f32>,
@@ -242,19 +230,17 @@ fn dot_ellipse(
 }
 
 /// Refines the centres of a grid found in `grey` (`object` the board points, mm, same order;
-/// `plane` the board's model the grid was checked against).
+/// `plane` the board's model the grid was checked against): one per input centre, same order.
+/// A dot whose edge gives no ellipse keeps its blob centre, shifted as the others are; when no
+/// dot gives one, the centres come back unchanged.
 pub fn refine(
     grey: &Mat,
     object: &[[f64; 3]],
     centres: &[Point2<f64>],
     dark_dots: bool,
     plane: &PlaneModel,
-) -> Result<Refined, VisionError> {
-    let unchanged = Refined {
-        points: centres.to_vec(),
-        fitted: 0,
-        radius_mm: None,
-    };
+) -> Result<Vec<Point2<f64>>, VisionError> {
+    let unchanged = centres.to_vec();
     let spacing = nearest_distance(object);
     if object.len() != centres.len() || spacing.is_nan() || spacing <= 0.0 {
         return Ok(unchanged);
@@ -280,26 +266,17 @@ pub fn refine(
     }
     radii.sort_by(f64::total_cmp);
     let radius = radii[radii.len() / 2];
-    let mut fitted = 0;
-    let points = object
+    Ok(object
         .iter()
         .zip(centres.iter().zip(&ellipses))
         .map(|(o, (c, e))| {
             let shift = rim_shift(plane, o[0], o[1], radius).unwrap_or_else(Vector2::zeros);
             match e {
-                Some(e) => {
-                    fitted += 1;
-                    e.centre + shift
-                }
+                Some(e) => e.centre + shift,
                 None => c + shift,
             }
         })
-        .collect();
-    Ok(Refined {
-        points,
-        fitted,
-        radius_mm: Some(radius),
-    })
+        .collect())
 }
 
 /// An ellipse through one dot's edge points: the weak edges (under a third of the median

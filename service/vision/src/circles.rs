@@ -33,6 +33,7 @@ pub enum Attempt {
 }
 
 impl Attempt {
+    /// Every attempt, in the order they are tried.
     pub const ORDER: [Attempt; 4] = [
         Attempt::Default,
         Attempt::Relaxed,
@@ -138,7 +139,6 @@ pub fn circles_with(
             Centres::Blobs => found,
             Centres::Refined => {
                 circle_centre::refine(grey, &object, &found, attempt.dark_dots(), &plane.model)?
-                    .points
             }
         };
         if pattern.kind != PatternKind::AsymmetricCircles {

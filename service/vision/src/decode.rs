@@ -13,9 +13,13 @@ use super::region::{DecodedPart, Region};
 /// The image formats the service reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ImageFormat {
+    /// PNG, recognised by its 8-byte signature.
     Png,
+    /// JPEG, recognised by its start-of-image marker `FF D8 FF`.
     Jpeg,
+    /// BMP, recognised by its leading `BM`.
     Bmp,
+    /// TIFF, little-endian (`II`, 42) or big-endian (`MM`, 42).
     Tiff,
 }
 
@@ -35,7 +39,9 @@ impl ImageFormat {
 /// The largest image the service will decode.
 #[derive(Debug, Clone, Copy)]
 pub struct DecodeLimits {
+    /// Largest width or height accepted, px (default 16 384).
     pub max_side: u32,
+    /// Largest width × height accepted, pixels (default 64 000 000).
     pub max_pixels: u64,
 }
 

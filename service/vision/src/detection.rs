@@ -8,20 +8,26 @@ use weldvision_api::{Pattern, PatternKind};
 /// A pattern found in a view: image points and the grid-frame points (mm) they image.
 #[derive(Debug, Clone)]
 pub struct Detection {
+    /// Image positions of the found points, px.
     pub image_points: Vec<Point2<f64>>,
+    /// Grid-frame positions (mm, z = 0) of the same points, in the same order.
     pub object_points: Vec<[f64; 3]>,
+    /// Name of the detector that found the pattern (e.g. `chessboard_sb`, `circles_relaxed`,
+    /// `charuco`).
     pub detector: &'static str,
     /// True when the grid's origin could not be told from its half-turned twin.
     pub origin_ambiguous: bool,
 }
 
 impl Detection {
+    /// The image points as OpenCV `Point2f`s (px), for calib3d calls.
     pub fn cv_image_points(&self) -> Vector<Point2f> {
         self.image_points
             .iter()
             .map(|p| Point2f::new(p.x as f32, p.y as f32))
             .collect()
     }
+    /// The grid-frame points as OpenCV `Point3f`s (mm), for calib3d calls.
     pub fn cv_object_points(&self) -> Vector<Point3f> {
         self.object_points
             .iter()

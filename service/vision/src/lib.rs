@@ -4,19 +4,20 @@
 //! Pure functions over images (8-bit grey `Mat`s and the one grey view, [`grey::GreyView`]);
 //! every call into OpenCV and libjpeg-turbo is here. Never touches storage, HTTP, the async
 //! runtime, clocks or ids; answers in geometry's nalgebra types and the API's wire types.
+#![warn(missing_docs)]
 
 pub mod board_plane;
 pub mod calibrate;
 pub mod charuco;
-pub mod circle_centre;
+mod circle_centre;
 pub mod circles;
 pub mod decode;
 pub mod detect;
 pub mod detection;
-pub mod error;
+mod error;
 pub mod grey;
-pub mod grid_order;
-pub mod jpeg;
+mod grid_order;
+mod jpeg;
 pub mod laser;
 pub mod marks;
 pub mod pose;

@@ -11,6 +11,7 @@ use super::error::VisionError;
 /// One dark blob: its centroid (eqs. 11–12, the mean of its pixels' coordinates), raw pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Blob {
+    /// Mean (x, y) of the blob's pixels, raw image px.
     pub centroid: [f64; 2],
     /// Pixels in the blob.
     pub area: f64,
@@ -21,10 +22,14 @@ pub struct Blob {
 /// The blobs of a frame and the Otsu threshold that separated them.
 #[derive(Debug, Clone)]
 pub struct Blobs {
+    /// Otsu's threshold, grey level 0–255.
     pub threshold: f64,
+    /// The blobs kept as marks, in contour order (none when the contrast is under
+    /// [`MIN_CONTRAST`]).
     pub blobs: Vec<Blob>,
-    /// Blobs left out: too small (noise) or cut by the image border.
+    /// Blobs left out as too small (under [`MIN_AREA_PX`], noise).
     pub dropped_small: usize,
+    /// Blobs left out because their bounding box touches the image border.
     pub dropped_border: usize,
 }
 

@@ -30,7 +30,9 @@ fn vec3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
 /// A grid pose with how well it fits, and how well the other planar solution fit.
 #[derive(Debug, Clone, Copy)]
 pub struct GridPose {
+    /// Grid-to-camera pose (grid mm to camera mm) of the refined IPPE solution with the lower RMS.
     pub pose: Rigid,
+    /// RMS reprojection error of `pose` over the detection, px.
     pub rms_px: f64,
     /// RMS of IPPE's second solution after refinement, when it gave one.
     pub alternative_rms_px: Option<f64>,

@@ -15,6 +15,7 @@ pub struct Region {
     pub rows: Vec<bool>,
     /// The columns to decode, [x0, x1).
     pub x0: u32,
+    /// One past the last column to decode (exclusive).
     pub x1: u32,
 }
 
@@ -59,7 +60,9 @@ impl Region {
 pub struct DecodedPart {
     /// `prefix[y]`: rows decoded above row y (len = height + 1), for O(1) span checks.
     prefix: Vec<u32>,
+    /// First decoded column, px.
     pub x0: usize,
+    /// One past the last decoded column, px (exclusive).
     pub x1: usize,
 }
 

@@ -1,5 +1,5 @@
-//! What the accuracy tests share beyond the real-data locator: a fixed model stamp and a rig's
-//! posed model.
+//! What the accuracy tests share beyond the real-data locator: a rig's posed model, a
+//! calibration of a rendered scene and its uploads.
 
 use weldvision_api::Model;
 use weldvision_measure::calibration::{calibrate_model, ModelStamp, Upload};
@@ -8,22 +8,13 @@ use weldvision_synth::{CalibScene, RigTruth};
 use weldvision_vision::decode::DecodeLimits;
 use weldvision_vision::VisionError;
 
-/// A test model's stamp: a fixed id and time (tests compare models, not clocks).
-pub fn stamp(name: Option<String>) -> ModelStamp {
-    ModelStamp {
-        id: "test-model".into(),
-        name,
-        created_at: "2026-01-01T00:00:00Z".into(),
-    }
-}
-
 /// A rig's true camera with its true pose, as a stored model revision holds it: the reference
 /// model for measuring a synthetic scene.
 pub fn posed(truth: RigTruth) -> Result<Model, PoseError> {
     weldvision_measure::tool_pose::posed(truth.model, truth.pose)
 }
 
-/// `uploads` calibrated as the route does (default decode limits), stamped [`stamp`]`(None)`.
+/// `uploads` calibrated as the route does (default decode limits), with a fixed id and time.
 pub fn calibrate(
     uploads: &mut [Upload],
     pattern: &weldvision_api::Pattern,
@@ -34,7 +25,7 @@ pub fn calibrate(
         pattern,
         options,
         &DecodeLimits::default(),
-        stamp(None),
+        ModelStamp::fixed("test-model"),
     )
     .map(|c| c.model)
 }

@@ -186,23 +186,23 @@ fn a_dark_frame_gives_no_depth_and_says_why() {
 #[test]
 fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
     use weldvision_measure::laser_plane::{plane_from_board, BoardImage};
+    use weldvision_testkit::laser_plane_board as set;
     let Some(dir) = weldvision_testkit::real_data(
         "the_board_method_on_the_real_photos_matches_the_reference_plane",
-        "laser-plane-board",
+        set::NAME,
     ) else {
         return;
     };
-    let k = nalgebra::Matrix3::new(
-        514.41205, 0.0, 329.83671, 0.0, 685.92876, 237.71471, 0.0, 0.0, 1.0,
-    );
-    let camera =
-        weldvision_geometry::CameraModel::new(k, &[-0.350373, 0.158447, 0.000735, -0.000231, 0.0]);
-    let pattern = weldvision_api::Pattern::chessboard(8, 6, 40.0);
-    let images: Vec<BoardImage> = (0..6)
-        .map(|i| {
-            let bytes = std::fs::read(dir.join(format!("{i}_right.jpg"))).unwrap();
+    let k = nalgebra::Matrix3::from_fn(|r, c| set::K[r][c]);
+    let camera = weldvision_geometry::CameraModel::new(k, &set::DIST);
+    let (cols, rows, square) = set::BOARD;
+    let pattern = weldvision_api::Pattern::chessboard(cols, rows, square);
+    let images: Vec<BoardImage> = set::FILES
+        .iter()
+        .map(|file| {
+            let bytes = std::fs::read(dir.join(file)).unwrap();
             BoardImage {
-                file: format!("{i}_right.jpg"),
+                file: file.to_string(),
                 sha256: String::new(),
                 color: opencv::imgcodecs::imdecode(
                     &opencv::core::Vector::from_slice(&bytes),
@@ -217,7 +217,7 @@ fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
         plane.n = -plane.n;
         plane.d = -plane.d;
     }
-    let reference = nalgebra::Vector3::new(-0.9999, -0.0151, -0.0052).normalize();
+    let reference = nalgebra::Vector3::from(set::REFERENCE_N).normalize();
     let angle = plane.n.angle(&reference).to_degrees();
     let used = fit.inliers.iter().filter(|&&f| f).count();
     eprintln!(
@@ -230,8 +230,16 @@ fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
     // The folder's README: n ≈ (−0.9999, −0.0151, −0.0052), d ≈ 39.4 mm, ≈ 0.29 mm RMS over
     // about 1200 points.
     assert!(angle < 0.3, "{angle}° from the reference normal");
-    assert!((plane.d.abs() - 39.4).abs() < 0.5, "d {}", plane.d);
-    assert!((fit.rms - 0.29).abs() < 0.05, "rms {}", fit.rms);
+    assert!(
+        (plane.d.abs() - set::REFERENCE_D_MM).abs() < 0.5,
+        "d {}",
+        plane.d
+    );
+    assert!(
+        (fit.rms - set::REFERENCE_RMS_MM).abs() < 0.05,
+        "rms {}",
+        fit.rms
+    );
     assert!((1000..1400).contains(&used), "{used} points");
     assert!(
         reports.iter().all(|r| r.used > 100),

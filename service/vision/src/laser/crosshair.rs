@@ -17,10 +17,15 @@ type P2 = [f64; 2];
 /// The cross-hair in pixel coordinates (u right, v down, pixel centres at integers).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CrosshairPixels {
+    /// Crossing point of the two fitted lines, px.
     pub centre: [f64; 2],
+    /// End of the top arm (towards −v along the line closer to vertical), px.
     pub top: [f64; 2],
+    /// End of the bottom arm (towards +v along the line closer to vertical), px.
     pub bottom: [f64; 2],
+    /// End of the left arm (towards −u along the other line), px.
     pub left: [f64; 2],
+    /// End of the right arm (towards +u along the other line), px.
     pub right: [f64; 2],
     /// rms distance (px) of the lit pixels (stripe centres) from each fitted line, [top-bottom line, left-right line]
     pub line_rms_px: [f64; 2],
@@ -34,19 +39,40 @@ pub enum CrosshairFindError {
     /// An option is out of range or not finite.
     BadOptions(&'static str),
     /// Brightest pixels are less than `min_contrast` above the background.
-    TooDark { peak: u8 },
+    TooDark {
+        /// The grey level the brightest pixels reach.
+        peak: u8,
+    },
     /// So many stripe candidates that this is not a cross-hair on a dark plate.
-    TooCluttered { samples: usize },
+    TooCluttered {
+        /// How many stripe samples were found.
+        samples: usize,
+    },
     /// Fewer than two lines had enough support.
-    NotTwoLines { found: usize },
+    NotTwoLines {
+        /// How many lines had enough support.
+        found: usize,
+    },
     /// Two lines were found but they are closer to parallel than `min_line_angle_deg`.
-    LinesTooParallel { angle_deg: f64 },
+    LinesTooParallel {
+        /// The angle between the two lines, degrees.
+        angle_deg: f64,
+    },
     /// The lines intersect outside the image.
-    CentreOutside { centre: [f64; 2] },
+    CentreOutside {
+        /// Where the lines meet, px (x, y).
+        centre: [f64; 2],
+    },
     /// No lit arm (or one shorter than `min_arm_px`) on that side of the centre.
-    ArmMissing { arm: &'static str },
+    ArmMissing {
+        /// Which arm: the side of the centre it should be on.
+        arm: &'static str,
+    },
     /// The arm runs into the image border, so its end is not seen.
-    ArmClipped { arm: &'static str },
+    ArmClipped {
+        /// Which arm: the side of the centre it is on.
+        arm: &'static str,
+    },
 }
 
 impl fmt::Display for CrosshairFindError {
@@ -92,6 +118,7 @@ pub struct FindOptions {
     pub max_stripe_px: usize,
     /// RANSAC / refit inlier distance (px).
     pub ransac_tol_px: f64,
+    /// Line hypotheses (random pairs of stripe centres) drawn per RANSAC search.
     pub ransac_iterations: usize,
     /// Minimum stripe-centre samples supporting a line.
     pub min_line_samples: usize,
@@ -241,27 +268,14 @@ fn check_options(o: &FindOptions) -> Result<(), CrosshairFindError> {
 
 fn check_image(img: &GreyView) -> Result<(), CrosshairFindError> {
     let bad = |s: String| Err(CrosshairFindError::BadImage(s));
-    let (w, h) = (img.width, img.height);
-    if w == 0 || h == 0 {
-        return bad(format!("empty image {w}x{h}"));
+    if let Err(e) = img.check() {
+        return bad(e.to_string());
     }
+    let (w, h) = (img.width, img.height);
     if w > MAX_SIDE || h > MAX_SIDE {
         return bad(format!("image {w}x{h} larger than {MAX_SIDE} px a side"));
     }
-    if img.stride < w {
-        return bad(format!("stride {} < width {w}", img.stride));
-    }
-    let need = (h - 1)
-        .checked_mul(img.stride)
-        .and_then(|x| x.checked_add(w));
-    match need {
-        Some(n) if img.pixels.len() >= n => Ok(()),
-        _ => bad(format!(
-            "buffer has {} bytes, {w}x{h} stride {} needs more",
-            img.pixels.len(),
-            img.stride
-        )),
-    }
+    Ok(())
 }
 
 /// Background = median grey; peak = grey level reached by the brightest ~0.01 % (≥ 10) pixels.

@@ -19,7 +19,9 @@ use crate::VisionError;
 pub struct StripeFound {
     /// Raw pixels (OpenCV's convention), in line order.
     pub points: Vec<[f64; 2]>,
+    /// The stripe finder's full result, its points in the frame's pixels.
     pub result: StripeResult,
+    /// Frame warnings as (code, message), the same as `result.warnings`.
     pub warnings: Vec<(&'static str, String)>,
 }
 

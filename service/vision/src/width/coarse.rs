@@ -61,10 +61,13 @@ pub(crate) struct Prior {
 
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Coarse {
+    /// The coarse window `[x, y, width, height]`, raw px, clipped to the frame.
     pub window: [i32; 4],
+    /// Hough segments of the expected orientation, raw px, most votes first.
     pub candidates: Vec<Segment>,
     /// Hough votes of each candidate (step 7a's reliability).
     pub votes: Vec<f64>,
+    /// The segment step 7's rules chose; `None` when there was none.
     pub chosen: Option<Segment>,
     /// The smoothed window and its oriented edge map, when asked for (Rerun).
     pub images: Option<WindowImages>,
@@ -73,8 +76,11 @@ pub(crate) struct Coarse {
 /// A small 8-bit grey image, row-major, for a debug view.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GreyPatch {
+    /// Width, px.
     pub width: u32,
+    /// Height, px.
     pub height: u32,
+    /// Grey values, row-major, `width × height` bytes.
     pub pixels: Vec<u8>,
 }
 
@@ -99,9 +105,13 @@ impl GreyPatch {
 /// the edge-preserving filter's output and the edge map Hough voted on (both shrunk).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WindowImages {
+    /// The window `[x, y, width, height]`, raw px.
     pub window: [i32; 4],
+    /// Factor the window was shrunk by before filtering (1 or 2).
     pub scale: i32,
+    /// The edge-preserving filter's output over the shrunk window.
     pub filtered: GreyPatch,
+    /// The oriented edge map Hough voted on, shrunk: 255 on strong edge pixels, 0 elsewhere.
     pub edges: GreyPatch,
 }
 

@@ -11,13 +11,19 @@ use crate::grey::GreyView;
 /// the last curve found (which guides the next frame's profiles).
 #[derive(Debug, Clone)]
 pub(super) struct Edge {
+    /// The landmark on the edge, raw px (the seed or the finder's point at first).
     pub p: V2,
+    /// Unit direction along the edge.
     pub d: V2,
+    /// Unit normal pointing into the bead.
     pub inward: V2,
+    /// +1 when the grey rises into the bead, −1 when it falls; `None` until known.
     pub polarity: Option<f64>,
     /// Running mean of the edge's gradient peak, grey levels per pixel.
     pub contrast: Option<f64>,
+    /// Frames in a row in which the edge was not found.
     pub lost: u32,
+    /// The curve found in the last frame; `None` when the edge was lost there or not yet traced.
     pub curve: Option<EdgeCurve>,
 }
 
@@ -39,7 +45,9 @@ impl Edge {
 /// The curve of one edge in one frame, in the edge's own frame, and the points behind it.
 #[derive(Debug, Clone)]
 pub(crate) struct EdgeCurve {
+    /// The edge's own (s along, t across) frame the curve is in, raw px.
     pub frame: Frame,
+    /// The fitted curve t(s), px.
     pub curve: Curve,
     /// The inliers' s, sorted.
     pub s_in: Vec<f64>,
@@ -47,6 +55,7 @@ pub(crate) struct EdgeCurve {
     pub points: Vec<[f64; 2]>,
     /// Profiles traced with an edge found, and how many the curve kept.
     pub attempted: usize,
+    /// Traced points the curve kept as inliers.
     pub inliers: usize,
     /// RMS of the inliers about the curve, pixels.
     pub rms: f64,
@@ -59,10 +68,12 @@ pub(crate) struct EdgeCurve {
 }
 
 impl EdgeCurve {
+    /// The curve's offset across the edge at s (t along the frame's normal), px.
     pub fn t(&self, s: f64) -> f64 {
         self.curve.eval(s)
     }
 
+    /// The curve's point at s, raw px.
     pub fn point(&self, s: f64) -> V2 {
         self.frame.at(s, self.t(s))
     }

@@ -16,8 +16,11 @@ use crate::VisionError;
 /// and the bead's polarity (+1 brighter than the base metal, −1 darker).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Found {
+    /// A point on each edge, full-resolution raw px.
     pub seeds: [V2; 2],
+    /// Unit direction along the edges.
     pub dir: V2,
+    /// +1 when the bead is brighter than the base metal, −1 when darker.
     pub polarity: f64,
 }
 

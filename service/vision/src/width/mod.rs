@@ -33,6 +33,7 @@ use crate::VisionError;
 /// the bead automatically.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WidthConfig {
+    /// One pixel `[x, y]` on each bead edge, raw px; `None` finds the bead automatically.
     pub seeds: Option<[[f64; 2]; 2]>,
 }
 
@@ -68,6 +69,7 @@ pub struct WidthFrame {
     pub confidence: f64,
     /// (code, message): `bead_not_found`, `edge_lost`, `edges_implausible`, `low_confidence`.
     pub warnings: Vec<(&'static str, String)>,
+    /// What a Rerun view would draw for this frame.
     pub debug: WidthDebug,
 }
 

@@ -8,12 +8,16 @@ use crate::grey::GreyView;
 /// An edge's own frame: s along the edge from `origin` along `d`, t across it along `n` (into the bead).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Frame {
+    /// Origin of the frame (s = 0, t = 0), raw px.
     pub origin: V2,
+    /// Unit direction of s, along the edge.
     pub d: V2,
+    /// Unit direction of t, across the edge into the bead.
     pub n: V2,
 }
 
 impl Frame {
+    /// The raw pixel position of (s, t).
     pub fn at(&self, s: f64, t: f64) -> V2 {
         self.origin + self.d * s + self.n * t
     }
@@ -28,8 +32,11 @@ impl Frame {
 /// One sub-pixel edge point in the frame and its gradient peak (grey levels per pixel).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Point {
+    /// Position along the edge from the frame's origin, px.
     pub s: f64,
+    /// Offset across the edge along the frame's normal, px.
     pub t: f64,
+    /// Height of the gradient peak of the edge's polarity, grey levels per pixel.
     pub peak: f64,
 }
 
