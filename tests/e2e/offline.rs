@@ -49,14 +49,18 @@ fn measure_prints_csv_widths_for_a_video_and_a_folder() {
 
     let s = scene.edge_midpoints_px(0).unwrap();
     let seeds = format!("{},{},{},{}", s[0][0], s[0][1], s[1][0], s[1][1]);
-    for (input, tol) in [(&video, 0.05), (&frames_dir, 0.01)] {
-        let out = Command::new(env!("CARGO_BIN_EXE_weldvision"))
+    let measure = |model: &std::path::Path, input: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_weldvision"))
             .args(["measure", "--model"])
-            .arg(&model_file)
+            .arg(model)
             .args(["--seeds", &seeds])
             .arg(input)
             .output()
-            .unwrap();
+            .unwrap()
+    };
+    let mut outputs = Vec::new();
+    for (input, tol) in [(&video, 0.05), (&frames_dir, 0.01)] {
+        let out = measure(&model_file, input);
         assert!(
             out.status.success(),
             "{}",
@@ -89,5 +93,36 @@ fn measure_prints_csv_widths_for_a_video_and_a_folder() {
                 f.width_mm
             );
         }
+        outputs.push(csv);
     }
+
+    // A newcomer's file: the camera as POST /v1/models takes it, never sent to a service. It
+    // measures what the stored model measures, to the digit.
+    let camera_file = dir.path().join("camera.json");
+    std::fs::write(&camera_file, body.to_string()).unwrap();
+    let out = measure(&camera_file, &frames_dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(String::from_utf8(out.stdout).unwrap(), outputs[1]);
+    // A file that is neither says what it should hold.
+    let broken = dir.path().join("broken.json");
+    std::fs::write(&broken, r#"{"K": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"#).unwrap();
+    let out = measure(&broken, &frames_dir);
+    assert!(!out.status.success());
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        said.contains("POST /v1/models") && said.contains("image_size"),
+        "{said}"
+    );
+    let bad_k = dir.path().join("bad_k.json");
+    let mut wrong = body.clone();
+    wrong["K"][0][0] = serde_json::json!(-5.0);
+    std::fs::write(&bad_k, wrong.to_string()).unwrap();
+    let out = measure(&bad_k, &frames_dir);
+    assert!(!out.status.success());
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(said.contains("fx"), "{said}");
 }

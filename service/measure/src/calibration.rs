@@ -2,10 +2,11 @@
 //! the HTTP route and the offline CLI. Owns that conversion; stores nothing itself.
 
 use weldvision_api::{
-    CalibrationOptions, Coverage, ImageSize, IntrinsicsStd, Model, ModelSource, Pattern,
-    ViewReport, ViewStatus, Warning,
+    CalibrationOptions, Coverage, ImageSize, ImportModel, IntrinsicsStd, Model, ModelSource,
+    Pattern, ViewReport, ViewStatus, Warning,
 };
 
+use crate::tool_pose::{pose_from_external, PoseError};
 use crate::uncertainty;
 use weldvision_vision::calibrate::{calibrate, CalibInput, Calibration};
 use weldvision_vision::decode::DecodeLimits;
@@ -50,6 +51,34 @@ pub struct Calibrated {
     pub model: Model,
     /// The vision solve the model was made from.
     pub solve: Calibration,
+}
+
+/// A calibration made elsewhere (the body of `POST /v1/models`: `K`, `dist`, `image_size`, and a
+/// pose on the tool if known) as revision 1 of a new model stamped with `stamp`, named
+/// `stamp.name` (trimmed) or after its image size. The numbers are checked first; the message
+/// says what to change.
+pub fn imported_model(body: ImportModel, stamp: ModelStamp) -> Result<Model, PoseError> {
+    body.validate().map_err(PoseError::Invalid)?;
+    let pose = body.pose.map(pose_from_external).transpose()?;
+    let size = body.image_size;
+    let name = stamp
+        .name
+        .map(|n| n.trim().to_string())
+        .filter(|n| !n.is_empty())
+        .unwrap_or_else(|| format!("imported camera {size}"));
+    Ok(Model {
+        rms_px: body.rms_px,
+        pose,
+        ..Model::new(
+            stamp.id,
+            name,
+            stamp.created_at,
+            ModelSource::Imported,
+            size,
+            body.k,
+            body.dist,
+        )
+    })
 }
 
 /// Runs the calibration and returns revision 1 of a new model stamped with `stamp`. Puts

@@ -11,7 +11,8 @@ use super::measure_request;
 
 #[derive(Args)]
 pub struct MeasureArgs {
-    /// A model id in the store under --data, or a model JSON file (as GET /v1/models/{id} gives).
+    /// A model id in the store under --data, or a JSON file: a model as GET /v1/models/{id} gives,
+    /// or a camera as POST /v1/models takes (K, dist, image_size, and a pose if known).
     #[arg(long)]
     model: String,
     /// Frames: a folder of images or a video file.
@@ -28,11 +29,31 @@ async fn load_model(spec: &str, data: &Path) -> anyhow::Result<weldvision_api::M
     let path = Path::new(spec);
     if path.is_file() {
         let text = std::fs::read_to_string(path)?;
-        return serde_json::from_str(&text)
-            .with_context(|| format!("{spec} is not a model JSON file"));
+        return model_from_file(spec, &text);
     }
     let store = SqlStore::open_dir(data).await?;
     Ok(store.get(spec, None).await?)
+}
+
+/// A model file: a stored model (it has an `id`) or a camera as `POST /v1/models` takes it, made
+/// into a model here as that route would make it (its pose included).
+fn model_from_file(spec: &str, text: &str) -> anyhow::Result<weldvision_api::Model> {
+    let value: serde_json::Value =
+        serde_json::from_str(text).with_context(|| format!("{spec} is not JSON"))?;
+    if value.get("id").is_some() {
+        return serde_json::from_value(value).with_context(|| {
+            format!("{spec} has an id but is not a model as GET /v1/models/{{id}} gives it")
+        });
+    }
+    let body: weldvision_api::ImportModel = serde_json::from_value(value).with_context(|| {
+        format!(
+            "{spec} is not a camera as POST /v1/models takes it (K, dist, image_size; name, \
+             rms_px and pose optional), nor a stored model (it has no id)"
+        )
+    })?;
+    let stamp = weldvision::ids::model_stamp(body.name.clone());
+    weldvision_measure::calibration::imported_model(body, stamp)
+        .with_context(|| format!("{spec} does not describe a camera"))
 }
 
 /// Measures every frame and writes the CSV to stdout, the count to stderr.

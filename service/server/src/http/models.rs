@@ -8,15 +8,15 @@ use axum::Json;
 use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 use weldvision_api::{
-    CalibrateForm, CalibrationOptions, ImportModel, Model, ModelSource, ModelSummary, Pattern,
-    Problem, RevisionInfo,
+    CalibrateForm, CalibrationOptions, ImportModel, Model, ModelSummary, Pattern, Problem,
+    RevisionInfo,
 };
 
 use super::error::{off_runtime, ApiError, ApiJson, ApiPath, ApiQuery};
 use super::export;
 use super::AppState;
 use crate::debug::calibration::calibration_job;
-use crate::ids::{model_stamp, new_id, now_rfc3339};
+use crate::ids::{model_stamp, new_id};
 use weldvision_measure::calibration::{calibrate_model, Upload};
 
 const PATTERN_EXAMPLE: &str = r#"{"kind":"chessboard","cols":9,"rows":6,"square_mm":1.5}"#;
@@ -177,30 +177,8 @@ pub async fn import(
     State(state): State<AppState>,
     ApiJson(body): ApiJson<ImportModel>,
 ) -> Result<Response, ApiError> {
-    body.validate().map_err(ApiError::invalid)?;
-    let pose = body
-        .pose
-        .map(weldvision_measure::tool_pose::pose_from_external)
-        .transpose()?;
-    let size = body.image_size;
-    let name = body
-        .name
-        .map(|n| n.trim().to_string())
-        .filter(|n| !n.is_empty())
-        .unwrap_or_else(|| format!("imported camera {size}"));
-    let model = Model {
-        rms_px: body.rms_px,
-        pose,
-        ..Model::new(
-            new_id(),
-            name,
-            now_rfc3339(),
-            ModelSource::Imported,
-            size,
-            body.k,
-            body.dist,
-        )
-    };
+    let stamp = model_stamp(body.name.clone());
+    let model = weldvision_measure::calibration::imported_model(body, stamp)?;
     state.store.create(&model).await?;
     Ok(created(model))
 }
