@@ -126,3 +126,57 @@ fn measure_prints_csv_widths_for_a_video_and_a_folder() {
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(said.contains("fx"), "{said}");
 }
+
+/// `weldvision synth bead --look random`: the look drawn from the seed is described in
+/// look.json, its frames come at the look's JPEG quality and angle, and the folder measures
+/// offline with the camera.json written beside it (the import body, never sent to a service).
+#[test]
+fn a_random_look_is_written_with_what_it_drew_and_measures_offline() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rnd");
+    let run = |args: &[&std::ffi::OsStr]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_weldvision"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    run(&[
+        "synth".as_ref(),
+        "bead".as_ref(),
+        out.as_os_str(),
+        "--look".as_ref(),
+        "random".as_ref(),
+        "--seed".as_ref(),
+        "108".as_ref(),
+        "--frames".as_ref(),
+        "3".as_ref(),
+    ]);
+    let look: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("look.json")).unwrap()).unwrap();
+    let drawn = weldvision_synth::bead_random::RandomLook::draw(108);
+    assert_eq!(look["family"], drawn.family);
+    assert_eq!(look["jpeg_quality"], drawn.jpeg_quality);
+    assert_eq!(look["angle_deg"], drawn.angle_deg);
+    let truth: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth.len(), 3);
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    for t in &truth {
+        let name = t["file"].as_str().unwrap();
+        std::fs::rename(out.join(name), frames.join(name)).unwrap();
+    }
+    let seeds = std::fs::read_to_string(out.join("seeds.txt")).unwrap();
+    let o = run(&[
+        "measure".as_ref(),
+        "--model".as_ref(),
+        out.join("camera.json").as_os_str(),
+        "--seeds".as_ref(),
+        seeds.trim().as_ref(),
+        frames.as_os_str(),
+    ]);
+    let csv = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(csv.lines().count(), 1 + truth.len(), "{csv}");
+}

@@ -61,6 +61,17 @@ pub struct BeadOptions {
     /// Darkening at the image corners: they are at `1 − vignetting` of the centre, with a smooth
     /// quadratic radial falloff (0 = none).
     pub vignetting: f64,
+    /// Factor on the torch camera's focal length (1 = ≈ 0.025 mm/px at the image centre; 2.5 =
+    /// 0.01 mm/px, 0.25 = 0.1 mm/px).
+    pub focal_scale: f64,
+    /// Factor on the periods of the width's variation over frames (1 = the default's slow
+    /// change; 0.2 changes it five times faster).
+    pub width_tempo: f64,
+    /// Where along the bead the pool (the arc glare and the glow) sits, mm from the image
+    /// centre towards the bead's direction (negative: behind the centre).
+    pub pool_mm: f64,
+    /// The glow's radius over both edges, as a fraction of the bead's width in pixels at the pool.
+    pub glow_radius: f64,
 }
 
 impl Default for BeadOptions {
@@ -85,6 +96,10 @@ impl Default for BeadOptions {
             contrast: 1.0,
             travel_blur_px: 0.0,
             vignetting: 0.0,
+            focal_scale: 1.0,
+            width_tempo: 1.0,
+            pool_mm: POOL_MM,
+            glow_radius: 0.55,
         }
     }
 }
@@ -376,7 +391,7 @@ impl BeadScene {
         opts: &BeadOptions,
     ) -> opencv::Result<BeadScene> {
         let bad = |m: &str| opencv::Error::new(opencv::core::StsBadArg, m.to_string());
-        let rig = TorchRig::paw_like_sized(18.0, opts.size.0, opts.size.1);
+        let rig = TorchRig::paw_like_scaled(18.0, opts.size.0, opts.size.1, opts.focal_scale);
         let cw = rig.cw();
         let (w, h) = (rig.width, rig.height);
         let (cu, cv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
@@ -391,8 +406,8 @@ impl BeadScene {
         let mut rng = Rng::new(seed);
         let tau = std::f64::consts::TAU;
         let (p1, p2, p3) = (
-            rng.range(70.0, 90.0),
-            rng.range(20.0, 28.0),
+            opts.width_tempo * rng.range(70.0, 90.0),
+            opts.width_tempo * rng.range(20.0, 28.0),
             rng.range(100.0, 140.0),
         );
         let (f1, f2, f3) = (
@@ -434,11 +449,11 @@ impl BeadScene {
                 seed: seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
                 ..opts.render.clone()
             };
-            let pool_px = plane_to_pixel(&rig, &cw, centre + dir * POOL_MM + normal * offset);
+            let pool_px = plane_to_pixel(&rig, &cw, centre + dir * opts.pool_mm + normal * offset);
             let mut truth = target.truth();
             let glow = opts
                 .edge_glare
-                .then(|| edge_glow(&rig, &truth, pool_px, ro.seed))
+                .then(|| edge_glow(&rig, &truth, pool_px, opts, ro.seed))
                 .flatten();
             let post = Post {
                 travel_blur_px: opts.travel_blur_px,
@@ -546,20 +561,26 @@ fn harder_shapes(
     (edges, tint)
 }
 
-/// The arc glow over both edges at the pool: radius 0.55 of the bead's width in pixels there,
-/// so the edges get ~0.7 of its peak and saturate near the pool, while the image centre (some
-/// 2.3 radii away) gets next to nothing.
-fn edge_glow(rig: &TorchRig, truth: &BeadTruth, at: Option<[f64; 2]>, seed: u64) -> Option<Glow> {
+/// The arc glow over both edges at the pool: radius `glow_radius` (0.55 by default) of the bead's
+/// width in pixels there, so at the default the edges get ~0.7 of its peak and saturate near the
+/// pool, while the image centre (some 2.3 radii away) gets next to nothing.
+fn edge_glow(
+    rig: &TorchRig,
+    truth: &BeadTruth,
+    at: Option<[f64; 2]>,
+    opts: &BeadOptions,
+    seed: u64,
+) -> Option<Glow> {
     let at = at?;
     let cw = rig.cw();
     let px = |p: [f64; 2]| plane_to_pixel(rig, &cw, Vector2::new(p[0], p[1]));
-    let [a, b] = truth.edge_points(POOL_MM);
+    let [a, b] = truth.edge_points(opts.pool_mm);
     let (a, b) = (px(a)?, px(b)?);
     let width_px = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
     let mut rng = Rng::new(seed ^ GLOW_SEED);
     Some(Glow {
         at,
-        sigma_px: 0.55 * width_px,
+        sigma_px: opts.glow_radius * width_px,
         amp: 220.0 * rng.range(0.9, 1.1),
     })
 }

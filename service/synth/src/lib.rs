@@ -7,6 +7,7 @@
 
 pub mod bead;
 mod bead_look;
+pub mod bead_random;
 pub mod calib;
 pub mod circle_look;
 pub mod crosshair;

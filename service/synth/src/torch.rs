@@ -39,7 +39,13 @@ impl TorchRig {
     /// [`Self::paw_like`] with a `width`×`height` sensor of the same pixel angle across: f
     /// scaled by width / 800, the principal point at the centre (for larger-frame benchmarks).
     pub fn paw_like_sized(tilt_deg: f64, width: usize, height: usize) -> Self {
-        let f = 8000.0 * width as f64 / 800.0;
+        Self::paw_like_scaled(tilt_deg, width, height, 1.0)
+    }
+
+    /// [`Self::paw_like_sized`] with the focal length times `focal_scale`: the same camera
+    /// position, a finer (above 1) or coarser (below 1) image scale than its ≈ 0.025 mm/px.
+    pub fn paw_like_scaled(tilt_deg: f64, width: usize, height: usize, focal_scale: f64) -> Self {
+        let f = 8000.0 * focal_scale * width as f64 / 800.0;
         let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
         let camera = CameraModel::new(
             Matrix3::new(f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0),

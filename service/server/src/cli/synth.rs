@@ -40,7 +40,10 @@ pub enum SynthCommand {
         #[arg(long, default_value_t = 0.0)]
         angle: f64,
         /// easy: straight edges, high contrast; harder: rippled edges (±0.12 mm), heat tint,
-        /// glare over both edges, a third of the contrast, soft toes, travel blur, vignetting.
+        /// glare over both edges, a third of the contrast, soft toes, travel blur, vignetting;
+        /// random: a look drawn from --seed (polarity, 0.01–0.1 mm/px, orientation, which
+        /// overrides --angle, glare and its halo, tint, spatter, noise σ 2–20, JPEG quality
+        /// 60–95, width changes up to 0.4 mm a frame), described in look.json.
         #[arg(long, value_enum, default_value = "easy")]
         look: BeadLook,
     },
@@ -135,6 +138,7 @@ fn synth_calib(
 pub enum BeadLook {
     Easy,
     Harder,
+    Random,
 }
 
 /// One frame's truth: the nominal width, the true edges' lines, and the local widths every
@@ -173,17 +177,47 @@ fn synth_bead(
     look: BeadLook,
 ) -> anyhow::Result<()> {
     use weldvision_synth::bead::{BeadOptions, BeadScene};
-    let opts = match look {
-        BeadLook::Easy => BeadOptions::default(),
-        BeadLook::Harder => BeadOptions::harder(),
+    use weldvision_synth::bead_random::RandomLook;
+    let random = matches!(look, BeadLook::Random).then(|| RandomLook::draw(seed));
+    let (opts, angle, quality) = match (look, &random) {
+        (_, Some(r)) => (r.options.clone(), r.angle_deg, r.jpeg_quality),
+        (BeadLook::Harder, None) => (BeadOptions::harder(), angle, 92),
+        _ => (BeadOptions::default(), angle, 92),
     };
     let scene = BeadScene::generate(frames, seed, angle, &opts)?;
     std::fs::create_dir_all(outdir)?;
     let mut truth = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
         let name = format!("frame{i:04}.jpg");
-        write_jpeg(&outdir.join(&name), &f.image, 92)?;
+        write_jpeg(&outdir.join(&name), &f.image, quality)?;
         truth.push(bead_truth(&scene, i, &name));
+    }
+    if let Some(r) = &random {
+        let o = &r.options;
+        let look = serde_json::json!({
+            "seed": seed,
+            "family": r.family,
+            "mm_per_px": r.mm_per_px,
+            "angle_deg": r.angle_deg,
+            "jpeg_quality": r.jpeg_quality,
+            "max_width_step_mm": r.max_width_step_mm,
+            "width_mm": [o.width_mm.0, o.width_mm.1],
+            "base_reflectance": o.base,
+            "bead_reflectance": o.bead,
+            "noise_grey": o.render.noise,
+            "blur_px": o.render.blur_px,
+            "travel_blur_px": o.travel_blur_px,
+            "glare": o.glare,
+            "glow_radius": o.edge_glare.then_some(o.glow_radius),
+            "pool_mm": o.pool_mm,
+            "heat_tint": o.heat_tint,
+            "spatter": o.spatter,
+            "vignetting": o.vignetting,
+        });
+        std::fs::write(
+            outdir.join("look.json"),
+            serde_json::to_string_pretty(&look)?,
+        )?;
     }
     let rig = &scene.rig;
     let (cw, k) = (rig.cw(), rig.camera.k);
