@@ -179,4 +179,11 @@ fn a_random_look_is_written_with_what_it_drew_and_measures_offline() {
     ]);
     let csv = String::from_utf8(o.stdout).unwrap();
     assert_eq!(csv.lines().count(), 1 + truth.len(), "{csv}");
+    // This look (bright, 0.03 mm/px, JPEG 71) is one the tracker holds: the mean width of every
+    // frame within 0.02 mm of its truth (benches/random_looks.sh: 0.0013 mm mean error).
+    for (line, t) in csv.lines().skip(1).zip(&truth) {
+        let mm: f64 = line.split(',').nth(1).unwrap().parse().expect(line);
+        let want = t["mean_mm"].as_f64().unwrap();
+        assert!((mm - want).abs() < 0.02, "{line}: truth {want} mm");
+    }
 }

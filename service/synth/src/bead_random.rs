@@ -108,9 +108,7 @@ impl RandomLook {
             angle_deg: r.range(-180.0, 180.0),
             jpeg_quality: r.range(60.0, 96.0).floor() as i32,
             mm_per_px,
-            max_width_step_mm: width_amp
-                * std::f64::consts::TAU
-                * (0.7 / (70.0 * tempo) + 0.3 / (20.0 * tempo)),
+            max_width_step_mm: fastest / tempo,
         }
     }
 }
