@@ -11,9 +11,23 @@
 
 use std::path::{Path, PathBuf};
 
+/// The repository's root: two levels above the manifest folder of the crate under test, which
+/// cargo gives the test process (`CARGO_MANIFEST_DIR` at run time), else two above this
+/// crate's as compiled. Run time comes first: builds of several clones that share one target
+/// directory reuse this crate's build, and with it the path of whichever clone compiled it.
+fn repo_root() -> PathBuf {
+    let run = std::env::var_os("CARGO_MANIFEST_DIR").map(PathBuf::from);
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    run.into_iter()
+        .chain([built.clone()])
+        .filter_map(|m| m.ancestors().nth(2).map(Path::to_path_buf))
+        .find(|root| root.join("service/testkit").is_dir())
+        .unwrap_or_else(|| built.ancestors().nth(2).unwrap_or(&built).to_path_buf())
+}
+
 /// The real sets kept in the repository: `service/testkit/data/`.
 pub fn repo_data_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data")
+    repo_root().join("service/testkit/data")
 }
 
 /// The udacity chessboard photos (MIT, in the repository: always there).
@@ -28,9 +42,9 @@ fn candidates(name: &str) -> Vec<PathBuf> {
     if let Some(root) = std::env::var_os("WELDVISION_TEST_DATA") {
         dirs.push(PathBuf::from(root).join(name));
     }
-    // CARGO_MANIFEST_DIR is REPO/service/testkit: shared/ sits beside REPO.
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let beside = manifest.ancestors().nth(3).unwrap_or(manifest);
+    // shared/ sits beside REPO.
+    let root = repo_root();
+    let beside = root.parent().unwrap_or(&root);
     dirs.push(beside.join("shared/data").join(name));
     dirs
 }

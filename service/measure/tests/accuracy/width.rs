@@ -2,7 +2,6 @@
 //! the work surface (mean, local, min and max widths against the renderer's truth), real Xiris weld-camera frames
 //! against a reference marked from intensity profiles (`tests/reference/`), frames with no bead. Owns only these tests.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -316,10 +315,8 @@ struct Reference {
 }
 
 fn xiris_reference() -> Reference {
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/reference/xiris_reference.json");
     let v: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("the reference")).unwrap();
+        serde_json::from_str(include_str!("../reference/xiris_reference.json")).unwrap();
     let frames = v["frames"]
         .as_array()
         .unwrap()
