@@ -447,12 +447,21 @@ impl WidthGauge {
                 "the model has no pose, so the width is in pixels only; set the camera's pose on the tool to measure in mm",
             ));
         }
-        let fpx = self.filter_px.update(p.mean_px, frame.u_px);
+        // What the run leaves unseen, on the work surface when there is one (in the image a
+        // perspective trend along the bead is no uncertainty of its width).
+        let px: Vec<f64> = p.sections.iter().map(|s| s.px).collect();
+        let unseen_px = width_profile::unseen_u(&px, self.sections.step_px, frame.coverage);
+        let fpx = self
+            .filter_px
+            .update(p.mean_px, frame.u_px.hypot(unseen_px));
         let mm_per_px = p.mm.map(|s| s.mean / p.mean_px.max(1e-9));
         let mid = p.sections.len() / 2;
+        let mm: Vec<f64> = p.sections.iter().filter_map(|s| s.mm).collect();
+        let unseen_mm = width_profile::unseen_u(&mm, self.sections.step_mm, frame.coverage);
         let u_mm = mm_per_px.map(|k| {
-            let fit = k * frame.u_px;
-            (fit.powi(2)
+            let edges = k * frame.u_px;
+            (edges.powi(2)
+                + unseen_mm.powi(2)
                 + self
                     .calibration_u_mm(&p.sections[mid], p.mm.map(|s| s.mean))
                     .powi(2))

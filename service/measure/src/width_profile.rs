@@ -115,6 +115,32 @@ impl Along {
 }
 
 /// Centroid and unit direction of the total-least-squares line through the points.
+/// The sampling part of a mean width's uncertainty: the run is `coverage` of the bead in view
+/// and the width varies along it, so the mean of the rest may differ. The standard error of
+/// the mean of `widths` (local widths at equal steps, in order along the bead) from blocks a
+/// third of the mean width long (ripple shorter than a block averages out, a trend along the
+/// bead does not), times √(1 − coverage). `step` is the sections' spacing in the widths' unit.
+pub fn unseen_u(widths: &[f64], step: f64, coverage: f64) -> f64 {
+    let n = widths.len();
+    if n < 4 || step.is_nan() || step <= 0.0 {
+        return 0.0;
+    }
+    let mean = widths.iter().sum::<f64>() / n as f64;
+    let per_block = ((mean / 3.0 / step).round() as usize).clamp(2, n / 2);
+    let blocks = n / per_block;
+    let means: Vec<f64> = (0..blocks)
+        .map(|k| {
+            widths[k * per_block..(k + 1) * per_block]
+                .iter()
+                .sum::<f64>()
+                / per_block as f64
+        })
+        .collect();
+    let m = means.iter().sum::<f64>() / blocks as f64;
+    let var = means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (blocks - 1) as f64;
+    (var / blocks as f64).sqrt() * (1.0 - coverage.clamp(0.0, 1.0)).sqrt()
+}
+
 fn principal_axis(points: &[V2]) -> Option<(V2, V2)> {
     let n = points.len() as f64;
     if points.len() < 2 {
@@ -341,5 +367,20 @@ mod tests {
         let s = stats(&[1.0, 2.0, 3.0]).unwrap();
         assert!((s.mean - 2.0).abs() < 1e-12 && s.min == 1.0 && s.max == 3.0);
         assert!((s.ripple - (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn what_the_run_leaves_unseen_counts_slow_change_not_short_ripple() {
+        // 6 mm wide, sections every 0.5 mm over 40 mm.
+        let along: Vec<f64> = (0..80).map(|i| i as f64 * 0.5).collect();
+        let ripple: Vec<f64> = along.iter().map(|x| 6.0 + 0.1 * (x * 6.0).sin()).collect();
+        let trend: Vec<f64> = along.iter().map(|x| 6.0 + 0.01 * x).collect();
+        let (r, t) = (unseen_u(&ripple, 0.5, 0.5), unseen_u(&trend, 0.5, 0.5));
+        // Block means of 2 mm: the trend's scatter 0.115 mm over √20 blocks, times √0.5.
+        assert!(r < 0.005, "ripple of 1 mm period: {r}");
+        assert!((t - 0.0187).abs() < 0.001, "a 0.4 mm trend: {t}");
+        // All of the bead seen: nothing unseen; too few sections: nothing to say.
+        assert_eq!(unseen_u(&trend, 0.5, 1.0), 0.0);
+        assert_eq!(unseen_u(&trend[..3], 0.5, 0.0), 0.0);
     }
 }

@@ -60,8 +60,12 @@ pub struct WidthFrame {
     /// Both edge curves sampled at matched sections over the measuring run, raw pixels, from the
     /// end nearest the pool (edge 1, edge 2); `None` with `edges`.
     pub curves: Option<[Vec<[f64; 2]>; 2]>,
-    /// Standard uncertainty of the mean width from the edge fits, pixels.
+    /// Standard uncertainty of the mean width from the edges (the fits' scatter and each
+    /// edge's systematic floor), pixels; what the run leaves unseen is not in it.
     pub u_px: f64,
+    /// The share of the bead's chord through the image that the measuring run covers, 0..1
+    /// (glare, the pool or spatter hide the rest); 0 without a width.
+    pub coverage: f64,
     /// Whether the run's first end is the pool (a bright end was seen there).
     pub pool_seen: bool,
     /// 0..1: inlier share × fit residual × edge contrast × band contrast × run length (see
@@ -106,11 +110,17 @@ const REACQUIRE_AFTER: u32 = 3;
 /// - the edge contrast against the profiles' noise (1 at ≥ 4 grey levels per pixel of
 ///   gradient, 0 at ≤ 1), the worse edge;
 /// - the band's contrast against both sides (1 at ≥ 10 grey levels, 0 at ≤ 3);
-/// - the run's length (1 at ≥ one bead width, 0 at none): a short run is a guess;
+/// - the run's length in bead widths: a bead runs on for several of its widths, out of view,
+///   into the pool or under glare; a chessboard square, a dot or a stripe ends where its sides
+///   go on ([`run::Run::closed_ends`]). 1 at ≥ 1.5 widths (0 at ≤ 0.5) with both ends open, or
+///   when the run covers ≥ 80 % of the bead's chord through the image (0 at ≤ 30 %); with one
+///   end closed 1 at ≥ 3 (0 at ≤ 1); with both, 1 at ≥ 4 (0 at ≤ 2). And at most what a quarter
+///   of the chord gives (0 at ≤ 10 %): a weld bead crosses the view behind the pool (on the
+///   Xiris footage the run covers 25–37 % of it), a pen or a cable end held in view does not;
 /// - the band's shape: 1 / (1 + (spread / 0.12)²) with spread the local widths' standard
 ///   deviation over their mean (a bead's ripple is a few per cent of its width; a pool's
 ///   outline or a column of arc light widens and narrows by tens of per cent).
-pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run) -> f64 {
+pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run, coverage: f64) -> f64 {
     let (width_px, spread) = width_spread(r);
     let run_px = polyline_length(&r.curves[0]);
     let band = r.band_contrast;
@@ -121,7 +131,14 @@ pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run) -> f6
     let resid = |c: &EdgeCurve| 1.0 / (1.0 + (c.rms / 1.5).powi(2));
     let contrast = |c: &EdgeCurve| ((c.contrast - 1.0) / 3.0).clamp(0.0, 1.0);
     let band = ((band - 3.0) / 7.0).clamp(0.0, 1.0);
-    let length = (run_px / width_px.max(1.0)).clamp(0.0, 1.0);
+    let widths = run_px / width_px.max(1.0);
+    let length = match r.closed_ends {
+        0 => ((widths - 0.5) / 1.0).max((coverage - 0.3) / 0.5),
+        1 => (widths - 1.0) / 2.0,
+        _ => (widths - 2.0) / 2.0,
+    }
+    .min((coverage - 0.1) / 0.15)
+    .clamp(0.0, 1.0);
     let shape = 1.0 / (1.0 + (spread / 0.12).powi(2));
     let density = |c: &EdgeCurve, (lo, hi): (f64, f64)| {
         let found = c.s_in.iter().filter(|&&s| s >= lo && s <= hi).count() as f64;
@@ -149,6 +166,60 @@ fn width_spread(r: &run::Run) -> (f64, f64) {
     let mean = w.iter().sum::<f64>() / n;
     let var = w.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
     (mean, var.sqrt() / mean.max(1e-9))
+}
+
+/// Each edge's systematic localisation error, pixels: what the sub-pixel gradient peak misses
+/// beyond what the fit's scatter says (JPEG blocks, blur, the edge's own profile). Measured on
+/// the randomized looks (`benches/random_looks.sh`), the fits' scatter already accounts for the
+/// errors (RMS z 0.8–1.1 with no floor, but where a dark bead's noise clips at black); on
+/// clean easy frames (errors ≈ 0.015 px) a floor of 0.05 px made u 4× the error, so it is small.
+const EDGE_FLOOR_PX: f64 = 0.01;
+
+/// The standard uncertainty of the mean width from the edges, pixels, of two parts: the
+/// edge fits' statistical part (each curve's residual over the square root of its points,
+/// neighbouring profiles counted as one: they share blur and the 1-2-1 mean) and each edge's
+/// systematic floor, [`EDGE_FLOOR_PX`]. What the run leaves unseen is the caller's
+/// ([`WidthFrame::coverage`]): only on the work surface is a trend along the bead a width's.
+fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
+    let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
+    (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2)).sqrt()
+}
+
+/// The share of the bead's chord through the image (the line through the run's ends) that
+/// the run covers, 0..1.
+fn run_coverage(r: &run::Run, size: (u32, u32)) -> f64 {
+    let run_px = polyline_length(&r.curves[0]);
+    let n = r.curves[0].len();
+    let mid = |k: usize| {
+        V2::new(
+            0.5 * (r.curves[0][k][0] + r.curves[1][k][0]),
+            0.5 * (r.curves[0][k][1] + r.curves[1][k][1]),
+        )
+    };
+    if n < 2 {
+        return 0.0;
+    }
+    match (mid(n - 1) - mid(0)).try_normalize(1e-9) {
+        Some(d) => (run_px / chord_px(mid(0), d, size).max(1.0)).min(1.0),
+        None => 0.0,
+    }
+}
+
+/// The length of the line through `p` along unit `d` inside a `size` image, pixels.
+fn chord_px(p: V2, d: V2, (w, h): (u32, u32)) -> f64 {
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (o, v, max) in [(p.x, d.x, w as f64), (p.y, d.y, h as f64)] {
+        if v.abs() < 1e-12 {
+            if o < 0.0 || o > max {
+                return 0.0;
+            }
+            continue;
+        }
+        let (t0, t1) = ((0.0 - o) / v, (max - o) / v);
+        lo = lo.max(t0.min(t1));
+        hi = hi.min(t0.max(t1));
+    }
+    (hi - lo).max(0.0)
 }
 
 /// The knot spacing of the edge curves for a bead whose edges are at these landmarks: about a
@@ -246,7 +317,9 @@ impl WidthTracker {
             };
             // A bead runs on for several of its widths; a pool or a light column does not.
             let run_px = polyline_length(&r.curves[0]);
-            let score = frame_confidence(&a, &b, &r) * (run_px / width_spread(&r).0).min(8.0);
+            let coverage = run_coverage(&r, (self.width, self.height));
+            let score =
+                frame_confidence(&a, &b, &r, coverage) * (run_px / width_spread(&r).0).min(8.0);
             if score > 0.0 && best.as_ref().is_none_or(|x| score > x.0) {
                 best = Some((score, edges));
             }
@@ -380,6 +453,7 @@ impl WidthTracker {
             edges: None,
             curves: None,
             u_px: 0.0,
+            coverage: 0.0,
             pool_seen: false,
             confidence: 0.0,
             warnings: Vec::new(),
@@ -479,10 +553,9 @@ impl WidthTracker {
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
             let (width_px, spread) = width_spread(&r);
             let run_px = polyline_length(&r.curves[0]);
-            out.confidence = frame_confidence(a, b, &r).clamp(0.0, 1.0);
-            // Neighbouring profiles share blur and the 1-2-1 mean: count every second as independent.
-            let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
-            out.u_px = (se2(a) + se2(b)).sqrt();
+            out.coverage = run_coverage(&r, (self.width, self.height));
+            out.confidence = frame_confidence(a, b, &r, out.coverage).clamp(0.0, 1.0);
+            out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;
             out.curves = Some(r.curves);

@@ -19,10 +19,13 @@ pub(crate) struct Run {
     pub band_contrast: f64,
     /// Whether the pool (a bright end) was seen at the run's first end.
     pub pool_seen: bool,
+    /// How many of the run's two ends are closed: the band stops inside the image and beyond
+    /// it lies what lies at its sides (neither the pool, glare, more band nor the border).
+    pub closed_ends: u8,
 }
 
 /// Spacing of the sections along the bead axis, pixels.
-const STEP: f64 = 3.0;
+pub(crate) const STEP: f64 = 3.0;
 /// Sections in a row that may fail inside a run (a spatter dot, a tint stripe).
 const MAX_GAP: usize = 4;
 /// The least grey difference between the band and each side at a section.
@@ -73,8 +76,10 @@ fn mean_along(img: &GreyView, a: V2, b: V2, n: usize) -> Option<f64> {
     (k * 2 >= n).then(|| sum / k as f64)
 }
 
-/// One section's band test: (weaker side's contrast, inside grey), with `pol` +1 for a bead
-/// brighter than the base metal.
+/// One section's band test: (weaker edge's step, inside grey), with `pol` +1 for a bead
+/// brighter than the base metal. Each edge's step is the grey just inside it against just
+/// outside it, so that light varying smoothly over the bead (a glare halo, vignetting) does not
+/// hide a band whose edges are plain; the inside grey is the band's middle.
 fn band_at(img: &GreyView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
     let v = pb - pa;
     let w = v.norm();
@@ -84,9 +89,12 @@ fn band_at(img: &GreyView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
     let u = v / w;
     let reach = (0.3 * w).clamp(3.0, 20.0);
     let inside = mean_along(img, pa + v * 0.2, pa + v * 0.8, 7)?;
+    let near = (0.5 * w - 2.0).min(2.0 + reach).max(2.5);
+    let in_a = mean_along(img, pa + u * 2.0, pa + u * near, 5)?;
+    let in_b = mean_along(img, pb - u * 2.0, pb - u * near, 5)?;
     let out_a = mean_along(img, pa - u * 2.0, pa - u * (2.0 + reach), 5)?;
     let out_b = mean_along(img, pb + u * 2.0, pb + u * (2.0 + reach), 5)?;
-    let weaker = (pol * (inside - out_a)).min(pol * (inside - out_b));
+    let weaker = (pol * (in_a - out_a)).min(pol * (in_b - out_b));
     Some((weaker, inside))
 }
 
@@ -241,6 +249,24 @@ pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Res
         (None, None) => true,
     };
     let pool_seen = if pool_first { before } else { after }.is_some_and(|g| g > inside_mean + 10.0);
+    // An end is closed where the band stops inside the image: half a width beyond it (the
+    // end section carried along the axis) there is no band against both sides any more (a
+    // chessboard square, a dot, a board's margin between a row of squares and its edge). Open
+    // are the border, the pool and glare (brighter than both the band and its sides, or
+    // saturated), and more band whose edges faded.
+    let side = inside_mean - a.polarity * band_contrast;
+    let closed = |r: &Row, out: f64| {
+        let go = axis * (out * (0.5 * med).max(6.0));
+        match band_at(img, r.1 + go, r.3 + go, a.polarity) {
+            Some((c, inside)) if img.inside(r.1 + go) && img.inside(r.3 + go) => {
+                inside < SATURATED
+                    && inside <= inside_mean.max(side) + 10.0
+                    && c < 0.5 * band_contrast
+            }
+            _ => false,
+        }
+    };
+    let closed_ends = u8::from(closed(first, -1.0)) + u8::from(closed(last, 1.0));
     let mut ea: Vec<[f64; 2]> = kept.iter().map(|r| [r.1.x, r.1.y]).collect();
     let mut eb: Vec<[f64; 2]> = kept.iter().map(|r| [r.3.x, r.3.y]).collect();
     if !pool_first {
@@ -255,6 +281,7 @@ pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Res
         s_range: [range(first.0, last.0), range(first.2, last.2)],
         band_contrast,
         pool_seen,
+        closed_ends,
     })
 }
 

@@ -56,6 +56,9 @@ pub(crate) struct Reach {
 /// Spacing of the profiles along the edge, pixels.
 pub(crate) const STEP: f64 = 3.0;
 
+/// Grey at or above which a pixel is saturated: glare or the pool.
+const SATURATED: f64 = 250.0;
+
 /// The smallest gradient peak taken for an edge, grey levels per pixel.
 pub(crate) const MIN_PEAK: f64 = 2.0;
 
@@ -86,17 +89,39 @@ fn derivative(img: &GreyView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<
     true
 }
 
-/// The strongest peak of `pol`·derivative strictly inside the profile, sub-pixel: (t offset
-/// from the profile's centre, peak).
-fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64)> {
-    let (j, y0) = d
+/// Half-width of the stretch across a peak over which its grey step is summed, pixels: wider
+/// than a blurred edge, narrower than the band.
+const STEP_REACH: usize = 3;
+
+/// The peak of `pol`·derivative strictly inside the profile that stands out most once its
+/// distance from the prediction is weighed (a peak at the profile's end counts 0.6 of one at
+/// its centre: the edge moves little between profiles, noise is anywhere), sub-pixel: (t offset
+/// from the profile's centre, peak, grey step across it over ±[`STEP_REACH`] px).
+fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64, f64)> {
+    let near = |j: usize| {
+        let x = (j as f64 - r as f64) / (r as f64 + 1.0);
+        1.0 - 0.4 * x * x
+    };
+    let (j, _) = d
         .iter()
         .enumerate()
-        .map(|(j, v)| (j, pol * v))
+        .map(|(j, v)| (j, pol * v * near(j)))
         .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    // The weighing chose the peak; its top is the derivative's own local maximum.
+    let mut j = j;
+    while j + 1 < d.len() && pol * d[j + 1] > pol * d[j] {
+        j += 1;
+    }
+    while j > 0 && pol * d[j - 1] > pol * d[j] {
+        j -= 1;
+    }
     if j == 0 || j + 1 >= d.len() {
         return None;
     }
+    let y0 = pol * d[j];
+    let lo = j.saturating_sub(STEP_REACH);
+    let hi = (j + STEP_REACH).min(d.len() - 1);
+    let step = pol * d[lo..=hi].iter().sum::<f64>();
     let (ym, yp) = (pol * d[j - 1], pol * d[j + 1]);
     let den = ym - 2.0 * y0 + yp;
     let delta = if den < -1e-9 {
@@ -104,22 +129,44 @@ fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64)> {
     } else {
         0.0
     };
-    Some((j as f64 - r as f64 + delta, y0))
+    Some((j as f64 - r as f64 + delta, y0, step))
 }
 
 /// The edge's polarity near (s0, t0): +1 when the grey rises into the bead, −1 when it falls;
-/// from the summed peaks of a few profiles either side of the anchor.
+/// from the summed peaks of a few profiles either side of the anchor. Where the anchor is
+/// under glare (most profiles flat: saturated), the nearest stretch along the edge that shows
+/// an edge decides, up to [`POLARITY_REACH`] px away.
 pub(crate) fn polarity_at(img: &GreyView, f: &Frame, s0: f64, t0: f64, r: i32) -> Option<f64> {
     let mut d = Vec::new();
-    let (mut up, mut down) = (0.0, 0.0);
-    for k in -6..=6 {
-        if derivative(img, f, s0 + 3.0 * k as f64, t0, r, &mut d) {
-            up += d.iter().cloned().fold(0.0, f64::max);
-            down += d.iter().map(|v| -v).fold(0.0, f64::max);
+    let mut offsets = vec![0.0];
+    let mut k = 1.0;
+    while k * 24.0 <= POLARITY_REACH {
+        offsets.extend([k * 24.0, -k * 24.0]);
+        k += 1.0;
+    }
+    for o in offsets {
+        let (mut up, mut down, mut seen) = (0.0, 0.0, 0usize);
+        for k in -6..=6 {
+            if derivative(img, f, s0 + o + 3.0 * k as f64, t0, r, &mut d) {
+                let (u, w) = (
+                    d.iter().cloned().fold(0.0, f64::max),
+                    d.iter().map(|v| -v).fold(0.0, f64::max),
+                );
+                up += u;
+                down += w;
+                seen += usize::from(u.max(w) >= 2.0 * MIN_PEAK);
+            }
+        }
+        if seen >= 7 {
+            return Some(if up >= down { 1.0 } else { -1.0 });
         }
     }
-    (up + down > 0.0).then_some(if up >= down { 1.0 } else { -1.0 })
+    None
 }
+
+/// How far along the edge from its anchor the polarity, and the first points, are looked for
+/// when the anchor is under glare, pixels.
+pub(crate) const POLARITY_REACH: f64 = 240.0;
 
 /// Least-squares line t = a + b·s through the last points, predicted at s.
 fn extrapolate(recent: &[(f64, f64)], s: f64, slope0: f64) -> f64 {
@@ -156,6 +203,7 @@ pub(crate) fn trace(
     let mut d = Vec::with_capacity(2 * r as usize + 1);
     let mut out: Vec<Point> = Vec::new();
     let mut strength_sum = 0.0;
+    let mut shape_sum = 0.0;
     let mut strength_n = 0usize;
     for dir in [1.0, -1.0] {
         // The anchor may be a click a pixel or two off: it predicts only until points are found,
@@ -191,18 +239,39 @@ pub(crate) fn trace(
                 break;
             }
             // Once the edge's strength is known, a much weaker peak is texture and a much
-            // stronger one is glare or spatter (whose outline the trace must not follow).
-            let (floor, ceiling) = if strength_n >= 6 {
+            // stronger one is glare or spatter (whose outline the trace must not follow). And
+            // once its shape is known (the grey step across a peak over its height, which
+            // glare dimming both leaves alone), a peak with too little step under it is a
+            // noise spike on a flat plate or band.
+            let (floor, ceiling, shape_floor) = if strength_n >= 6 {
                 let m = strength_sum / strength_n as f64;
-                ((0.3 * m).max(MIN_PEAK), 3.0 * m)
+                let shape = shape_sum / strength_n as f64;
+                ((0.3 * m).max(MIN_PEAK), 3.0 * m, 0.5 * shape)
             } else {
-                (MIN_PEAK, f64::INFINITY)
+                (MIN_PEAK, f64::INFINITY, 0.0)
             };
-            match peak(&d, pol, r).filter(|p| p.1 >= floor && p.1 <= ceiling) {
-                Some((dt, y)) => {
+            // Walking out from under glare, the first edge met may be the glare's own outline:
+            // an edge with saturated grey beside it is that, not the bead's.
+            let walking = anchor_only && guide.is_none();
+            let glare_outline = |dt: f64| {
+                let reach = STEP_REACH as f64 + 1.0;
+                [-reach, reach].iter().any(|o| {
+                    let q = f.at(s, pred + dt + o);
+                    img.bilinear(q.x, q.y).is_some_and(|g| g >= SATURATED)
+                })
+            };
+            match peak(&d, pol, r).filter(|p| {
+                p.1 >= floor
+                    && p.1 <= ceiling
+                    && p.2 > 0.0
+                    && p.2 >= shape_floor * p.1
+                    && !(walking && glare_outline(p.0))
+            }) {
+                Some((dt, y, st)) => {
                     let t = pred + dt;
                     out.push(Point { s, t, peak: y });
                     strength_sum += y;
+                    shape_sum += st / y;
                     strength_n += 1;
                     miss = 0;
                     if anchor_only {
@@ -218,7 +287,9 @@ pub(crate) fn trace(
                     }
                 }
                 None => {
-                    miss += 1;
+                    // From an anchor under glare an unguided trace walks on until the edge
+                    // shows (a guided one knows where the edge was: it reads only near it).
+                    miss += usize::from(!(walking && (s - s0).abs() <= POLARITY_REACH));
                     if miss >= reach.max_miss {
                         break;
                     }
