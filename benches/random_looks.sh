@@ -3,7 +3,8 @@
 # with `weldvision measure` and scored against each frame's truth, per look and per family:
 # frames with a width, mean error of the mean width on frames at confidence >= 0.5, how many
 # frames erring by more than 0.1 mm said confidence < 0.5, and RMS z = error / u_mm.
-# Usage: benches/random_looks.sh [FIRST_SEED [LOOKS [FRAMES]]]   (default 101 20 60)
+# Usage: benches/random_looks.sh [FIRST_SEED [LOOKS [FRAMES]]]   (default 101 20 60); AUTO=1 finds
+# the bead without the seeds.
 # A report, not a test: issue 26's accuracy suite turns its figures into thresholds.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -13,13 +14,23 @@ fi
 cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
 BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
 FIRST=${1:-101}; LOOKS=${2:-20}; FRAMES=${3:-60}
-WORK="$(mktemp -d)"
-trap 'rm -rf "$WORK"' EXIT
+# RANDOM_LOOKS_DIR keeps the rendered looks (and reuses them on the next run: only the
+# measuring is redone, for trying a change to the tracker).
+if [[ -n "${RANDOM_LOOKS_DIR:-}" ]]; then
+  WORK="$RANDOM_LOOKS_DIR"; mkdir -p "$WORK"
+else
+  WORK="$(mktemp -d)"; trap 'rm -rf "$WORK"' EXIT
+fi
 for s in $(seq "$FIRST" $((FIRST + LOOKS - 1))); do
   d="$WORK/$s"
-  "$BIN" synth bead "$d" --look random --seed "$s" --frames "$FRAMES" >/dev/null 2>&1
-  mkdir -p "$d/f" && mv "$d"/frame*.jpg "$d/f/"
-  "$BIN" measure --model "$d/camera.json" --seeds "$(cat "$d/seeds.txt")" "$d/f" >"$d/out.csv" 2>/dev/null
+  if [[ ! -f "$d/truth.json" || "$(ls "$d/f" 2>/dev/null | wc -l)" -ne "$FRAMES" ]]; then
+    rm -rf "$d"
+    "$BIN" synth bead "$d" --look random --seed "$s" --frames "$FRAMES" >/dev/null 2>&1
+    mkdir -p "$d/f" && mv "$d"/frame*.jpg "$d/f/"
+  fi
+  seeds=(--seeds "$(cat "$d/seeds.txt")")
+  [[ "${AUTO:-0}" == 1 ]] && seeds=()
+  "$BIN" measure --model "$d/camera.json" "${seeds[@]}" "$d/f" >"$d/out.csv" 2>/dev/null
 done
 python3 - "$WORK" "$FIRST" "$LOOKS" <<'PY'
 import csv, json, math, sys
