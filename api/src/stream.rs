@@ -269,7 +269,8 @@ pub struct FrameHeader {
 pub struct RawFormat {
     pub width: u32,
     pub height: u32,
-    /// Only `gray8` (one byte a pixel, row-major) for now.
+    /// `gray8` (one byte a pixel, row-major) or `gray16` (two bytes a pixel, little-endian,
+    /// 12–16 significant bits, row-major; measured at its full depth).
     pub format: String,
 }
 
@@ -294,9 +295,9 @@ pub fn decode_envelope(msg: &[u8]) -> Result<(Option<FrameHeader>, &[u8]), Strin
     let header: FrameHeader = serde_json::from_slice(header)
         .map_err(|e| format!("the WVF1 header is not valid JSON for a frame header: {e}"))?;
     if let Some(raw) = &header.raw {
-        if raw.format != "gray8" {
+        if raw.format != "gray8" && raw.format != "gray16" {
             return Err(format!(
-                "raw format {:?} is not supported; send \"gray8\"",
+                "raw format {:?} is not supported; send \"gray8\" or \"gray16\" (little-endian)",
                 raw.format
             ));
         }

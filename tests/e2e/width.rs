@@ -1,6 +1,7 @@
 //! The width profile over a real WebSocket against the real binary: rippled, low-contrast beads on a calibrated and
 //! posed camera (mean, local, min and max widths against the renderer's truth, the filter, the section options), and
-//! a camera without a pose (pixels only, section lengths refused). Owns no product code.
+//! a camera without a pose (pixels only, section lengths refused), and 16-bit frames (raw gray16, PNG, TIFF) at full
+//! depth. Owns no product code.
 
 use futures_util::SinkExt;
 use serde_json::{json, Value};
@@ -150,4 +151,121 @@ async fn a_camera_without_a_pose_measures_in_pixels_and_refuses_lengths_in_mm() 
             .collect();
         assert!(codes.contains(&"no_pose"), "{codes:?}");
     }
+}
+
+/// A 12-bit HDR camera's frames (the glare four times the 8-bit look's, the scene in the lowest
+/// eighth) over the socket as a client sends them: raw `gray16` (little-endian) in the WVF1
+/// envelope, 16-bit PNG and 16-bit TIFF, each measured at its full depth against the renderer's
+/// truth; a gray16 frame with a byte missing is answered with an error saying how many bytes it
+/// needs, and the stream goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sixteen_bit_frames_are_measured_at_full_depth_over_the_stream() {
+    use opencv::prelude::*;
+    use weldvision_api::{encode_envelope, FrameHeader, RawFormat};
+    use weldvision_synth::bead::HdrSensor;
+    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    let rig = TorchRig::paw_like(18.0);
+    let id = calibrated_and_posed(&server, &rig).await;
+    let opts = BeadOptions {
+        sensor: Some(HdrSensor::default()),
+        ..BeadOptions::harder()
+    };
+    let scene = BeadScene::generate(9, 31, 0.0, &opts).unwrap();
+    let mut ws = connect(&server).await;
+    send(
+        &mut ws,
+        json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)}}),
+    )
+    .await;
+    assert_eq!(recv(&mut ws).await.unwrap()["type"], "started");
+    let (w, h) = (rig.width as u32, rig.height as u32);
+    let gray16 = |img: &opencv::core::Mat, cut: usize| {
+        assert_eq!(img.typ(), opencv::core::CV_16UC1);
+        let mut bytes: Vec<u8> = img
+            .data_typed::<u16>()
+            .unwrap()
+            .iter()
+            .flat_map(|c| c.to_le_bytes())
+            .collect();
+        bytes.truncate(bytes.len() - cut);
+        let header = FrameHeader {
+            raw: Some(RawFormat {
+                width: w,
+                height: h,
+                format: "gray16".into(),
+            }),
+            ..Default::default()
+        };
+        encode_envelope(&header, &bytes)
+    };
+    let tiff = |img: &opencv::core::Mat| {
+        let mut buf = opencv::core::Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".tiff", img, &mut buf, &opencv::core::Vector::new()).unwrap();
+        buf.to_vec()
+    };
+    for (k, frame) in scene.frames.iter().enumerate() {
+        let msg = match k % 3 {
+            0 => gray16(&frame.image, 0),
+            1 => png(&frame.image),
+            _ => tiff(&frame.image),
+        };
+        ws.send(Message::Binary(msg.into())).await.unwrap();
+    }
+    ws.send(Message::Binary(gray16(&scene.frames[0].image, 1).into()))
+        .await
+        .unwrap();
+    send(&mut ws, json!({"type":"stop"})).await;
+    let mut measured = vec![];
+    let mut errors = vec![];
+    loop {
+        let m = recv(&mut ws).await.expect("a summary");
+        match m["type"].as_str() {
+            Some("measurement") => measured.push(m),
+            Some("error") => errors.push(m),
+            Some("summary") => break,
+            _ => panic!("{m}"),
+        }
+    }
+    assert_eq!(measured.len(), scene.frames.len());
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    let e = &errors[0];
+    assert_eq!(e["code"], "invalid_envelope", "{e}");
+    let needs = format!("gray16 frame of {w}×{h} needs {} bytes", 2 * w * h);
+    assert!(e["message"].as_str().unwrap().contains(&needs), "{e}");
+    let cw = rig.cw();
+    let mut errs = vec![];
+    for (k, (m, frame)) in measured.iter().zip(&scene.frames).enumerate() {
+        let width = &m["width"];
+        assert!(
+            width.is_object(),
+            "frame {k} ({}): {m}",
+            ["gray16", "PNG", "TIFF"][k % 3]
+        );
+        let truths: Vec<f64> = width["profile"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                let e = &s["edges_px"];
+                let mid = [
+                    (f(&e[0][0]) + f(&e[1][0])) / 2.0,
+                    (f(&e[0][1]) + f(&e[1][1])) / 2.0,
+                ];
+                let g = pixel_on_plane(&rig, &cw, mid[0], mid[1]).unwrap();
+                frame.truth.local_width_mm(frame.truth.along_of([g.x, g.y]))
+            })
+            .collect();
+        let err = (f(&width["mm"]) - mean(&truths)).abs();
+        eprintln!(
+            "16-bit frame {k} ({}): error {err:.4} mm, confidence {:.2}",
+            ["gray16", "PNG", "TIFF"][k % 3],
+            f(&width["confidence"])
+        );
+        assert!(f(&width["confidence"]) >= 0.5, "frame {k}: {width}");
+        errs.push(err);
+    }
+    // As the 8-bit harder stream above: the calibrated camera's share included.
+    let me = mean(&errs);
+    eprintln!("stream, 16-bit harder beads: mean width MAE {me:.4} mm");
+    assert!(me < 0.02, "{me:.4} mm");
 }

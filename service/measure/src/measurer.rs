@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use nalgebra::Point2;
-use opencv::core::Mat;
+use opencv::core::{Mat, CV_16U};
 use opencv::prelude::*;
 use weldvision_api::{
     FrameHeader, MeasureRequest, Measurement, Model, PoseMeasurement, Quantity, Warning,
@@ -17,6 +17,7 @@ use crate::tool_pose::PoseError;
 use crate::uncertainty::Spread;
 use crate::width_filter::WidthFilter;
 use crate::width_profile::{self, ProfileOptions};
+use weldvision_vision::hdr;
 use weldvision_vision::region::{DecodedPart, Region};
 use weldvision_vision::width::{WidthConfig, WidthFrame, WidthTracker};
 use weldvision_vision::VisionError;
@@ -244,7 +245,9 @@ impl Measurer {
         self.position.is_none() && self.depth.as_ref().is_none_or(|g| g.covered_by(coverage))
     }
 
-    /// Measures one decoded grey frame (already checked to be the model's size).
+    /// Measures one decoded grey frame (already checked to be the model's size): 8-bit, or a
+    /// 16-bit frame (CV_16UC1, 12–16 significant bits) whose width is measured at its full depth
+    /// and whose depth and position read its 8-bit image at its scene's gain (`hdr`).
     pub fn measure(
         &mut self,
         seq: u64,
@@ -269,11 +272,28 @@ impl Measurer {
         if coverage.is_some_and(|c| !self.covered_by(c)) {
             return Err(VisionError::PartialFrame);
         }
+        // A 16-bit frame: its edges are traced at full depth, the rest reads its 8-bit image.
+        let deep = if grey.depth() == CV_16U {
+            let e = hdr::exposure(grey)?;
+            Some((
+                hdr::eight_bit(grey, &e)?,
+                hdr::full_depth(grey, &e)?,
+                e.clip,
+            ))
+        } else {
+            None
+        };
+        let grey = deep.as_ref().map_or(grey, |d| &d.0);
         let mut warnings = Vec::new();
         let mut width_out = None;
         let mut trace = FrameTrace::default();
         if let Some(gauge) = self.width.as_mut() {
-            let frame = gauge.tracker.measure_covered(grey, coverage)?;
+            let frame = match &deep {
+                Some((eight, full, clip)) => {
+                    gauge.tracker.measure_full_depth(eight, full, *clip)?
+                }
+                None => gauge.tracker.measure_covered(grey, coverage)?,
+            };
             for (code, message) in &frame.warnings {
                 warnings.push(Warning::new(code, message.clone()));
             }

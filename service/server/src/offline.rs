@@ -10,7 +10,7 @@ use opencv::videoio::{VideoCapture, CAP_ANY};
 use weldvision_api::{MeasureRequest, Model};
 
 use weldvision_measure::measurer::Measurer;
-use weldvision_vision::decode::{decode_grey, DecodeLimits};
+use weldvision_vision::decode::{decode_grey_any_depth, DecodeLimits};
 
 /// Where the frames come from.
 pub enum Frames {
@@ -49,7 +49,9 @@ impl Frames {
                     .unwrap_or_default();
                 let frame = std::fs::read(path)
                     .map_err(anyhow::Error::from)
-                    .and_then(|b| decode_grey(&name, &b, limits).map_err(anyhow::Error::from));
+                    .and_then(|b| {
+                        decode_grey_any_depth(&name, &b, limits).map_err(anyhow::Error::from)
+                    });
                 Some((name, frame))
             }
             Self::Video(cap) => {

@@ -6,6 +6,7 @@ use nalgebra::{Point2, Vector2, Vector3};
 use opencv::core::{Mat, CV_32F, CV_8U};
 use opencv::prelude::*;
 
+pub use super::bead_look::HdrSensor;
 use super::bead_look::{EdgeShape, Glow, HeatTint, Post};
 use super::render::{RenderOptions, Renderer};
 use super::target::Target;
@@ -72,6 +73,8 @@ pub struct BeadOptions {
     pub pool_mm: f64,
     /// The glow's radius over both edges, as a fraction of the bead's width in pixels at the pool.
     pub glow_radius: f64,
+    /// An HDR sensor: frames come as its 16-bit counts (CV_16UC1) instead of 8-bit grey.
+    pub sensor: Option<HdrSensor>,
 }
 
 impl Default for BeadOptions {
@@ -100,6 +103,7 @@ impl Default for BeadOptions {
             width_tempo: 1.0,
             pool_mm: POOL_MM,
             glow_radius: 0.55,
+            sensor: None,
         }
     }
 }
@@ -136,7 +140,7 @@ impl BeadOptions {
 
 /// One rendered frame and its truth.
 pub struct BeadFrame {
-    /// 8-bit grey, the rig's image size.
+    /// 8-bit grey (16-bit counts with an HDR sensor), the rig's image size.
     pub image: Mat,
     /// Distance between the two edge lines on the work surface, mm.
     pub width_mm: f64,
@@ -451,10 +455,15 @@ impl BeadScene {
             };
             let pool_px = plane_to_pixel(&rig, &cw, centre + dir * opts.pool_mm + normal * offset);
             let mut truth = target.truth();
+            let glare_gain = opts.sensor.map_or(1.0, |s| s.glare_gain);
             let glow = opts
                 .edge_glare
                 .then(|| edge_glow(&rig, &truth, pool_px, opts, ro.seed))
-                .flatten();
+                .flatten()
+                .map(|g| Glow {
+                    amp: g.amp * glare_gain,
+                    ..g
+                });
             let post = Post {
                 travel_blur_px: opts.travel_blur_px,
                 blur_angle_deg: angle_deg,
@@ -463,20 +472,35 @@ impl BeadScene {
                 noise: ro.noise,
                 noise_seed: ro.seed,
             };
-            let mut image = if post.any() {
-                let quiet = RenderOptions {
-                    noise: 0.0,
-                    ..ro.clone()
-                };
-                post.apply(&renderer.render(&target, &cw, &quiet)?)?
-            } else {
-                renderer.render(&target, &cw, &ro)?
+            let quiet = RenderOptions {
+                noise: 0.0,
+                ..ro.clone()
             };
             let mut fx = Rng::new(ro.seed ^ 0x5EED);
-            if opts.glare || opts.spatter > 0 {
-                let glare_at = opts.glare.then_some(pool_px).flatten();
-                image = add_effects(&image, glare_at, opts.spatter, &mut fx)?;
-            }
+            let glare_at = opts.glare.then_some(pool_px).flatten();
+            let effects = opts.glare || opts.spatter > 0;
+            let image = if let Some(sensor) = &opts.sensor {
+                // The same scene before any 8-bit step, into the HDR sensor's counts.
+                let mut f = post.apply_float(renderer.render_float(&target, &cw, &quiet)?)?;
+                if effects {
+                    add_effects_float(&mut f, glare_at, opts.spatter, &mut fx, glare_gain)?;
+                }
+                sensor.expose(&f)?
+            } else {
+                let mut image = if post.any() {
+                    post.apply(&renderer.render(&target, &cw, &quiet)?)?
+                } else {
+                    renderer.render(&target, &cw, &ro)?
+                };
+                if effects {
+                    let mut f = Mat::default();
+                    image.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
+                    add_effects_float(&mut f, glare_at, opts.spatter, &mut fx, 1.0)?;
+                    image = Mat::default();
+                    f.convert_to(&mut image, CV_8U, 1.0, 0.0)?;
+                }
+                image
+            };
             truth.glare_px = (opts.glare || opts.edge_glare).then_some(pool_px).flatten();
             truth.glow_sigma_px = glow.map_or(0.0, |g| g.sigma_px);
             let edge = |side: f64| -> [[f64; 2]; 2] {
@@ -585,25 +609,26 @@ fn edge_glow(
     })
 }
 
-/// Image-plane effects after rendering: a radial arc glare (saturating) and spatter dots.
-fn add_effects(
-    image: &Mat,
+/// Image-plane effects after rendering, added to grey levels `f` (CV_32FC1): a radial arc
+/// glare (saturating an 8-bit sensor; `glare_gain` times brighter for an HDR one) and spatter.
+fn add_effects_float(
+    f: &mut Mat,
     glare_at: Option<[f64; 2]>,
     spatter: usize,
     rng: &mut Rng,
-) -> opencv::Result<Mat> {
-    let (w, h) = (image.cols() as usize, image.rows() as usize);
-    let mut f = Mat::default();
-    image.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
+    glare_gain: f64,
+) -> opencv::Result<()> {
+    let (w, h) = (f.cols() as usize, f.rows() as usize);
     let data = f.data_typed_mut::<f32>()?;
     if let Some([gu, gv]) = glare_at {
         let amp = 140.0 * rng.range(0.8, 1.2);
+        let (amp, halo) = (amp * glare_gain, 30.0 * glare_gain);
         let (s1, s2) = (45.0f64, 150.0f64);
         for (i, p) in data.iter_mut().enumerate() {
             let (du, dv) = ((i % w) as f64 - gu, (i / w) as f64 - gv);
             let r2 = du * du + dv * dv;
             *p +=
-                (amp * (-r2 / (2.0 * s1 * s1)).exp() + 30.0 * (-r2 / (2.0 * s2 * s2)).exp()) as f32;
+                (amp * (-r2 / (2.0 * s1 * s1)).exp() + halo * (-r2 / (2.0 * s2 * s2)).exp()) as f32;
         }
     }
     for _ in 0..spatter {
@@ -618,9 +643,7 @@ fn add_effects(
             }
         }
     }
-    let mut out = Mat::default();
-    f.convert_to(&mut out, CV_8U, 1.0, 0.0)?;
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]

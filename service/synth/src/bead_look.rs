@@ -1,7 +1,7 @@
-//! The harder bead look: rippled edges, heat-tint bands, travel blur, vignetting and an arc glow over both edges.
+//! The harder bead look: rippled edges, heat-tint bands, travel blur, vignetting, an arc glow over both edges, and an HDR sensor's counts.
 //! Owns those effects' shapes and the image post-processing; what a bead is, its truth and the sequence stay in bead.rs.
 
-use opencv::core::{Mat, Point, BORDER_REFLECT, CV_32F, CV_8U};
+use opencv::core::{Mat, Point, BORDER_REFLECT, CV_16U, CV_32F, CV_8U};
 use opencv::prelude::*;
 
 use weldvision_geometry::rng::Rng;
@@ -173,6 +173,15 @@ impl Post {
     pub fn apply(&self, image: &Mat) -> opencv::Result<Mat> {
         let mut f = Mat::default();
         image.convert_to(&mut f, CV_32F, 1.0, 0.0)?;
+        let f = self.apply_float(f)?;
+        let mut out = Mat::default();
+        f.convert_to(&mut out, CV_8U, 1.0, 0.0)?;
+        Ok(out)
+    }
+
+    /// Applies the look to a noiseless render's grey levels (CV_32FC1), neither rounded nor
+    /// clipped after it.
+    pub fn apply_float(&self, mut f: Mat) -> opencv::Result<Mat> {
         if self.travel_blur_px >= 1.0 {
             let kernel = line_kernel(self.travel_blur_px, self.blur_angle_deg)?;
             let mut blurred = Mat::default();
@@ -199,8 +208,53 @@ impl Post {
         for p in data.iter_mut() {
             *p += (self.noise * rng.normal()) as f32;
         }
+        Ok(f)
+    }
+}
+
+/// An HDR weld camera, exposed for the arc: linear counts of `bits` bits, the scene's white
+/// (grey 255 of the 8-bit look) at `scene_share` of full scale, the arc's glare and glow
+/// `glare_gain` times as bright as the 8-bit look draws them; what passes full scale clips.
+/// The sensor noise is the look's, in the scene's grey levels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HdrSensor {
+    /// Significant bits of a count (12–16).
+    pub bits: u32,
+    /// Where the scene's white falls, as a share of full scale.
+    pub scene_share: f64,
+    /// Factor on the glare's and the glow's brightness over the 8-bit look's.
+    pub glare_gain: f64,
+}
+
+impl Default for HdrSensor {
+    /// 12 bits, the scene in the lowest eighth, the glare four times the 8-bit look's: the glare
+    /// outshines the scene without clipping the edges under it.
+    fn default() -> Self {
+        Self {
+            bits: 12,
+            scene_share: 0.125,
+            glare_gain: 4.0,
+        }
+    }
+}
+
+impl HdrSensor {
+    /// Counts (CV_16UC1) of grey levels `f` (CV_32FC1): rounded and clipped at full scale.
+    pub fn expose(&self, f: &Mat) -> opencv::Result<Mat> {
+        let full = ((1u32 << self.bits.clamp(1, 16)) - 1) as f64;
+        let k = full * self.scene_share / 255.0;
+        let mut scaled = Mat::default();
+        f.convert_to(&mut scaled, CV_32F, k, 0.0)?;
+        let mut capped = Mat::default();
+        opencv::imgproc::threshold(
+            &scaled,
+            &mut capped,
+            full,
+            full,
+            opencv::imgproc::THRESH_TRUNC,
+        )?;
         let mut out = Mat::default();
-        f.convert_to(&mut out, CV_8U, 1.0, 0.0)?;
+        capped.convert_to(&mut out, CV_16U, 1.0, 0.0)?;
         Ok(out)
     }
 }

@@ -95,6 +95,7 @@ impl RandomLook {
             width_tempo: tempo,
             pool_mm: long_mm * r.range(-0.3, 0.3),
             glow_radius: r.range(0.4, 0.9),
+            sensor: None,
         };
         let family = match (bright, glare) {
             (true, false) => FAMILIES[0],

@@ -86,6 +86,20 @@ impl Renderer {
         grid_to_camera: &Rigid,
         opts: &RenderOptions,
     ) -> opencv::Result<Mat> {
+        let img = self.render_float(target, grid_to_camera, opts)?;
+        let mut out = Mat::default();
+        img.convert_to(&mut out, CV_8U, 1.0, 0.0)?;
+        Ok(out)
+    }
+
+    /// As [`Self::render`], before the 8-bit sensor: grey levels as CV_32FC1, neither rounded
+    /// nor clipped (an HDR sensor takes them from here).
+    pub fn render_float(
+        &self,
+        target: &dyn Target,
+        grid_to_camera: &Rigid,
+        opts: &RenderOptions,
+    ) -> opencv::Result<Mat> {
         let n = self.supersample;
         let inv = grid_to_camera.inverse();
         let origin = inv.t; // the camera centre in the grid frame
@@ -126,9 +140,7 @@ impl Renderer {
         for p in data.iter_mut() {
             *p += (opts.noise * rng.normal()) as f32;
         }
-        let mut out = Mat::default();
-        img.convert_to(&mut out, CV_8U, 1.0, 0.0)?;
-        Ok(out)
+        Ok(img)
     }
 }
 

@@ -34,7 +34,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     files.sort();
     let mut tracker: Option<WidthTracker> = None;
     for f in files {
-        let grey = imgcodecs::imread(&f, imgcodecs::IMREAD_GRAYSCALE)?;
+        let read = imgcodecs::imread(&f, imgcodecs::IMREAD_GRAYSCALE | imgcodecs::IMREAD_ANYDEPTH)?;
+        // A 16-bit frame: measured at its full depth, drawn at its scene's gain.
+        let deep = if read.depth() == opencv::core::CV_16U {
+            let e = weldvision_vision::hdr::exposure(&read)?;
+            Some((weldvision_vision::hdr::full_depth(&read, &e)?, e.clip))
+        } else {
+            None
+        };
+        let grey = match &deep {
+            Some(_) => {
+                weldvision_vision::hdr::eight_bit(&read, &weldvision_vision::hdr::exposure(&read)?)?
+            }
+            None => read,
+        };
         let t = match tracker.as_mut() {
             Some(t) => t,
             None => tracker.insert(WidthTracker::new(
@@ -43,7 +56,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 grey.rows() as u32,
             )?),
         };
-        let r = t.measure(&grey)?;
+        let r = match &deep {
+            Some((full, clip)) => t.measure_full_depth(&grey, full, *clip)?,
+            None => t.measure(&grey)?,
+        };
         let mut img = Mat::default();
         imgproc::cvt_color(&grey, &mut img, imgproc::COLOR_GRAY2BGR, 0)?;
         let colours = [Scalar::new(0., 0., 255., 0.), Scalar::new(0., 255., 0., 0.)];

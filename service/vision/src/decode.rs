@@ -1,12 +1,14 @@
 //! Image bytes to OpenCV Mats: format by magic bytes, size from the header before any pixel is
-//! decoded (decompression bombs), then libjpeg/libpng via imdecode (stream JPEGs via [`super::jpeg`], whole or a region).
+//! decoded (decompression bombs), then libjpeg/libpng via imdecode (stream JPEGs via [`super::jpeg`], whole or a region;
+//! 16-bit PNG and TIFF kept at their depth where a measurement reads them so).
 //! Owns nothing beyond decoding.
 
-use opencv::core::{Mat, Vector};
+use opencv::core::{Mat, Vector, CV_16U, CV_8U};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
 use super::error::VisionError;
+use super::hdr;
 use super::jpeg;
 use super::region::{DecodedPart, Region};
 
@@ -133,9 +135,46 @@ pub fn header_size(format: ImageFormat, b: &[u8]) -> Option<(u32, u32)> {
     }
 }
 
-/// Checks format and size, then decodes to 8-bit grey. `file` names the image in errors.
+/// Checks format and size, then decodes to 8-bit grey. `file` names the image in errors. A
+/// 16-bit PNG or TIFF comes to 8 bits at its scene's gain (`hdr`): its glare clipped, not its
+/// scene.
 pub fn decode_grey(file: &str, bytes: &[u8], limits: &DecodeLimits) -> Result<Mat, VisionError> {
-    decode(file, bytes, limits, imgcodecs::IMREAD_GRAYSCALE)
+    let mat = decode_grey_any_depth(file, bytes, limits)?;
+    if mat.depth() == CV_16U {
+        return hdr::eight_bit(&mat, &hdr::exposure(&mat)?);
+    }
+    Ok(mat)
+}
+
+/// As [`decode_grey`], a 16-bit PNG or TIFF kept at its depth (CV_16UC1); any other depth comes
+/// as 8-bit grey.
+pub fn decode_grey_any_depth(
+    file: &str,
+    bytes: &[u8],
+    limits: &DecodeLimits,
+) -> Result<Mat, VisionError> {
+    let (format, w, h) = check(file, bytes, limits)?;
+    grey_any_depth(file, bytes, format, w, h)
+}
+
+/// Grey at the file's own depth when that is 8 or 16 bits; other depths (float TIFFs) as 8-bit
+/// grey, as OpenCV converts them.
+fn grey_any_depth(
+    file: &str,
+    bytes: &[u8],
+    format: ImageFormat,
+    w: u32,
+    h: u32,
+) -> Result<Mat, VisionError> {
+    if !matches!(format, ImageFormat::Png | ImageFormat::Tiff) {
+        return imdecode_checked(file, bytes, w, h, imgcodecs::IMREAD_GRAYSCALE);
+    }
+    let flags = imgcodecs::IMREAD_GRAYSCALE | imgcodecs::IMREAD_ANYDEPTH;
+    let mat = imdecode_checked(file, bytes, w, h, flags)?;
+    if mat.depth() == CV_8U || mat.depth() == CV_16U {
+        return Ok(mat);
+    }
+    imdecode_checked(file, bytes, w, h, imgcodecs::IMREAD_GRAYSCALE)
 }
 
 /// As [`decode_grey`] but keeps colour (BGR) for images that have it.
@@ -196,9 +235,10 @@ fn check(
     Ok((format, w, h))
 }
 
-/// A stream frame to 8-bit grey in `out` (reused when it is already a Mat of the frame's size):
+/// A stream frame to grey in `out` (reused when it is already a Mat of the frame's size):
 /// JPEGs through libjpeg-turbo directly, and with a region only its rows and columns (the
-/// coverage says what was decoded; `None`: all of it); other formats through OpenCV.
+/// coverage says what was decoded; `None`: all of it); other formats through OpenCV, a 16-bit
+/// PNG or TIFF at its depth (CV_16UC1), everything else as 8-bit grey.
 pub fn decode_grey_frame(
     file: &str,
     bytes: &[u8],
@@ -214,7 +254,7 @@ pub fn decode_grey_frame(
             return Ok(coverage);
         }
     }
-    *out = imdecode_checked(file, bytes, w, h, imgcodecs::IMREAD_GRAYSCALE)?;
+    *out = grey_any_depth(file, bytes, format, w, h)?;
     Ok(None)
 }
 

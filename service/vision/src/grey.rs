@@ -1,41 +1,65 @@
-//! The one borrowed 8-bit grey image view: pixel `(x, y)` is `pixels[y * stride + x]`, checked
-//! once when made; pixel reads, bilinear sampling (checked and unchecked), and, for a frame
+//! The one borrowed grey image view: pixel `(x, y)` is `pixels[y * stride + x]`, 8-bit, or 32-bit
+//! float for a 16-bit frame read at its full depth; checked once when made; pixel reads, bilinear sampling (checked and unchecked), and, for a frame
 //! decoded in part, the refusal of reads outside what was decoded, every read tallied for the
 //! next frame's decode region. The stripe finder, the cross-hair finder and the width tracker all
 //! read pixels through it.
 
 use nalgebra::Vector2;
-use opencv::core::{Mat, CV_8UC1};
+use opencv::core::{Mat, CV_32FC1, CV_8UC1};
 use opencv::prelude::*;
 
 use crate::region::{DecodedPart, Reads};
 use crate::VisionError;
 
-/// A borrowed 8-bit grey image, row-major.
+/// A pixel type a [`GreyView`] reads: 8-bit grey, or a 16-bit frame's grey as a float on the
+/// same 0–255 scale (see `hdr`), where more than 255 is brighter than the scene (glare).
+pub trait Sample: Copy + Send + Sync + std::fmt::Debug + 'static {
+    /// The grey level, 0–255 for an 8-bit pixel.
+    fn grey(self) -> f64;
+}
+
+impl Sample for u8 {
+    #[inline(always)]
+    fn grey(self) -> f64 {
+        self as f64
+    }
+}
+
+impl Sample for f32 {
+    #[inline(always)]
+    fn grey(self) -> f64 {
+        self as f64
+    }
+}
+
+/// A borrowed grey image, row-major.
 #[derive(Debug, Clone, Copy)]
-pub struct GreyView<'a> {
+pub struct GreyView<'a, P: Sample = u8> {
     /// Pixels per row.
     pub width: usize,
     /// Rows.
     pub height: usize,
     /// Bytes from the start of one row to the next (`>= width`).
     pub stride: usize,
-    /// The pixel buffer; at least `(height - 1) * stride + width` bytes.
-    pub pixels: &'a [u8],
+    /// The pixel buffer; at least `(height - 1) * stride + width` pixels.
+    pub pixels: &'a [P],
     /// What a partial decode holds (`None`: the whole frame).
     pub coverage: Option<&'a DecodedPart>,
     /// Where the reads are tallied (`None`: nowhere).
     pub reads: Option<&'a Reads>,
+    /// The grey at which the sensor clips, over 255: 1 for 8-bit pixels, more for a 16-bit
+    /// frame whose scene was put on the 0–255 scale below its full scale (`hdr`).
+    pub headroom: f64,
 }
 
-impl<'a> GreyView<'a> {
+impl<'a, P: Sample> GreyView<'a, P> {
     /// A checked view of a whole image: refuses zero sizes, a stride shorter than the width and
     /// a buffer too short for the geometry.
     pub fn new(
         width: usize,
         height: usize,
         stride: usize,
-        pixels: &'a [u8],
+        pixels: &'a [P],
     ) -> Result<Self, VisionError> {
         let view = GreyView {
             width,
@@ -44,43 +68,10 @@ impl<'a> GreyView<'a> {
             pixels,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         };
         view.check()?;
         Ok(view)
-    }
-
-    /// A view of a continuous CV_8UC1 Mat, decoded whole.
-    pub fn of(mat: &'a Mat) -> Result<Self, VisionError> {
-        Self::covered(mat, None, None)
-    }
-
-    /// A view of a continuous CV_8UC1 Mat of which `coverage` was decoded (`None`: all), its
-    /// reads tallied in `reads`.
-    pub fn covered(
-        mat: &'a Mat,
-        coverage: Option<&'a DecodedPart>,
-        reads: Option<&'a Reads>,
-    ) -> Result<Self, VisionError> {
-        if mat.typ() != CV_8UC1 || !mat.is_continuous() {
-            return Err(VisionError::Internal(
-                "a grey view needs a continuous 8-bit single-channel image".into(),
-            ));
-        }
-        let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
-        let data = mat.data_bytes()?;
-        if data.len() < w * h {
-            return Err(VisionError::Internal(
-                "image buffer shorter than its size".into(),
-            ));
-        }
-        Ok(Self {
-            width: w,
-            height: h,
-            stride: w,
-            pixels: data,
-            coverage,
-            reads,
-        })
     }
 
     /// Checks the geometry (the size fields are public, so a view may have been changed since
@@ -112,7 +103,7 @@ impl<'a> GreyView<'a> {
     }
 
     /// Row `y` (empty when out of range).
-    pub fn row(&self, y: usize) -> &'a [u8] {
+    pub fn row(&self, y: usize) -> &'a [P] {
         let start = y.wrapping_mul(self.stride);
         self.pixels
             .get(start..start.wrapping_add(self.width))
@@ -178,8 +169,8 @@ impl<'a> GreyView<'a> {
         let i = y0 * self.stride + x0;
         let row0 = self.pixels.get(i..i + 2)?;
         let row1 = self.pixels.get(i + self.stride..i + self.stride + 2)?;
-        let top = row0[0] as f64 + (row0[1] as f64 - row0[0] as f64) * fx;
-        let bottom = row1[0] as f64 + (row1[1] as f64 - row1[0] as f64) * fx;
+        let top = row0[0].grey() + (row0[1].grey() - row0[0].grey()) * fx;
+        let bottom = row1[0].grey() + (row1[1].grey() - row1[0].grey()) * fx;
         Some(top + (bottom - top) * fy)
     }
 
@@ -203,11 +194,81 @@ impl<'a> GreyView<'a> {
         let i = yi as usize * self.stride + xi as usize;
         // One bounds check for the four neighbours (the hot loop of tracing).
         let q = &self.pixels[i..i + self.stride + 2];
-        let (a, b) = (q[0] as f64, q[1] as f64);
-        let (c, d) = (q[self.stride] as f64, q[self.stride + 1] as f64);
+        let (a, b) = (q[0].grey(), q[1].grey());
+        let (c, d) = (q[self.stride].grey(), q[self.stride + 1].grey());
         let top = a + (b - a) * fx;
         let bottom = c + (d - c) * fx;
         top + (bottom - top) * fy
+    }
+}
+
+impl<'a> GreyView<'a, u8> {
+    /// A view of a continuous CV_8UC1 Mat, decoded whole.
+    pub fn of(mat: &'a Mat) -> Result<Self, VisionError> {
+        Self::covered(mat, None, None)
+    }
+
+    /// A view of a continuous CV_8UC1 Mat of which `coverage` was decoded (`None`: all), its
+    /// reads tallied in `reads`.
+    pub fn covered(
+        mat: &'a Mat,
+        coverage: Option<&'a DecodedPart>,
+        reads: Option<&'a Reads>,
+    ) -> Result<Self, VisionError> {
+        if mat.typ() != CV_8UC1 || !mat.is_continuous() {
+            return Err(VisionError::Internal(
+                "a grey view needs a continuous 8-bit single-channel image".into(),
+            ));
+        }
+        let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
+        let data = mat.data_bytes()?;
+        if data.len() < w * h {
+            return Err(VisionError::Internal(
+                "image buffer shorter than its size".into(),
+            ));
+        }
+        Ok(Self {
+            width: w,
+            height: h,
+            stride: w,
+            pixels: data,
+            coverage,
+            reads,
+            headroom: 1.0,
+        })
+    }
+}
+
+impl<'a> GreyView<'a, f32> {
+    /// A view of a continuous CV_32FC1 Mat (a 16-bit frame at its full depth), decoded whole,
+    /// whose sensor clips at grey `clip` (at least 255).
+    pub fn of_float(
+        mat: &'a Mat,
+        clip: f64,
+        reads: Option<&'a Reads>,
+    ) -> Result<Self, VisionError> {
+        if mat.typ() != CV_32FC1 || !mat.is_continuous() {
+            return Err(VisionError::Internal(
+                "a full-depth grey view needs a continuous 32-bit float single-channel image"
+                    .into(),
+            ));
+        }
+        let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
+        let data = mat.data_typed::<f32>()?;
+        if data.len() < w * h {
+            return Err(VisionError::Internal(
+                "image buffer shorter than its size".into(),
+            ));
+        }
+        Ok(Self {
+            width: w,
+            height: h,
+            stride: w,
+            pixels: data,
+            coverage: None,
+            reads,
+            headroom: (clip / 255.0).max(1.0),
+        })
     }
 }
 
@@ -228,6 +289,7 @@ mod tests {
             height: h,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         };
         let mut inside = 0;
         for k in 0..4000 {
@@ -259,6 +321,7 @@ mod tests {
             height: h,
             coverage: Some(&coverage),
             reads: Some(&reads),
+            headroom: 1.0,
         };
         assert!(view.partial());
         assert_eq!(view.bilinear(5.5, 10.5), Some(100.0));

@@ -13,4 +13,5 @@ mod pose;
 mod position;
 mod uncertainty;
 mod width;
+mod width_hdr;
 mod width_looks;

@@ -52,20 +52,22 @@ const FRAMES: usize = 60;
 
 /// One measured frame against truth.
 #[derive(Debug, Clone, Copy)]
-struct Scored {
+pub(crate) struct Scored {
     /// Measured minus true mean width over the bead in view, mm.
-    error: f64,
+    pub error: f64,
     /// Mean |error| of the local widths, mm.
-    local: f64,
-    u_mm: f64,
-    confidence: f64,
+    pub local: f64,
+    pub u_mm: f64,
+    pub confidence: f64,
+    /// Measuring sections in the profile.
+    pub sections: usize,
 }
 
 /// One look's frames, seeded or automatic.
 #[derive(Debug, Default)]
-struct LookScore {
-    frames: usize,
-    scored: Vec<Scored>,
+pub(crate) struct LookScore {
+    pub frames: usize,
+    pub scored: Vec<Scored>,
 }
 
 fn jpeg(img: &Mat, quality: i32) -> Mat {
@@ -76,6 +78,16 @@ fn jpeg(img: &Mat, quality: i32) -> Mat {
 }
 
 fn measure_look(scene: &BeadScene, quality: i32, seeded: bool) -> LookScore {
+    measure_look_as(scene, seeded, |img| jpeg(img, quality))
+}
+
+/// Each frame of `scene` as `camera` gives it to the service (encoded and decoded), measured
+/// by the service's `Measurer` with the true posed camera and scored against truth.
+pub(crate) fn measure_look_as(
+    scene: &BeadScene,
+    seeded: bool,
+    camera: impl Fn(&Mat) -> Mat,
+) -> LookScore {
     let model = crate::common::posed(scene.rig.truth()).expect("the rig's pose is a rotation");
     let request = MeasureRequest {
         model_id: None,
@@ -101,7 +113,7 @@ fn measure_look(scene: &BeadScene, quality: i32, seeded: bool) -> LookScore {
         ..Default::default()
     };
     for (k, frame) in scene.frames.iter().enumerate() {
-        let grey = jpeg(&frame.image, quality);
+        let grey = camera(&frame.image);
         let (m, _) = measurer
             .measure(k as u64, &grey, None, Instant::now())
             .unwrap();
@@ -134,6 +146,7 @@ fn measure_look(scene: &BeadScene, quality: i32, seeded: bool) -> LookScore {
             local: local.iter().sum::<f64>() / local.len().max(1) as f64,
             u_mm,
             confidence: w.confidence,
+            sections: w.profile.len(),
         });
     }
     out

@@ -46,6 +46,11 @@ pub enum SynthCommand {
         /// 60–95, width changes up to 0.4 mm a frame), described in look.json.
         #[arg(long, value_enum, default_value = "easy")]
         look: BeadLook,
+        /// Frames as a 12-bit HDR weld camera gives them: 16-bit PNGs of linear counts, the
+        /// scene in the lowest eighth of full scale, the arc's glare and glow four times as
+        /// bright as the 8-bit look's (the edges under them unclipped).
+        #[arg(long)]
+        hdr: bool,
     },
     /// Laser-line frames at the structured-light paper's geometry (PNG): `plane/` with the
     /// line on the flat surface at tool raises 0, 2, 4, 6 mm (for POST /v1/models/{id}/laser-plane,
@@ -74,7 +79,8 @@ pub fn run(command: SynthCommand) -> anyhow::Result<()> {
             seed,
             angle,
             look,
-        } => synth_bead(&outdir, frames, seed, angle, look),
+            hdr,
+        } => synth_bead(&outdir, frames, seed, angle, look, hdr),
         SynthCommand::Laser {
             outdir,
             seed,
@@ -175,21 +181,32 @@ fn synth_bead(
     seed: u64,
     angle: f64,
     look: BeadLook,
+    hdr: bool,
 ) -> anyhow::Result<()> {
-    use weldvision_synth::bead::{BeadOptions, BeadScene};
+    use weldvision_synth::bead::{BeadOptions, BeadScene, HdrSensor};
     use weldvision_synth::bead_random::RandomLook;
     let random = matches!(look, BeadLook::Random).then(|| RandomLook::draw(seed));
-    let (opts, angle, quality) = match (look, &random) {
+    let (mut opts, angle, quality) = match (look, &random) {
         (_, Some(r)) => (r.options.clone(), r.angle_deg, r.jpeg_quality),
         (BeadLook::Harder, None) => (BeadOptions::harder(), angle, 92),
         _ => (BeadOptions::default(), angle, 92),
     };
+    if hdr {
+        opts.sensor = Some(HdrSensor::default());
+    }
     let scene = BeadScene::generate(frames, seed, angle, &opts)?;
     std::fs::create_dir_all(outdir)?;
     let mut truth = Vec::new();
     for (i, f) in scene.frames.iter().enumerate() {
-        let name = format!("frame{i:04}.jpg");
-        write_jpeg(&outdir.join(&name), &f.image, quality)?;
+        let name = if hdr {
+            let name = format!("frame{i:04}.png");
+            write_png(&outdir.join(&name), &f.image)?;
+            name
+        } else {
+            let name = format!("frame{i:04}.jpg");
+            write_jpeg(&outdir.join(&name), &f.image, quality)?;
+            name
+        };
         truth.push(bead_truth(&scene, i, &name));
     }
     if let Some(r) = &random {

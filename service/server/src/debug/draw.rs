@@ -2,7 +2,7 @@
 //! Owns colours, units and the image encoding choice; logs nothing and decides no entity paths.
 
 use nalgebra::{Matrix3, Vector3};
-use opencv::core::{Mat, CV_8UC1};
+use opencv::core::{Mat, CV_16UC1, CV_8UC1};
 use opencv::prelude::*;
 use rerun::datatypes::Rgba32;
 use rerun::{Color, EncodedImage, Image, LineStrips2D, Pinhole, Points2D, Points3D, Transform3D};
@@ -58,9 +58,9 @@ pub fn frame_image(bytes: &[u8], grey: Option<&Mat>) -> Option<FrameImage> {
     }
 }
 
-/// An 8-bit grey Mat as a Rerun image (other types are not drawn).
+/// An 8-bit or 16-bit grey Mat as a Rerun image (other types are not drawn).
 pub fn grey_image(m: &Mat) -> Option<Image> {
-    if m.typ() != CV_8UC1 || m.empty() {
+    if !(m.typ() == CV_8UC1 || m.typ() == CV_16UC1) || m.empty() {
         return None;
     }
     let owned;
@@ -70,8 +70,13 @@ pub fn grey_image(m: &Mat) -> Option<Image> {
         owned = m.try_clone().ok()?;
         &owned
     };
+    let size = [m.cols() as u32, m.rows() as u32];
+    if m.typ() == CV_16UC1 {
+        let px = m.data_typed::<u16>().ok()?;
+        return Some(Image::from_elements(px, size, rerun::ColorModel::L));
+    }
     let bytes = m.data_bytes().ok()?.to_vec();
-    Some(Image::from_l8(bytes, [m.cols() as u32, m.rows() as u32]))
+    Some(Image::from_l8(bytes, size))
 }
 
 pub fn points2(points: &[[f64; 2]]) -> Points2D {

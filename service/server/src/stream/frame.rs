@@ -1,9 +1,9 @@
 //! One binary stream message to a grey frame: the WVF1 envelope or a bare image file, raw gray8
-//! or an encoded image, checked against the pinned model's size. Owns frame errors' codes.
+//! or gray16 or an encoded image (16-bit PNG and TIFF kept at their depth), checked against the pinned model's size. Owns frame errors' codes.
 
 use std::time::Instant;
 
-use opencv::core::{Mat, CV_8UC1};
+use opencv::core::{Mat, CV_16UC1, CV_8UC1};
 use opencv::prelude::*;
 use weldvision_api::{decode_envelope, FrameHeader, ImageSize};
 
@@ -111,12 +111,14 @@ pub fn decode_into(
         if (raw.width, raw.height) != (size.width, size.height) {
             return Err(mismatch(raw.width, raw.height));
         }
-        let want = raw.width as usize * raw.height as usize;
+        let deep = raw.format == "gray16";
+        let want = raw.width as usize * raw.height as usize * if deep { 2 } else { 1 };
         if payload.len() != want {
             return Err(FrameError {
                 code: "invalid_envelope",
                 message: format!(
-                    "a gray8 frame of {}×{} needs {want} bytes, got {}",
+                    "a {} frame of {}×{} needs {want} bytes, got {}",
+                    raw.format,
                     raw.width,
                     raw.height,
                     payload.len()
@@ -127,6 +129,19 @@ pub fn decode_into(
             code: "measurement_failed",
             message: e.message,
         };
+        if deep {
+            // Little-endian on the wire, whatever this machine's order.
+            let px: Vec<u16> = payload
+                .chunks_exact(2)
+                .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                .collect();
+            let flat = Mat::from_slice(&px).map_err(failed)?;
+            flat.reshape(1, raw.height as i32)
+                .and_then(|m| m.copy_to(out))
+                .map_err(failed)?;
+            debug_assert_eq!(out.typ(), CV_16UC1);
+            return Ok(None);
+        }
         let flat = Mat::from_slice(payload).map_err(failed)?;
         // Into `out`'s own buffer when it already has the size: no allocation per frame.
         flat.reshape(1, raw.height as i32)
@@ -161,7 +176,7 @@ mod tests {
             (
                 prop::option::of(any::<u64>()),
                 prop::option::of(any::<[f64; 3]>()),
-                prop::option::of((0u32..20, 0u32..20, "gray8|rgb8|.{0,4}")),
+                prop::option::of((0u32..20, 0u32..20, "gray8|gray16|rgb8|.{0,4}")),
             )
                 .prop_map(|(seq, cnc, raw)| {
                     serde_json::to_vec(&serde_json::json!({
@@ -228,6 +243,25 @@ mod tests {
             prop_assert_eq!(&msg[offset..], &pixels[..]);
             let mat = decode(seq, got.as_ref(), &msg[offset..], SIZE, &DecodeLimits::default()).unwrap();
             prop_assert_eq!(mat.data_bytes().unwrap(), &pixels[..]);
+        }
+
+        /// A raw gray16 frame decodes to its little-endian counts, all 16 bits of them.
+        #[test]
+        fn gray16_frames_keep_their_counts(counts in prop::collection::vec(any::<u16>(), 48)) {
+            let header = FrameHeader {
+                raw: Some(RawFormat { width: 8, height: 6, format: "gray16".into() }),
+                ..Default::default()
+            };
+            let payload: Vec<u8> = counts.iter().flat_map(|c| c.to_le_bytes()).collect();
+            let msg = encode_envelope(&header, &payload);
+            let (got, offset) = split(&msg).unwrap();
+            let mat = decode(0, got.as_ref(), &msg[offset..], SIZE, &DecodeLimits::default()).unwrap();
+            prop_assert_eq!(mat.typ(), CV_16UC1);
+            prop_assert_eq!(mat.data_typed::<u16>().unwrap(), &counts[..]);
+            // One byte short says what it needs.
+            let e = decode(0, got.as_ref(), &msg[offset + 1..], SIZE, &DecodeLimits::default()).unwrap_err();
+            prop_assert_eq!(e.code, "invalid_envelope");
+            prop_assert!(e.message.contains("gray16 frame of 8×6 needs 96 bytes"), "{}", e.message);
         }
     }
 }

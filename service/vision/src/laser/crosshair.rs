@@ -684,6 +684,7 @@ mod tests {
             pixels,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         }
     }
 

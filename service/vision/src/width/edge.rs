@@ -5,7 +5,7 @@ use super::coarse::Segment;
 use super::curve::{self, Curve};
 use super::lines::V2;
 use super::trace::{self, Frame, Reach};
-use crate::grey::GreyView;
+use crate::grey::{GreyView, Sample};
 
 /// One tracked edge: its landmark, direction, the normal into the bead, what is known of it and
 /// the last curve found (which guides the next frame's profiles).
@@ -161,8 +161,8 @@ pub(super) fn implausible(prev: &Edge, new: &EdgeCurve, fresh: bool) -> Option<S
 /// Sub-pixel points along the whole visible edge and the robust curve through them. The trace
 /// starts at the coarse segment's point next to the last landmark (or, tracking, at the last
 /// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels.
-pub(super) fn refine_edge(
-    img: &GreyView,
+pub(super) fn refine_edge<P: Sample>(
+    img: &GreyView<P>,
     e: &Edge,
     seg: Option<&Segment>,
     knot: f64,

@@ -25,7 +25,7 @@ use opencv::prelude::*;
 use self::coarse::Prior;
 use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
 use self::lines::V2;
-use crate::grey::GreyView;
+use crate::grey::{GreyView, Sample};
 use crate::region::{DecodedPart, Reads, Region};
 use crate::VisionError;
 
@@ -292,10 +292,10 @@ impl WidthTracker {
 
     /// Finds the bead without seeds: each of the finder's candidates is traced as a first frame
     /// would be, and the one with the best confidence over the longest run is taken.
-    fn acquire(
+    fn acquire<P: Sample>(
         &self,
         mat: &Mat,
-        view: &GreyView,
+        view: &GreyView<P>,
         debug: &mut WidthDebug,
     ) -> Result<Option<[Edge; 2]>, VisionError> {
         let mut best: Option<(f64, [Edge; 2])> = None;
@@ -366,10 +366,10 @@ impl WidthTracker {
 
     /// One edge in this frame: along the last curve when tracking, else from the coarse line
     /// (or, when Hough finds none, from the landmark's own line).
-    fn edge_in_frame(
+    fn edge_in_frame<P: Sample>(
         &self,
         mat: &Mat,
-        view: &GreyView,
+        view: &GreyView<P>,
         e: &Edge,
         knot: f64,
         debug: &mut WidthDebug,
@@ -447,8 +447,50 @@ impl WidthTracker {
         }
         let converted = self.grey_frame(grey)?;
         let mat = converted.as_ref().unwrap_or(grey);
-        self.reads.clear();
-        let view = GreyView::covered(mat, coverage, Some(&self.reads))?;
+        let reads = std::mem::take(&mut self.reads);
+        reads.clear();
+        let measured = GreyView::covered(mat, coverage, Some(&reads))
+            .and_then(|view| self.measure_view(mat, &view));
+        self.reads = reads;
+        measured
+    }
+
+    /// As [`Self::measure`], of a 16-bit frame: `grey` is its 8-bit image (for the searches that
+    /// filter whole windows), `full` the same frame at its full depth as CV_32FC1 on the same
+    /// 0–255 scale (`hdr::full_depth`), from which the edges are traced and the band is judged;
+    /// its sensor clips at grey `clip`.
+    pub fn measure_full_depth(
+        &mut self,
+        grey: &Mat,
+        full: &Mat,
+        clip: f64,
+    ) -> Result<WidthFrame, VisionError> {
+        let converted = self.grey_frame(grey)?;
+        let mat = converted.as_ref().unwrap_or(grey);
+        if (full.cols(), full.rows()) != (mat.cols(), mat.rows()) {
+            return Err(VisionError::InvalidParameter(format!(
+                "the full-depth frame is {}×{} but its 8-bit image {}×{}",
+                full.cols(),
+                full.rows(),
+                mat.cols(),
+                mat.rows()
+            )));
+        }
+        let reads = std::mem::take(&mut self.reads);
+        reads.clear();
+        let measured = GreyView::of_float(full, clip, Some(&reads))
+            .and_then(|view| self.measure_view(mat, &view));
+        self.reads = reads;
+        measured
+    }
+
+    /// One frame's measurement from its 8-bit image `mat` and the view the edges are read in
+    /// (the same pixels, or the frame at its full depth); reads are tallied in the view's.
+    fn measure_view<P: Sample>(
+        &mut self,
+        mat: &Mat,
+        view: &GreyView<P>,
+    ) -> Result<WidthFrame, VisionError> {
         let mut out = WidthFrame {
             edges: None,
             curves: None,
@@ -460,7 +502,7 @@ impl WidthTracker {
             debug: WidthDebug::default(),
         };
         if self.edges.is_none() {
-            match self.acquire(mat, &view, &mut out.debug)? {
+            match self.acquire(mat, view, &mut out.debug)? {
                 Some(edges) => {
                     self.edges = Some(edges);
                     self.fresh = true;
@@ -484,7 +526,7 @@ impl WidthTracker {
         let knot = knot_for(&prev);
         let mut fits: [Result<EdgeCurve, String>; 2] = [Err(String::new()), Err(String::new())];
         for (i, e) in prev.iter().enumerate() {
-            fits[i] = self.edge_in_frame(mat, &view, e, knot, &mut out.debug)?;
+            fits[i] = self.edge_in_frame(mat, view, e, knot, &mut out.debug)?;
         }
         let mut run = None;
         if let [Ok(a), Ok(b)] = &fits {
@@ -496,7 +538,7 @@ impl WidthTracker {
                     "the two edges found are {apart:.1} px apart across the bead; not a bead"
                 ))
             } else {
-                run::measuring_run(&view, a, b)
+                run::measuring_run(view, a, b)
             };
             match found {
                 Ok(r) => run = Some(r),
@@ -509,7 +551,7 @@ impl WidthTracker {
                 }
             }
         }
-        if self.reads.missed() {
+        if view.reads.is_some_and(|r| r.missed()) {
             return Err(VisionError::PartialFrame);
         }
         let mut next = prev;

@@ -4,7 +4,7 @@
 
 use super::edge::EdgeCurve;
 use super::lines::V2;
-use crate::grey::GreyView;
+use crate::grey::{GreyView, Sample};
 
 /// Both edges sampled at the same places along the bead, from the pool end.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +30,8 @@ pub(crate) const STEP: f64 = 3.0;
 const MAX_GAP: usize = 4;
 /// The least grey difference between the band and each side at a section.
 const MIN_SIDE_CONTRAST: f64 = 3.0;
-/// Grey at or above which the band's inside is glare or pool, not bead.
+/// Grey at or above which the band's inside is glare or pool, not bead (of an 8-bit view; times
+/// a full-depth view's headroom).
 const SATURATED: f64 = 245.0;
 
 /// The point of `c` whose projection on the axis (through `o` along `a`) is `x`: Newton on s.
@@ -54,7 +55,7 @@ fn at_axis(c: &EdgeCurve, o: V2, a: V2, x: f64) -> Option<(f64, V2)> {
 }
 
 /// The mean grey over `n` points from `a` to `b`, those inside the image.
-fn mean_along(img: &GreyView, a: V2, b: V2, n: usize) -> Option<f64> {
+fn mean_along<P: Sample>(img: &GreyView<P>, a: V2, b: V2, n: usize) -> Option<f64> {
     if img.readable(&[a, b]) {
         // The whole segment is readable (one check for all its points; the same values).
         let sum: f64 = (0..n)
@@ -80,7 +81,7 @@ fn mean_along(img: &GreyView, a: V2, b: V2, n: usize) -> Option<f64> {
 /// brighter than the base metal. Each edge's step is the grey just inside it against just
 /// outside it, so that light varying smoothly over the bead (a glare halo, vignetting) does not
 /// hide a band whose edges are plain; the inside grey is the band's middle.
-fn band_at(img: &GreyView, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
+fn band_at<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
     let v = pb - pa;
     let w = v.norm();
     if w < 4.0 {
@@ -131,7 +132,11 @@ fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
 /// Finds the run; `Err` says why there is none. A section is measured where both curves are
 /// data and bound a band brighter (or darker, as the edges say) than both sides by at least
 /// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such.
-pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Result<Run, String> {
+pub(crate) fn measuring_run<P: Sample>(
+    img: &GreyView<P>,
+    a: &EdgeCurve,
+    b: &EdgeCurve,
+) -> Result<Run, String> {
     if a.polarity != b.polarity {
         return Err(
             "the two edges are not the two sides of one band (one rises into it, the other falls)"
@@ -172,7 +177,9 @@ pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Res
                 // is no bead; a weak one (a tint stripe across it) may be, if its stretch
                 // is mostly clear (see `stretches`).
                 band_at(img, qa, qb, a.polarity)
-                    .filter(|&(c, inside)| c > -MIN_SIDE_CONTRAST && inside < SATURATED)
+                    .filter(|&(c, inside)| {
+                        c > -MIN_SIDE_CONTRAST && inside < SATURATED * img.headroom
+                    })
                     .map(|(c, _)| (sa, qa, sb, qb, c, (qb - qa).norm()))
             }
             _ => None,
@@ -259,7 +266,7 @@ pub(crate) fn measuring_run(img: &GreyView, a: &EdgeCurve, b: &EdgeCurve) -> Res
         let go = axis * (out * (0.5 * med).max(6.0));
         match band_at(img, r.1 + go, r.3 + go, a.polarity) {
             Some((c, inside)) if img.inside(r.1 + go) && img.inside(r.3 + go) => {
-                inside < SATURATED
+                inside < SATURATED * img.headroom
                     && inside <= inside_mean.max(side) + 10.0
                     && c < 0.5 * band_contrast
             }

@@ -3,7 +3,7 @@
 //! edge's polarity interpolated to sub-pixel. Stops where the edge fades (pool, glare, image border). No fitting, no state.
 
 use super::lines::V2;
-use crate::grey::GreyView;
+use crate::grey::{GreyView, Sample};
 
 /// An edge's own frame: s along the edge from `origin` along `d`, t across it along `n` (into the bead).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,7 +56,8 @@ pub(crate) struct Reach {
 /// Spacing of the profiles along the edge, pixels.
 pub(crate) const STEP: f64 = 3.0;
 
-/// Grey at or above which a pixel is saturated: glare or the pool.
+/// Grey at or above which a pixel is saturated: glare or the pool (of an 8-bit view; times a
+/// full-depth view's headroom, where the sensor clips higher).
 const SATURATED: f64 = 250.0;
 
 /// The smallest gradient peak taken for an edge, grey levels per pixel.
@@ -64,7 +65,14 @@ pub(crate) const MIN_PEAK: f64 = 2.0;
 
 /// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample the 1-2-1
 /// mean of three points along the edge; `None` when the profile leaves the image.
-fn derivative(img: &GreyView, f: &Frame, s: f64, tc: f64, r: i32, out: &mut Vec<f64>) -> bool {
+fn derivative<P: Sample>(
+    img: &GreyView<P>,
+    f: &Frame,
+    s: f64,
+    tc: f64,
+    r: i32,
+    out: &mut Vec<f64>,
+) -> bool {
     out.clear();
     let c = f.at(s, tc);
     let (first, last) = (c + f.n * (-(r as f64) - 1.0), c + f.n * (r as f64 + 1.0));
@@ -136,7 +144,13 @@ fn peak(d: &[f64], pol: f64, r: i32) -> Option<(f64, f64, f64)> {
 /// from the summed peaks of a few profiles either side of the anchor. Where the anchor is
 /// under glare (most profiles flat: saturated), the nearest stretch along the edge that shows
 /// an edge decides, up to [`POLARITY_REACH`] px away.
-pub(crate) fn polarity_at(img: &GreyView, f: &Frame, s0: f64, t0: f64, r: i32) -> Option<f64> {
+pub(crate) fn polarity_at<P: Sample>(
+    img: &GreyView<P>,
+    f: &Frame,
+    s0: f64,
+    t0: f64,
+    r: i32,
+) -> Option<f64> {
     let mut d = Vec::new();
     let mut offsets = vec![0.0];
     let mut k = 1.0;
@@ -189,8 +203,8 @@ fn extrapolate(recent: &[(f64, f64)], s: f64, slope0: f64) -> f64 {
 /// Traces the edge both ways from (s0, t0). `guide` (the last frame's curve, where it reaches)
 /// predicts t up to the offset the edge has moved by since; elsewhere a line through the last
 /// few points does. Points come back sorted by s.
-pub(crate) fn trace(
-    img: &GreyView,
+pub(crate) fn trace<P: Sample>(
+    img: &GreyView<P>,
     f: &Frame,
     (s0, t0): (f64, f64),
     slope0: f64,
@@ -257,7 +271,8 @@ pub(crate) fn trace(
                 let reach = STEP_REACH as f64 + 1.0;
                 [-reach, reach].iter().any(|o| {
                     let q = f.at(s, pred + dt + o);
-                    img.bilinear(q.x, q.y).is_some_and(|g| g >= SATURATED)
+                    img.bilinear(q.x, q.y)
+                        .is_some_and(|g| g >= SATURATED * img.headroom)
                 })
             };
             match peak(&d, pol, r).filter(|p| {

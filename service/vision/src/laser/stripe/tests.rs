@@ -441,6 +441,7 @@ fn invalid_views_are_refused() {
             pixels: &[],
             coverage: None,
             reads: None,
+            headroom: 1.0,
         },
         GreyView {
             width: 5,
@@ -449,6 +450,7 @@ fn invalid_views_are_refused() {
             pixels: &px,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         },
         GreyView {
             width: 4,
@@ -457,6 +459,7 @@ fn invalid_views_are_refused() {
             pixels: &px,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         },
         GreyView {
             width: usize::MAX,
@@ -465,6 +468,7 @@ fn invalid_views_are_refused() {
             pixels: &px,
             coverage: None,
             reads: None,
+            headroom: 1.0,
         },
     ];
     for v in &bad {
