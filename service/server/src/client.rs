@@ -7,7 +7,9 @@ use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::tungstenite::Message;
-use weldvision_api::{encode_envelope, ClientMessage, FrameHeader, MeasureRequest, ServerMessage};
+use weldvision_api::{
+    encode_envelope, ClientMessage, FrameHeader, MeasureRequest, RawFormat, ServerMessage,
+};
 
 /// What one stream run gave back.
 pub struct StreamRun {
@@ -27,6 +29,7 @@ pub async fn run(
     start: MeasureRequest,
     frames: &[Vec<u8>],
     rate: Option<f64>,
+    raw: Option<RawFormat>,
 ) -> anyhow::Result<StreamRun> {
     let (ws, _) = tokio_tungstenite::connect_async(url).await?;
     let (mut tx, mut rx) = ws.split();
@@ -56,6 +59,7 @@ pub async fn run(
                 let msg = encode_envelope(
                     &FrameHeader {
                         seq: Some(i as u64),
+                        raw: raw.clone(),
                         ..Default::default()
                     },
                     f,

@@ -120,7 +120,7 @@ impl<'a, P: Sample> GreyView<'a, P> {
     #[inline]
     fn note(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) -> bool {
         if let Some(r) = self.reads {
-            r.note(y_lo, y_hi);
+            r.note(x_lo, x_hi, y_lo, y_hi);
         }
         match self.coverage {
             Some(c) if !c.holds(x_lo, x_hi, y_lo, y_hi) => {

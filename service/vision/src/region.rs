@@ -120,15 +120,15 @@ impl DecodedPart {
     }
 }
 
-/// The rows one measurement read, in bands of [`BAND`] rows, and whether it wanted a pixel a
-/// partial decode did not hold. Columns are not tallied: a region is every column (how far an
-/// edge is traced along changes frame to frame, so on the real Xiris footage a column crop had
-/// 22–41 of 150 frames decoded again whole against 9–14 without, and a row's entropy decoding
-/// is paid whole anyway). Kept by a tracker and cleared per frame (no
-/// allocation per frame); written through `&self` as the image views that read are shared.
+/// The rows one measurement read, in bands of [`BAND`] rows, the span of columns it read, and
+/// whether it wanted a pixel a partial decode did not hold. Kept by a tracker and cleared per
+/// frame (no allocation per frame); written through `&self` as the image views that read are
+/// shared.
 #[derive(Debug, Default)]
 pub struct Reads {
     bands: Vec<Cell<bool>>,
+    /// First and last column read (`usize::MAX`, 0 when none).
+    cols: Cell<(usize, usize)>,
     missed: Cell<bool>,
 }
 
@@ -136,6 +136,7 @@ impl Clone for Reads {
     fn clone(&self) -> Self {
         Self {
             bands: self.bands.iter().map(|b| Cell::new(b.get())).collect(),
+            cols: Cell::new(self.cols.get()),
             missed: Cell::new(self.missed.get()),
         }
     }
@@ -159,15 +160,18 @@ impl Reads {
         for b in &self.bands {
             b.set(false);
         }
+        self.cols.set((usize::MAX, 0));
         self.missed.set(false);
     }
 
-    /// Notes a read of rows y_lo..=y_hi (inside the image).
+    /// Notes a read of columns x_lo..=x_hi, rows y_lo..=y_hi (inside the image).
     #[inline]
-    pub fn note(&self, y_lo: usize, y_hi: usize) {
+    pub fn note(&self, x_lo: usize, x_hi: usize, y_lo: usize, y_hi: usize) {
         for band in (y_lo / BAND)..=(y_hi / BAND).min(self.bands.len().saturating_sub(1)) {
             self.bands[band].set(true);
         }
+        let (lo, hi) = self.cols.get();
+        self.cols.set((lo.min(x_lo), hi.max(x_hi)));
     }
 
     /// Notes that a read fell outside what the frame's partial decode holds.
@@ -181,13 +185,25 @@ impl Reads {
         self.missed.get()
     }
 
-    /// The region the next frames should decode: every column of the bands read, and `margin`
-    /// rows more above and below each (for what moves between frames); `None` when nothing
-    /// was read.
+    /// The region the next frames should decode: the bands read with `margin` rows more above
+    /// and below each (for what moves between frames), and every column, unless the reads
+    /// spanned more than half the rows (a bead nearer vertical than horizontal, whose rows the
+    /// row crop cannot save): then the columns read and `margin` more either side. Across a
+    /// bead the reads move little from frame to frame; along it they do (how far an edge is
+    /// traced changes), so on the real Xiris footage (a horizontal bead) cropping its columns
+    /// as well had 22–41 of 150 frames decoded again whole against 9–14 without. `None` when
+    /// nothing was read.
     pub fn region(&self, width: usize, height: usize, margin: usize) -> Option<Region> {
-        if !self.bands.iter().any(|b| b.get()) {
+        let read = self.bands.iter().filter(|b| b.get()).count();
+        if read == 0 {
             return None;
         }
+        let (lo, hi) = self.cols.get();
+        let (x0, x1) = if read * BAND * 2 > height && lo <= hi {
+            (lo.saturating_sub(margin), (hi + 1 + margin).min(width))
+        } else {
+            (0, width)
+        };
         let mut rows = vec![false; height];
         for (i, b) in self.bands.iter().enumerate() {
             if b.get() {
@@ -198,8 +214,8 @@ impl Reads {
         }
         Some(Region {
             rows,
-            x0: 0,
-            x1: width as u32,
+            x0: x0 as u32,
+            x1: x1 as u32,
         })
     }
 }
@@ -257,10 +273,10 @@ mod tests {
     fn reads_become_a_region_with_a_margin() {
         let r = Reads::new(100);
         assert_eq!(r.region(200, 100, 8), None, "nothing read");
-        r.note(20, 21);
-        r.note(70, 75);
+        r.note(50, 60, 20, 21);
+        r.note(40, 45, 70, 75);
         let g = r.region(200, 100, 8).unwrap();
-        assert_eq!((g.x0, g.x1), (0, 200), "every column");
+        assert_eq!((g.x0, g.x1), (0, 200), "every column of a few rows");
         let wanted: Vec<usize> = (0..100).filter(|&y| g.rows[y]).collect();
         // Bands 2 (16..24) and 8, 9 (64..80), each 8 rows wider on both sides.
         assert_eq!(wanted, (8..32).chain(56..88).collect::<Vec<_>>());
@@ -270,5 +286,19 @@ mod tests {
         r.clear();
         assert!(!r.missed());
         assert_eq!(r.region(200, 100, 8), None);
+        // Reads down most of the rows (a steep bead): its columns and the margin.
+        r.note(90, 120, 0, 60);
+        r.note(100, 130, 60, 99);
+        let g = r.region(200, 100, 8).unwrap();
+        assert_eq!(
+            (g.x0, g.x1),
+            (82, 139),
+            "columns 90..=130 and 8 either side"
+        );
+        assert!(g.rows.iter().all(|&w| w));
+        r.clear();
+        r.note(195, 199, 0, 99);
+        let g = r.region(200, 100, 8).unwrap();
+        assert_eq!((g.x0, g.x1), (187, 200), "clipped at the image");
     }
 }

@@ -290,11 +290,20 @@ fn scene_jpegs(scene: &BeadScene) -> Vec<Vec<u8>> {
 #[test]
 fn rendered_beads_decoded_in_part_are_measured_as_decoded_whole() {
     // The least share of the frames decoded in part: a bead across the frame at a slant is read
-    // on every row (all of it decoded, nothing gained, nothing lost).
+    // on every row (all of it decoded, nothing gained, nothing lost); a vertical one on every
+    // row too, but its columns are cropped.
     for (name, seed, angle, opts, seeded, least) in [
         (
+            "easy, seeded, 90°",
+            17u64,
+            90.0,
+            BeadOptions::default(),
+            true,
+            50,
+        ),
+        (
             "easy, seeded, 0°",
-            11u64,
+            11,
             0.0,
             BeadOptions::default(),
             true,
@@ -354,6 +363,13 @@ fn rendered_beads_decoded_in_part_are_measured_as_decoded_whole() {
             d.partial
         );
         assert!(d.redone <= 3, "{name}: {} partial decodes redone", d.redone);
+        if angle == 90.0 {
+            assert!(
+                d.share <= 0.6,
+                "{name}: {:.0} % of the pixels decoded",
+                100.0 * d.share
+            );
+        }
     }
 }
 

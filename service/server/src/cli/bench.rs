@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 use clap::Args;
+use weldvision_api::RawFormat;
 
 use super::{measure_request, read_images, stream_quantities, with_token};
 
@@ -49,6 +50,46 @@ pub struct BenchArgs {
     /// API token (read role is enough), sent as `?token=`.
     #[arg(long, env = "WELDVISION_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// Send each frame as its raw grey pixels in the envelope (`gray16` for 16-bit files,
+    /// little-endian; `gray8` otherwise) instead of its file: what a camera SDK sends.
+    #[arg(long)]
+    raw: bool,
+}
+
+/// The frames' raw grey pixels and their layout (all frames must have one size and depth).
+fn raw_frames(files: &[Vec<u8>]) -> anyhow::Result<(Vec<Vec<u8>>, RawFormat)> {
+    use opencv::prelude::*;
+    let limits = weldvision_vision::decode::DecodeLimits::default();
+    let mut layout: Option<RawFormat> = None;
+    let mut out = Vec::with_capacity(files.len());
+    for (i, f) in files.iter().enumerate() {
+        let m =
+            weldvision_vision::decode::decode_grey_any_depth(&format!("frame {i}"), f, &limits)?;
+        let deep = m.depth() == opencv::core::CV_16U;
+        let this = RawFormat {
+            width: m.cols() as u32,
+            height: m.rows() as u32,
+            format: if deep { "gray16" } else { "gray8" }.into(),
+        };
+        if layout.as_ref().is_some_and(|l| *l != this) {
+            bail!(
+                "frame {i} is {}×{} {}, unlike the first; raw frames must share one layout",
+                this.width,
+                this.height,
+                this.format
+            );
+        }
+        out.push(if deep {
+            m.data_typed::<u16>()?
+                .iter()
+                .flat_map(|c| c.to_le_bytes())
+                .collect()
+        } else {
+            m.data_bytes()?.to_vec()
+        });
+        layout = Some(this);
+    }
+    Ok((out, layout.ok_or_else(|| anyhow::anyhow!("no frames"))?))
 }
 
 /// Runs the streams at once and prints one summary line, and the server's when its /metrics
@@ -61,6 +102,12 @@ pub async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     if files.is_empty() {
         bail!("no frames in {}", args.frames.display());
     }
+    let (files, raw) = if args.raw {
+        let (f, layout) = raw_frames(&files)?;
+        (f, Some(layout))
+    } else {
+        (files, None)
+    };
     let frames: Vec<Vec<u8>> = (0..args.count)
         .map(|i| files[i % files.len()].clone())
         .collect();
@@ -95,7 +142,7 @@ pub async fn bench_stream(args: BenchArgs) -> anyhow::Result<()> {
     let runs = futures_util::future::join_all(
         requests
             .into_iter()
-            .map(|r| weldvision::client::run(&url, r, &frames, args.rate)),
+            .map(|r| weldvision::client::run(&url, r, &frames, args.rate, raw.clone())),
     )
     .await;
     let wall = t0.elapsed().as_secs_f64();

@@ -54,6 +54,7 @@ pub async fn stream_client(args: StreamArgs) -> anyhow::Result<()> {
         request,
         &frames,
         None,
+        None,
     )
     .await?;
     println!("{}", serde_json::to_string(&run.started)?);

@@ -424,8 +424,9 @@ impl WidthTracker {
                 .is_some_and(|e| e.iter().all(|e| e.lost == 0 && e.curve.is_some()))
     }
 
-    /// The rows the next frames should decode (every column): the rows this frame read and
-    /// [`REGION_MARGIN`] around them; `None` (decode whole) unless tracking.
+    /// The rows the next frames should decode (and, for a bead nearer vertical than horizontal,
+    /// the columns): what this frame read and [`REGION_MARGIN`] around it (`Reads::region`);
+    /// `None` (decode whole) unless tracking.
     pub fn region(&self) -> Option<Region> {
         if !self.tracking() {
             return None;
