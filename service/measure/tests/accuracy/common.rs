@@ -1,5 +1,6 @@
 //! What the accuracy tests share beyond the real-data locator: a rig's posed model, a
-//! calibration of a rendered scene and its uploads.
+//! calibration of a rendered scene and its uploads, and the true width where a measured
+//! section crosses a rendered bead.
 
 use weldvision_api::Model;
 use weldvision_measure::calibration::{calibrate_model, ModelStamp, Upload};
@@ -38,4 +39,25 @@ pub fn uploads(scene: &CalibScene) -> Vec<Upload> {
         .into_iter()
         .map(|(file, bytes)| Upload { file, bytes })
         .collect()
+}
+
+/// The middle of a measuring section, between its two edge points, pixels.
+pub fn section_mid(edges: &[[f64; 2]; 2]) -> [f64; 2] {
+    [
+        (edges[0][0] + edges[1][0]) / 2.0,
+        (edges[0][1] + edges[1][1]) / 2.0,
+    ]
+}
+
+/// The true local width (mm) of a rendered bead frame where a section with these edge points
+/// crosses it: the section's middle on the work surface, along the bead. `None` when the
+/// middle's ray misses the surface.
+pub fn truth_at_section(
+    scene: &weldvision_synth::bead::BeadScene,
+    frame: &weldvision_synth::bead::BeadFrame,
+    edges: &[[f64; 2]; 2],
+) -> Option<f64> {
+    let [u, v] = section_mid(edges);
+    let g = weldvision_synth::bead::pixel_on_plane(&scene.rig, &scene.rig.cw(), u, v)?;
+    Some(frame.truth.local_width_mm(frame.truth.along_of([g.x, g.y])))
 }

@@ -9,7 +9,7 @@ use opencv::core::{Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use weldvision_measure::width_profile::{profile, ProfileOptions};
-use weldvision_synth::bead::{pixel_on_plane, BeadOptions, BeadScene};
+use weldvision_synth::bead::{BeadOptions, BeadScene};
 use weldvision_vision::width::{WidthConfig, WidthTracker};
 
 /// One frame's width against truth, mm.
@@ -65,7 +65,6 @@ impl Errors {
 /// Runs a tracker over the scene and compares every section with the renderer's truth there.
 fn run(scene: &BeadScene, config: WidthConfig, tamper: impl Fn(usize, &mut Mat)) -> Errors {
     let model = crate::common::posed(scene.rig.truth()).expect("the rig's pose is a rotation");
-    let cw = scene.rig.cw();
     let mut tracker =
         WidthTracker::new(config, scene.rig.width as u32, scene.rig.height as u32).unwrap();
     let mut out = Errors::default();
@@ -100,12 +99,8 @@ fn run(scene: &BeadScene, config: WidthConfig, tamper: impl Fn(usize, &mut Mat))
         // The truth at each section: its middle on the work surface, along the bead.
         let mut truths = Vec::new();
         for s in &p.sections {
-            let mid = [
-                (s.edges_px[0][0] + s.edges_px[1][0]) / 2.0,
-                (s.edges_px[0][1] + s.edges_px[1][1]) / 2.0,
-            ];
-            let g = pixel_on_plane(&scene.rig, &cw, mid[0], mid[1]).expect("on the plane");
-            let truth = frame.truth.local_width_mm(frame.truth.along_of([g.x, g.y]));
+            let truth =
+                crate::common::truth_at_section(scene, frame, &s.edges_px).expect("on the plane");
             out.local.push((s.mm.unwrap() - truth).abs());
             truths.push(truth);
         }
@@ -397,10 +392,7 @@ fn xiris_run(
                 .sections
                 .iter()
                 .map(|s| {
-                    let m = [
-                        (s.edges_px[0][0] + s.edges_px[1][0]) / 2.0,
-                        (s.edges_px[0][1] + s.edges_px[1][1]) / 2.0,
-                    ];
+                    let m = crate::common::section_mid(&s.edges_px);
                     (
                         ((m[0] - at[0]).powi(2) + (m[1] - at[1]).powi(2)).sqrt(),
                         s.px,

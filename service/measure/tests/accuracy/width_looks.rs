@@ -17,7 +17,7 @@ use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use weldvision_api::{MeasureRequest, Quantity, StreamMode, WidthRequest};
 use weldvision_measure::measurer::Measurer;
-use weldvision_synth::bead::{pixel_on_plane, BeadScene};
+use weldvision_synth::bead::BeadScene;
 use weldvision_synth::bead_random::RandomLook;
 
 /// The suite's looks.
@@ -107,7 +107,6 @@ pub(crate) fn measure_look_as(
         record: None,
     };
     let mut measurer = Measurer::new(model, request).expect("a width stream");
-    let cw = scene.rig.cw();
     let mut out = LookScore {
         frames: scene.frames.len(),
         ..Default::default()
@@ -132,12 +131,7 @@ pub(crate) fn measure_look_as(
             .profile
             .iter()
             .filter_map(|s| {
-                let mid = [
-                    (s.edges_px[0][0] + s.edges_px[1][0]) / 2.0,
-                    (s.edges_px[0][1] + s.edges_px[1][1]) / 2.0,
-                ];
-                let g = pixel_on_plane(&scene.rig, &cw, mid[0], mid[1])?;
-                let truth = frame.truth.local_width_mm(frame.truth.along_of([g.x, g.y]));
+                let truth = crate::common::truth_at_section(scene, frame, &s.edges_px)?;
                 Some((s.mm? - truth).abs())
             })
             .collect();
