@@ -92,6 +92,13 @@ pub struct WidthTracker {
     reads: Reads,
 }
 
+/// Bead widths of run past which a candidate's run counts no more (the finder's score): a bead
+/// runs on for several of its widths, and past that a longer run is no more a bead. Capped at
+/// 8, a tint stripe 34 px wide crossing the frame (19 of its widths, confidence 0.5) outscored
+/// the 190 px bead it crossed (3.7, confidence 0.9) on look 302; at 3 a noisy look's narrow
+/// bead (7 of its widths) lost to texture on some frames (look 112); at 5 both are found.
+const RUN_WIDTHS: f64 = 5.0;
+
 /// Side of the coarse window, pixels (grows while an edge is lost).
 const WINDOW: i32 = 128;
 /// Rows the decode region reaches beyond what the last frame read, above and below: what the
@@ -315,11 +322,12 @@ impl WidthTracker {
             let Ok(r) = run::measuring_run(view, &a, &b) else {
                 continue;
             };
-            // A bead runs on for several of its widths; a pool or a light column does not.
+            // A bead runs on for several of its widths; a pool or a light column does not
+            // (counted up to [`RUN_WIDTHS`]).
             let run_px = polyline_length(&r.curves[0]);
             let coverage = run_coverage(&r, (self.width, self.height));
-            let score =
-                frame_confidence(&a, &b, &r, coverage) * (run_px / width_spread(&r).0).min(8.0);
+            let score = frame_confidence(&a, &b, &r, coverage)
+                * (run_px / width_spread(&r).0).min(RUN_WIDTHS);
             if score > 0.0 && best.as_ref().is_none_or(|x| score > x.0) {
                 best = Some((score, edges));
             }
