@@ -130,16 +130,16 @@ pub fn decode_into(
             message: e.message,
         };
         if deep {
-            // Little-endian on the wire, whatever this machine's order.
-            let px: Vec<u16> = payload
-                .chunks_exact(2)
-                .map(|b| u16::from_le_bytes([b[0], b[1]]))
-                .collect();
-            let flat = Mat::from_slice(&px).map_err(failed)?;
-            flat.reshape(1, raw.height as i32)
-                .and_then(|m| m.copy_to(out))
-                .map_err(failed)?;
-            debug_assert_eq!(out.typ(), CV_16UC1);
+            // Into `out`'s own buffer when it already has the size (no allocation per frame),
+            // little-endian on the wire, whatever this machine's order.
+            let (w, h) = (raw.width as i32, raw.height as i32);
+            if out.rows() != h || out.cols() != w || out.typ() != CV_16UC1 || !out.is_continuous() {
+                *out = Mat::new_rows_cols_with_default(h, w, CV_16UC1, 0.into()).map_err(failed)?;
+            }
+            let px = out.data_typed_mut::<u16>().map_err(failed)?;
+            for (p, b) in px.iter_mut().zip(payload.chunks_exact(2)) {
+                *p = u16::from_le_bytes([b[0], b[1]]);
+            }
             return Ok(None);
         }
         let flat = Mat::from_slice(payload).map_err(failed)?;
