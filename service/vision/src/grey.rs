@@ -215,18 +215,7 @@ impl<'a> GreyView<'a, u8> {
         coverage: Option<&'a DecodedPart>,
         reads: Option<&'a Reads>,
     ) -> Result<Self, VisionError> {
-        if mat.typ() != CV_8UC1 || !mat.is_continuous() {
-            return Err(VisionError::Internal(
-                "a grey view needs a continuous 8-bit single-channel image".into(),
-            ));
-        }
-        let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
-        let data = mat.data_bytes()?;
-        if data.len() < w * h {
-            return Err(VisionError::Internal(
-                "image buffer shorter than its size".into(),
-            ));
-        }
+        let (data, w, h) = pixels_of::<u8>(mat, CV_8UC1, "8-bit")?;
         Ok(Self {
             width: w,
             height: h,
@@ -247,19 +236,7 @@ impl<'a> GreyView<'a, f32> {
         clip: f64,
         reads: Option<&'a Reads>,
     ) -> Result<Self, VisionError> {
-        if mat.typ() != CV_32FC1 || !mat.is_continuous() {
-            return Err(VisionError::Internal(
-                "a full-depth grey view needs a continuous 32-bit float single-channel image"
-                    .into(),
-            ));
-        }
-        let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
-        let data = mat.data_typed::<f32>()?;
-        if data.len() < w * h {
-            return Err(VisionError::Internal(
-                "image buffer shorter than its size".into(),
-            ));
-        }
+        let (data, w, h) = pixels_of::<f32>(mat, CV_32FC1, "32-bit float")?;
         Ok(Self {
             width: w,
             height: h,
@@ -270,6 +247,28 @@ impl<'a> GreyView<'a, f32> {
             headroom: (clip / 255.0).max(1.0),
         })
     }
+}
+
+/// The pixels, width and height of a continuous single-channel Mat of type `typ` (`what` names
+/// its depth in the refusal).
+fn pixels_of<'a, P: opencv::core::DataType>(
+    mat: &'a Mat,
+    typ: i32,
+    what: &str,
+) -> Result<(&'a [P], usize, usize), VisionError> {
+    if mat.typ() != typ || !mat.is_continuous() {
+        return Err(VisionError::Internal(format!(
+            "a grey view needs a continuous {what} single-channel image"
+        )));
+    }
+    let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
+    let data = mat.data_typed::<P>()?;
+    if data.len() < w * h {
+        return Err(VisionError::Internal(
+            "image buffer shorter than its size".into(),
+        ));
+    }
+    Ok((data, w, h))
 }
 
 #[cfg(test)]
