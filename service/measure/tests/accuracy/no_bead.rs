@@ -116,41 +116,25 @@ fn circle_frames() -> Vec<(String, Mat)> {
 /// Frames where a real band the tracker cannot tell from a bead is found (by a fresh tracker,
 /// or one carried over the folder), with why: each is checked to be still found, so that this
 /// list shrinks when the tracker learns to tell.
-const KNOWN: [(&str, &[&str], &str); 4] = [
+const KNOWN: [(&str, &[&str], &str); 2] = [
     (
         "handeye-webcam",
-        &["color_image006.png", "color_image008.png"],
+        &["color_image008.png"],
         "a straight dark shadow along an aluminium profile runs across the frame's corner: a \
          band darker than both its sides between two long parallel edges, out of view at both ends",
     ),
     (
-        "laser-plane-board",
-        &["1_right.jpg", "3_right.jpg", "4_right.jpg"],
-        "a pen-like cylinder held beside the board: a long band with parallel edges",
-    ),
-    (
-        "laser-plane-board",
-        &["2_right.jpg"],
-        "the board's white margin along its bottom edge, between the last row and the floor",
-    ),
-    (
         "lightplane-dots",
         &[
-            "board0.jpg",
             "board1.jpg",
             "board2.jpg",
-            "board3.jpg",
-            "board4.jpg",
             "board5.jpg",
-            "laser0.jpg",
             "laser1.jpg",
-            "laser2.jpg",
-            "laser3.jpg",
-            "laser4.jpg",
             "laser5.jpg",
         ],
-        "the board's printed black frame: a straight black bar 22 px wide between white margins, \
-         which the tracker cannot tell from a dark bead with straight edges (the easy look)",
+        "the gap between the board's white edge and the white side of a cabinet behind it: the \
+         cabinet's darker front, 60-70 px wide between two long straight parallel edges, running \
+         out of view at the top and on into the floor's shade below",
     ),
 ];
 

@@ -26,20 +26,13 @@ const SEEDS: std::ops::RangeInclusive<u64> = 201..=220;
 /// Looks measured on fewer than 95 % of their frames today (seeded, or found automatically),
 /// with why; each is checked to be still short, so that this list shrinks when the tracker gets
 /// better. Their frames still count in every other figure.
-const SHORT_LOOKS: [(u64, bool, &str); 6] = [
+const SHORT_LOOKS: [(u64, bool, &str); 2] = [
     (218, true, FAINT_UNDER_GLOW),
     (218, false, FAINT_UNDER_GLOW),
-    (204, false, FINDER_TAKES_GLARE),
-    (208, false, FINDER_TAKES_GLARE),
-    (211, false, FINDER_TAKES_GLARE),
-    (216, false, FINDER_TAKES_GLARE),
 ];
 
 const FAINT_UNDER_GLOW: &str = "a dark bead 0.1 of full scale below the plate under sensor noise \
     σ 16.6 and a glow over half the view: the band is barely visible outside the glow";
-const FINDER_TAKES_GLARE: &str = "without seeds the finder takes the edges of a glare halo or a \
-    tint band for the bead's and does not find the bead again; every such frame says confidence \
-    < 0.5";
 
 /// Families whose u_mm is smaller than their errors, with the largest RMS z allowed and why.
 const Z_LIMITS: [(&str, f64, &str); 1] = [(

@@ -1,13 +1,15 @@
-//! Automatic bead finding when no seeds are given: the dominant edge orientations, then grey profiles across each,
-//! over the whole frame and over halves and quarters along it (a bead runs out of the pool, it need not cross the
-//! frame), whose rising/falling pairs bound a band unlike both sides. Owns the ranked first guesses; never tracks.
+//! Automatic bead finding when no seeds are given: the dominant edge orientations and a sweep
+//! between them, then grey profiles across each, over the whole frame and over halves and
+//! quarters along it (a bead runs out of the pool, it need not cross the frame), whose
+//! rising/falling pairs bound a band unlike both sides. Owns the ranked first guesses; never
+//! tracks.
 
 use opencv::core::{self, Mat, Size, CV_32F};
 use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::coarse::Segment;
-use super::lines::{clip_line, median, V2};
+use super::lines::{clip_line, V2};
 use crate::grey::GreyView;
 use crate::VisionError;
 
@@ -49,6 +51,12 @@ struct Band {
     score: f64,
 }
 
+/// Spacing of the orientation sweep, degrees: a band is seen over a quarter of the frame (about
+/// 40 reduced pixels along it) at up to half this off its angle, its edges smeared by about
+/// 2 px; the probe then traces the edges at full resolution from there. At 3° the looks fared no
+/// better (look 216 was found at 6°, not at 3°) for twice the time.
+const SWEEP_DEG: f64 = 6.0;
+
 /// Candidates kept per orientation.
 const PER_ORIENTATION: usize = 4;
 
@@ -82,7 +90,7 @@ pub(crate) fn find_beads(
         core::BORDER_REPLICATE,
     )?;
     let view = GreyView::of(&blur)?;
-    let grey: Vec<f64> = blur.data_bytes()?.iter().map(|&v| v as f64).collect();
+    let grey = blur.data_bytes()?;
     let (mut dx, mut dy) = (Mat::default(), Mat::default());
     imgproc::sobel(
         &blur,
@@ -113,23 +121,8 @@ pub(crate) fn find_beads(
     // The best four distinct bands of each orientation: a pool or an arc column scores high at
     // many angles and must not crowd out the bead's one (the caller probes each candidate).
     let mut kept: Vec<Band> = Vec::new();
-    for theta in dominant_orientations(gx, gy) {
-        let mut bands: Vec<Band> = Vec::new();
-        // The whole frame, its halves and its quarters along the lines.
-        for (k, parts) in [
-            (0usize, 1usize),
-            (0, 2),
-            (1, 2),
-            (0, 4),
-            (1, 4),
-            (2, 4),
-            (3, 4),
-        ] {
-            let window = (k as f64 / parts as f64, (k + 1) as f64 / parts as f64);
-            if let Some(b) = band_across(&grey, sw, sh, theta, side, window) {
-                bands.push(b);
-            }
-        }
+    for theta in orientations(gx, gy) {
+        let mut bands = bands_across(grey, sw, sh, theta, side);
         bands.sort_by(|x, y| y.score.total_cmp(&x.score));
         let mut here: Vec<Band> = Vec::new();
         for b in bands {
@@ -231,6 +224,29 @@ fn full_line(theta: f64, rho: f64, f: i32) -> (V2, f64) {
     (n, f * rho + 0.5 * (f - 1.0) * (n.x + n.y))
 }
 
+/// The orientations a band is looked for at: the [`dominant_orientations`] (exact where the
+/// bead's edges are the frame's strongest) and a sweep every [`SWEEP_DEG`] between them. The
+/// sweep is for a bead whose edges do not stand out in the frame's gradients: on look 208
+/// (a bright bead under a glare, on a plate with vertical texture stripes) the texture held
+/// the histogram's top, the glare's round outline spread over every angle, and the bead's own
+/// orientation stood at 9 % of the top (the peaks are taken from 20 %), so it was never tried.
+fn orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
+    let mut out = dominant_orientations(gx, gy);
+    let step = SWEEP_DEG.to_radians();
+    let pi = std::f64::consts::PI;
+    for k in 0..(180.0 / SWEEP_DEG).round() as usize {
+        let t = k as f64 * step;
+        let apart = |u: &f64| {
+            let d = (u - t).rem_euclid(pi);
+            d.min(pi - d) > 0.5 * step
+        };
+        if out.iter().all(apart) {
+            out.push(t);
+        }
+    }
+    out
+}
+
 /// The strongest peaks of the magnitude-weighted histogram of gradient orientation (mod π).
 fn dominant_orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
     const BINS: usize = 180;
@@ -287,40 +303,121 @@ fn extent(v: V2, w: usize, h: usize) -> (f64, f64) {
         })
 }
 
-/// The median grey along lines of normal θ, over the part `window` (fractions of the frame's
-/// extent along the lines) of each, as a profile over ρ = x·n, and the best band in it.
-fn band_across(
-    grey: &[f64],
-    w: usize,
-    h: usize,
+/// Parts of the frame along the lines a band is looked for in, as (k, parts): the whole frame,
+/// its halves and its quarters (a bead runs out of the pool, it need not cross the frame).
+const WINDOWS: [(usize, usize); 7] = [(0, 1), (0, 2), (1, 2), (0, 4), (1, 4), (2, 4), (3, 4)];
+
+/// The reduced image's grey levels sorted by line of normal θ (ρ = x·n, one bin per pixel) and,
+/// within a line, by quarter of the frame's extent along the lines: each window's part of a
+/// line is then one slice. Built once per orientation for all [`WINDOWS`].
+struct Lines {
+    /// Grey levels grouped by bin (line × 4 + quarter).
+    values: Vec<u8>,
+    /// Start of each bin's group in `values` (one more than the bins).
+    starts: Vec<usize>,
+    /// Lowest ρ, reduced pixels.
+    rmin: f64,
+    /// Extent along the lines (lowest, highest), reduced pixels.
+    along: (f64, f64),
+}
+
+impl Lines {
+    fn new(grey: &[u8], w: usize, h: usize, n: V2, dir: V2) -> Self {
+        let (amin, amax) = extent(dir, w, h);
+        let (rmin, rmax) = extent(n, w, h);
+        let nb = (rmax - rmin).floor() as usize + 1;
+        let quarter = 4.0 / (amax - amin).max(1e-9);
+        let bin = |x: usize, y: usize| {
+            let (x, y) = (x as f64, y as f64);
+            let b = ((x * n.x + y * n.y - rmin) as usize).min(nb - 1);
+            let q = (((x * dir.x + y * dir.y - amin) * quarter) as usize).min(3);
+            b * 4 + q
+        };
+        let mut starts = vec![0usize; nb * 4 + 1];
+        for y in 0..h {
+            for x in 0..w {
+                starts[bin(x, y) + 1] += 1;
+            }
+        }
+        for i in 1..starts.len() {
+            starts[i] += starts[i - 1];
+        }
+        let mut fill = starts.clone();
+        let mut values = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let k = bin(x, y);
+                values[fill[k]] = grey[y * w + x];
+                fill[k] += 1;
+            }
+        }
+        Self {
+            values,
+            starts,
+            rmin,
+            along: (amin, amax),
+        }
+    }
+
+    /// Number of lines (ρ bins).
+    fn len(&self) -> usize {
+        (self.starts.len() - 1) / 4
+    }
+
+    /// The grey levels of line `b` in quarters `q0..q1`.
+    fn part(&self, b: usize, (q0, q1): (usize, usize)) -> &[u8] {
+        &self.values[self.starts[b * 4 + q0]..self.starts[b * 4 + q1]]
+    }
+}
+
+/// The bands across orientation θ: for each of [`WINDOWS`], the median grey along each line
+/// over that part of the frame as a profile over ρ = x·n, and the best band in it.
+fn bands_across(grey: &[u8], w: usize, h: usize, theta: f64, side: f64) -> Vec<Band> {
+    let n = V2::new(theta.cos(), theta.sin());
+    let dir = V2::new(n.y, -n.x);
+    let lines = Lines::new(grey, w, h, n, dir);
+    let mut scratch: Vec<u8> = Vec::with_capacity(w.max(h) * 2);
+    WINDOWS
+        .iter()
+        .filter_map(|&(k, parts)| {
+            let quarters = (k * 4 / parts, (k + 1) * 4 / parts);
+            let (amin, amax) = lines.along;
+            let window = (k as f64 / parts as f64, (k + 1) as f64 / parts as f64);
+            let along = (
+                amin + (amax - amin) * window.0,
+                amin + (amax - amin) * window.1,
+            );
+            // The median along each line: glare and spatter inside a bead cover little of any line.
+            let (prof, counts): (Vec<f64>, Vec<usize>) = (0..lines.len())
+                .map(|b| {
+                    scratch.clear();
+                    scratch.extend_from_slice(lines.part(b, quarters));
+                    let m = scratch.len() / 2;
+                    match scratch.is_empty() {
+                        true => (0.0, 0),
+                        false => (*scratch.select_nth_unstable(m).1 as f64, scratch.len()),
+                    }
+                })
+                .unzip();
+            best_band(&prof, &counts, lines.rmin, theta, side, window, along)
+        })
+        .collect()
+}
+
+/// The best band in a median profile over ρ (from `rmin`, one bin per reduced pixel) whose bins
+/// hold `counts` grey levels, seen over `window` of the frame (`along`, reduced pixels).
+fn best_band(
+    prof: &[f64],
+    counts: &[usize],
+    rmin: f64,
     theta: f64,
     side: f64,
     window: (f64, f64),
+    (a0, a1): (f64, f64),
 ) -> Option<Band> {
-    let n = V2::new(theta.cos(), theta.sin());
-    let dir = V2::new(n.y, -n.x);
-    let (amin, amax) = extent(dir, w, h);
-    let (a0, a1) = (
-        amin + (amax - amin) * window.0,
-        amin + (amax - amin) * window.1,
-    );
-    let (rmin, rmax) = extent(n, w, h);
-    let nb = (rmax - rmin).floor() as usize + 1;
-    let mut bins: Vec<Vec<f64>> = vec![Vec::new(); nb];
-    for y in 0..h {
-        for x in 0..w {
-            let a = x as f64 * dir.x + y as f64 * dir.y;
-            if a < a0 || a > a1 {
-                continue;
-            }
-            let b = ((x as f64 * n.x + y as f64 * n.y - rmin) as usize).min(nb - 1);
-            bins[b].push(grey[y * w + x]);
-        }
-    }
-    let full = bins.iter().map(Vec::len).max()?;
-    let valid: Vec<bool> = bins.iter().map(|b| b.len() * 10 >= full * 3).collect();
-    // The median along each line: glare and spatter inside a bead cover little of any line.
-    let prof: Vec<f64> = bins.iter_mut().map(|b| median(b).unwrap_or(0.0)).collect();
+    let nb = prof.len();
+    let full = counts.iter().copied().max()?;
+    let valid: Vec<bool> = counts.iter().map(|&c| c * 10 >= full * 3).collect();
     let ok = |i: usize| valid.get(i).copied().unwrap_or(false);
     // Derivative (central difference of a [1 2 1]-smoothed profile) where both sides are valid.
     let sm: Vec<f64> = (0..nb)
@@ -440,9 +537,13 @@ mod tests {
         imgproc::fill_convex_poly(&mut img, &pts, Scalar::all(160.0), imgproc::LINE_8, 0).unwrap();
         let mut c = Vec::new();
         let found = find_beads(&img, &mut c).unwrap();
-        let f = found.first().expect("a band");
+        // The bead's band is among the candidates (the caller probes each; the sweep's
+        // orientations also give bands where the bead's ends cross their lines).
+        let f = found
+            .iter()
+            .find(|f| f.dir.x.abs() > 0.98)
+            .expect("a band along the bead");
         assert_eq!(f.polarity, 1.0);
-        assert!(f.dir.x.abs() > 0.98, "{:?}", f.dir);
         let sep = (f.seeds[1] - f.seeds[0]).norm();
         assert!((sep - 119.0).abs() < 6.0, "seeds {:?}", f.seeds);
         assert!(c.len() >= 2);
@@ -458,7 +559,17 @@ mod tests {
             0,
         )
         .unwrap();
-        assert!(find_beads(&step, &mut Vec::new()).unwrap().is_empty());
+        // Across the step the sweep's oblique lines give short bands where their quarter of
+        // the frame meets the border; the tracker's probes refuse them: no width from the step.
+        let windowed = find_beads(&step, &mut Vec::new()).unwrap();
+        let mut t = super::super::WidthTracker::new(Default::default(), 400, 300).unwrap();
+        let r = t.measure(&step).unwrap();
+        assert!(
+            r.curves.is_none() || r.confidence < 0.5,
+            "{} candidates, confidence {}",
+            windowed.len(),
+            r.confidence
+        );
         let blank = Mat::new_rows_cols_with_default(300, 400, CV_8UC1, Scalar::all(70.0)).unwrap();
         assert!(find_beads(&blank, &mut Vec::new()).unwrap().is_empty());
     }

@@ -119,15 +119,27 @@ const REACQUIRE_AFTER: u32 = 3;
 /// - the band's contrast against both sides (1 at ≥ 10 grey levels, 0 at ≤ 3);
 /// - the run's length in bead widths: a bead runs on for several of its widths, out of view,
 ///   into the pool or under glare; a chessboard square, a dot or a stripe ends where its sides
-///   go on ([`run::Run::closed_ends`]). 1 at ≥ 1.5 widths (0 at ≤ 0.5) with both ends open, or
-///   when the run covers ≥ 80 % of the bead's chord through the image (0 at ≤ 30 %); with one
-///   end closed 1 at ≥ 3 (0 at ≤ 1); with both, 1 at ≥ 4 (0 at ≤ 2). And at most what a quarter
+///   go on ([`run::End`]). 1 at ≥ 1.5 widths (0 at ≤ 0.5) with neither end closed, or when the
+///   run covers ≥ 80 % of the bead's chord through the image (0 at ≤ 30 %); with one end
+///   closed 1 at ≥ 3 (0 at ≤ 1); with both, 1 at ≥ 4 (0 at ≤ 2). Where the bead was found
+///   automatically (no seeds to say it is one, as a tack weld seen whole) a closed end needs the
+///   pool or glare at the other, else 0: a band lying in view (a board's printed bar, a pen, a
+///   cabinet's shaded side running in from the border) stops inside the image, a weld bead
+///   runs into the pool or under glare there. On the Xiris footage every confident frame has
+///   the pool at one end; of the randomized looks' confident frames 3 of 2700 have a closed
+///   end with the border at the other (look 112), none both closed. And at most what a quarter
 ///   of the chord gives (0 at ≤ 10 %): a weld bead crosses the view behind the pool (on the
 ///   Xiris footage the run covers 25–37 % of it), a pen or a cable end held in view does not;
 /// - the band's shape: 1 / (1 + (spread / 0.12)²) with spread the local widths' standard
 ///   deviation over their mean (a bead's ripple is a few per cent of its width; a pool's
 ///   outline or a column of arc light widens and narrows by tens of per cent).
-pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run, coverage: f64) -> f64 {
+pub(crate) fn frame_confidence(
+    a: &EdgeCurve,
+    b: &EdgeCurve,
+    r: &run::Run,
+    coverage: f64,
+    seeded: bool,
+) -> f64 {
     let (width_px, spread) = width_spread(r);
     let run_px = polyline_length(&r.curves[0]);
     let band = r.band_contrast;
@@ -139,7 +151,9 @@ pub(crate) fn frame_confidence(a: &EdgeCurve, b: &EdgeCurve, r: &run::Run, cover
     let contrast = |c: &EdgeCurve| ((c.contrast - 1.0) / 3.0).clamp(0.0, 1.0);
     let band = ((band - 3.0) / 7.0).clamp(0.0, 1.0);
     let widths = run_px / width_px.max(1.0);
-    let length = match r.closed_ends {
+    let lying = !seeded && r.closed_ends() > 0 && !r.ends.contains(&run::End::Bright);
+    let length = match r.closed_ends() {
+        _ if lying => 0.0,
         0 => ((widths - 0.5) / 1.0).max((coverage - 0.3) / 0.5),
         1 => (widths - 1.0) / 2.0,
         _ => (widths - 2.0) / 2.0,
@@ -242,6 +256,57 @@ fn polyline_length(p: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
+/// Share of the best candidate's score a wider band behind a seam needs to be taken instead.
+const SEAM_SCORE: f64 = 0.8;
+
+/// One of the finder's candidates, traced: its score, landmarks, width and run geometry.
+struct Candidate {
+    score: f64,
+    edges: [Edge; 2],
+    width_px: f64,
+    /// The run's middle at its pool end, when the pool was seen there.
+    pool_end: Option<V2>,
+    /// The run's direction, from the pool end.
+    dir: V2,
+}
+
+impl Candidate {
+    fn new(score: f64, edges: [Edge; 2], width_px: f64, r: &run::Run) -> Self {
+        let mid = |k: usize| {
+            V2::new(
+                0.5 * (r.curves[0][k][0] + r.curves[1][k][0]),
+                0.5 * (r.curves[0][k][1] + r.curves[1][k][1]),
+            )
+        };
+        let n = r.curves[0].len();
+        let dir = (mid(n - 1) - mid(0))
+            .try_normalize(1e-9)
+            .unwrap_or(V2::new(1.0, 0.0));
+        Self {
+            score,
+            edges,
+            width_px,
+            pool_end: r.pool_seen.then(|| mid(0)),
+            dir,
+        }
+    }
+
+    /// Whether this band leaves the pool `seam` runs into, the other way, and is wider by half
+    /// at least: the bead behind the arc where `seam` is the joint ahead of it.
+    fn follows_seam(&self, seam: &Candidate) -> bool {
+        let (Some(p), Some(q)) = (self.pool_end, seam.pool_end) else {
+            return false;
+        };
+        // The pool between them is a few bead widths long (2.3 on the Xiris footage), and the
+        // two lie on one line.
+        let gap = p - q;
+        self.width_px >= 1.5 * seam.width_px
+            && self.dir.dot(&seam.dir) <= -(15f64.to_radians().cos())
+            && gap.norm() <= 4.0 * self.width_px
+            && gap.dot(&perp(self.dir)).abs() <= self.width_px
+    }
+}
+
 impl WidthTracker {
     /// A tracker for `width`×`height` frames; refuses seeds outside the image or on one spot.
     pub fn new(config: WidthConfig, width: u32, height: u32) -> Result<Self, VisionError> {
@@ -298,14 +363,16 @@ impl WidthTracker {
     }
 
     /// Finds the bead without seeds: each of the finder's candidates is traced as a first frame
-    /// would be, and the one with the best confidence over the longest run is taken.
+    /// would be, and the one with the best confidence over the longest run is taken, but for a
+    /// seam: where a narrower band runs into the same pool from the other side (the joint ahead
+    /// of the arc), the bead is the wider one behind it, if it scores nearly as well.
     fn acquire<P: Sample>(
         &self,
         mat: &Mat,
         view: &GreyView<P>,
         debug: &mut WidthDebug,
     ) -> Result<Option<[Edge; 2]>, VisionError> {
-        let mut best: Option<(f64, [Edge; 2])> = None;
+        let mut found: Vec<Candidate> = Vec::new();
         for f in find::find_beads(mat, &mut debug.candidate_lines)? {
             let m = perp(f.dir);
             let edges = [
@@ -326,13 +393,22 @@ impl WidthTracker {
             // (counted up to [`RUN_WIDTHS`]).
             let run_px = polyline_length(&r.curves[0]);
             let coverage = run_coverage(&r, (self.width, self.height));
-            let score = frame_confidence(&a, &b, &r, coverage)
-                * (run_px / width_spread(&r).0).min(RUN_WIDTHS);
-            if score > 0.0 && best.as_ref().is_none_or(|x| score > x.0) {
-                best = Some((score, edges));
+            let width_px = width_spread(&r).0;
+            let score = frame_confidence(&a, &b, &r, coverage, self.seeded)
+                * (run_px / width_px).min(RUN_WIDTHS);
+            if score > 0.0 {
+                found.push(Candidate::new(score, edges, width_px, &r));
             }
         }
-        Ok(best.map(|b| b.1))
+        let Some(best) = found.iter().max_by(|x, y| x.score.total_cmp(&y.score)) else {
+            return Ok(None);
+        };
+        let bead = found
+            .iter()
+            .filter(|c| c.score >= SEAM_SCORE * best.score && c.follows_seam(best))
+            .max_by(|x, y| x.width_px.total_cmp(&y.width_px))
+            .unwrap_or(best);
+        Ok(Some(bead.edges.clone()))
     }
 
     /// The coarse line near `e` (the PAW paper's steps), logged into `debug`.
@@ -605,7 +681,7 @@ impl WidthTracker {
             let (width_px, spread) = width_spread(&r);
             let run_px = polyline_length(&r.curves[0]);
             out.coverage = run_coverage(&r, (self.width, self.height));
-            out.confidence = frame_confidence(a, b, &r, out.coverage).clamp(0.0, 1.0);
+            out.confidence = frame_confidence(a, b, &r, out.coverage, self.seeded).clamp(0.0, 1.0);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;

@@ -19,9 +19,29 @@ pub(crate) struct Run {
     pub band_contrast: f64,
     /// Whether the pool (a bright end) was seen at the run's first end.
     pub pool_seen: bool,
-    /// How many of the run's two ends are closed: the band stops inside the image and beyond
-    /// it lies what lies at its sides (neither the pool, glare, more band nor the border).
-    pub closed_ends: u8,
+    /// What lies beyond each of the run's two ends (its first, its last).
+    pub ends: [End; 2],
+}
+
+/// What lies beyond an end of the run (up to one and a half bead widths).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum End {
+    /// The band stops inside the image: beyond it lies what lies at its sides (a chessboard
+    /// square, a dot, a board's margin between a row of squares and its edge, a pen's tip).
+    Closed,
+    /// The image's border: the band runs out of view.
+    Border,
+    /// Brighter than both the band and its sides, or saturated: the pool or glare.
+    Bright,
+    /// More band whose edges faded (or too little image to tell).
+    Open,
+}
+
+impl Run {
+    /// How many of the run's ends are [`End::Closed`].
+    pub fn closed_ends(&self) -> usize {
+        self.ends.iter().filter(|e| **e == End::Closed).count()
+    }
 }
 
 /// Spacing of the sections along the bead axis, pixels.
@@ -33,6 +53,17 @@ const MIN_SIDE_CONTRAST: f64 = 3.0;
 /// Grey at or above which the band's inside is glare or pool, not bead (of an 8-bit view; times
 /// a full-depth view's headroom).
 const SATURATED: f64 = 245.0;
+
+/// Most an edge's tangent may turn from the run's axis at a section, degrees: a section is
+/// across the axis, and where an edge runs off it the two points no longer face each other
+/// (the section is slanted, its length no width). A curving bead turns a few degrees over the
+/// view; on a board photo the finder's oblique guess traced onto a bar's edge 45° off it.
+const MAX_SLANT_DEG: f64 = 25.0;
+
+/// Whether `c` runs along `axis` at `s` (within [`MAX_SLANT_DEG`]).
+fn along_axis(c: &EdgeCurve, s: f64, axis: V2) -> bool {
+    c.tangent(s).dot(&axis).abs() >= MAX_SLANT_DEG.to_radians().cos()
+}
 
 /// The point of `c` whose projection on the axis (through `o` along `a`) is `x`: Newton on s.
 fn at_axis(c: &EdgeCurve, o: V2, a: V2, x: f64) -> Option<(f64, V2)> {
@@ -82,6 +113,23 @@ fn mean_along<P: Sample>(img: &GreyView<P>, a: V2, b: V2, n: usize) -> Option<f6
 /// outside it, so that light varying smoothly over the bead (a glare halo, vignetting) does not
 /// hide a band whose edges are plain; the inside grey is the band's middle.
 fn band_at<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2, pol: f64) -> Option<(f64, f64)> {
+    let g = section_greys(img, pa, pb)?;
+    let weaker = (pol * (g.in_a - g.out_a)).min(pol * (g.in_b - g.out_b));
+    Some((weaker, g.inside))
+}
+
+/// The mean greys of one section: the band's middle, just inside and just outside each edge.
+struct SectionGreys {
+    inside: f64,
+    in_a: f64,
+    in_b: f64,
+    out_a: f64,
+    out_b: f64,
+}
+
+/// [`SectionGreys`] of the section from edge point `pa` to `pb`; `None` under 4 px or where
+/// too little of it is in the image.
+fn section_greys<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2) -> Option<SectionGreys> {
     let v = pb - pa;
     let w = v.norm();
     if w < 4.0 {
@@ -89,14 +137,14 @@ fn band_at<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2, pol: f64) -> Option<(f6
     }
     let u = v / w;
     let reach = (0.3 * w).clamp(3.0, 20.0);
-    let inside = mean_along(img, pa + v * 0.2, pa + v * 0.8, 7)?;
     let near = (0.5 * w - 2.0).min(2.0 + reach).max(2.5);
-    let in_a = mean_along(img, pa + u * 2.0, pa + u * near, 5)?;
-    let in_b = mean_along(img, pb - u * 2.0, pb - u * near, 5)?;
-    let out_a = mean_along(img, pa - u * 2.0, pa - u * (2.0 + reach), 5)?;
-    let out_b = mean_along(img, pb + u * 2.0, pb + u * (2.0 + reach), 5)?;
-    let weaker = (pol * (in_a - out_a)).min(pol * (in_b - out_b));
-    Some((weaker, inside))
+    Some(SectionGreys {
+        inside: mean_along(img, pa + v * 0.2, pa + v * 0.8, 7)?,
+        in_a: mean_along(img, pa + u * 2.0, pa + u * near, 5)?,
+        in_b: mean_along(img, pb - u * 2.0, pb - u * near, 5)?,
+        out_a: mean_along(img, pa - u * 2.0, pa - u * (2.0 + reach), 5)?,
+        out_b: mean_along(img, pb + u * 2.0, pb + u * (2.0 + reach), 5)?,
+    })
 }
 
 /// One section's row: (s on edge 1, its point, s on edge 2, its point, band contrast, width).
@@ -171,7 +219,10 @@ pub(crate) fn measuring_run<P: Sample>(
         let x = x0 + STEP * k as f64;
         let row = match (at_axis(a, o, axis, x), at_axis(b, o, axis, x)) {
             (Some((sa, qa)), Some((sb, qb)))
-                if a.covered(sa, 2.0 * a.knot) && b.covered(sb, 2.0 * b.knot) =>
+                if a.covered(sa, 2.0 * a.knot)
+                    && b.covered(sb, 2.0 * b.knot)
+                    && along_axis(a, sa, axis)
+                    && along_axis(b, sb, axis) =>
             {
                 // A band the wrong way round (the pool's light inside a dark bead) or saturated
                 // is no bead; a weak one (a tint stripe across it) may be, if its stretch
@@ -256,29 +307,47 @@ pub(crate) fn measuring_run<P: Sample>(
         (None, None) => true,
     };
     let pool_seen = if pool_first { before } else { after }.is_some_and(|g| g > inside_mean + 10.0);
-    // An end is closed where the band stops inside the image: half a width beyond it (the
-    // end section carried along the axis) there is no band against both sides any more (a
-    // chessboard square, a dot, a board's margin between a row of squares and its edge). Open
-    // are the border, the pool and glare (brighter than both the band and its sides, or
-    // saturated), and more band whose edges faded.
-    let side = inside_mean - a.polarity * band_contrast;
-    let closed = |r: &Row, out: f64| {
-        let go = axis * (out * (0.5 * med).max(6.0));
-        match band_at(img, r.1 + go, r.3 + go, a.polarity) {
-            Some((c, inside)) if img.inside(r.1 + go) && img.inside(r.3 + go) => {
-                inside < SATURATED * img.headroom
-                    && inside <= inside_mean.max(side) + 10.0
-                    && c < 0.5 * band_contrast
+    // What lies beyond each end (the end section carried along the axis, half a width, one and
+    // one and a half widths out; the first that is not more band tells): the band stopping
+    // inside the image (no band against both sides any more), the border, the pool or glare,
+    // or more band. A run can stop short of where
+    // its band does (a printed bar's corner, where the next bar begins, is a width long).
+    // The pool or glare is brighter than the band and than the brighter of its sides along the
+    // run (a floor beyond a dark gap between two white objects is not).
+    let mut brighter_side: Vec<f64> = kept
+        .iter()
+        .step_by((kept.len() / 8).max(1))
+        .filter_map(|r| section_greys(img, r.1, r.3).map(|g| g.out_a.max(g.out_b)))
+        .collect();
+    brighter_side.sort_by(|x, y| x.total_cmp(y));
+    let brightest = brighter_side
+        .get(brighter_side.len() / 2)
+        .map_or(inside_mean, |&g| g.max(inside_mean));
+    let end = |r: &Row, out: f64| {
+        for k in 1..=3 {
+            let go = axis * (out * (0.5 * k as f64 * med).max(6.0 * k as f64));
+            if !(img.inside(r.1 + go) && img.inside(r.3 + go)) {
+                return End::Border;
             }
-            _ => false,
+            match band_at(img, r.1 + go, r.3 + go, a.polarity) {
+                Some((_, inside))
+                    if inside >= SATURATED * img.headroom || inside > brightest + 10.0 =>
+                {
+                    return End::Bright
+                }
+                Some((c, _)) if c < 0.5 * band_contrast => return End::Closed,
+                _ => {}
+            }
         }
+        End::Open
     };
-    let closed_ends = u8::from(closed(first, -1.0)) + u8::from(closed(last, 1.0));
+    let mut ends = [end(first, -1.0), end(last, 1.0)];
     let mut ea: Vec<[f64; 2]> = kept.iter().map(|r| [r.1.x, r.1.y]).collect();
     let mut eb: Vec<[f64; 2]> = kept.iter().map(|r| [r.3.x, r.3.y]).collect();
     if !pool_first {
         ea.reverse();
         eb.reverse();
+        ends.reverse();
     }
     let m = kept[kept.len() / 2];
     let range = |a: f64, b: f64| (a.min(b), a.max(b));
@@ -288,7 +357,7 @@ pub(crate) fn measuring_run<P: Sample>(
         s_range: [range(first.0, last.0), range(first.2, last.2)],
         band_contrast,
         pool_seen,
-        closed_ends,
+        ends,
     })
 }
 
