@@ -1,5 +1,6 @@
-//! Bead-width speed benchmark (criterion): one tracked 800×600 frame, the automatic find, the smoothing choices
-//! and the mm conversion, against decoding the same frame from JPEG. Owns only this bench; touches no service code.
+//! Bead-width speed benchmark (criterion): one tracked 800×600 frame, the automatic find, the search of a frame with
+//! no bead, the smoothing choices and the mm conversion, against decoding the same frame from JPEG. Owns only this
+//! bench; touches no service code.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -88,6 +89,25 @@ fn bench_width(c: &mut Criterion) {
         b.iter(|| {
             let mut t = WidthTracker::new(WidthConfig::default(), 800, 600).expect("tracker");
             black_box(t.measure(&scene.frames[0].image).expect("measure"))
+        })
+    });
+
+    // A frame with no bead (a plate's noise): every orientation of the sweep is tried and
+    // every candidate probed, as on each frame of a stream before the arc starts.
+    let mut plate =
+        Mat::new_rows_cols_with_default(600, 800, opencv::core::CV_8UC1, 0.into()).expect("plate");
+    opencv::core::randn(
+        &mut plate,
+        &Vector::from_slice(&[100.0]),
+        &Vector::from_slice(&[8.0]),
+    )
+    .expect("noise");
+    group.bench_function("search_frame_without_bead_800x600", |b| {
+        b.iter(|| {
+            let mut t = WidthTracker::new(WidthConfig::default(), 800, 600).expect("tracker");
+            let f = t.measure(&plate).expect("measure");
+            assert!(f.curves.is_none() || f.confidence < 0.5);
+            black_box(f)
         })
     });
 

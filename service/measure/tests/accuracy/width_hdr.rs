@@ -91,8 +91,10 @@ const KNOWN_WORSE: [(&str, bool, &str); 1] = [(
     false,
     "found without seeds the run reaches a section further into the glow near the pool (31 \
      sections, seeded 29.8), where the full-depth edges drift with the glow's gradient \
-     (errors from -0.005 to +0.008 mm over the 40 frames, 0.0036 mm mean against the 8-bit \
-     sensor's 0.0016, whose seeded run errs 0.0031); u_mm has no term for it (RMS z 1.85)",
+     (errors from -0.005 to +0.008 mm over the 40 frames, 0.0036 mm mean, as before the \
+     orientation sweep); the 8-bit sensor's automatic run, 0 % confident before the sweep, is \
+     now found at 0.0016 mm (its seeded run errs 0.0031). u_mm has no term for the drift \
+     (RMS z 1.85)",
 )];
 
 /// The scenes: the harder look along and across the image, and randomized looks drawn for

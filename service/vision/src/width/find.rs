@@ -26,6 +26,25 @@ pub(crate) struct Found {
     pub polarity: f64,
 }
 
+impl Found {
+    /// Whether `other` is the same band: directions a sweep step apart at most and each seed within a
+    /// tenth of the band's width (at least 4 px) of a seed of this one's line.
+    fn same_band(&self, other: &Found) -> bool {
+        let sep = (self.seeds[1] - self.seeds[0]).norm();
+        let near = (0.1 * sep).max(4.0);
+        let n = V2::new(-self.dir.y, self.dir.x);
+        let across = |p: V2| {
+            self.seeds
+                .iter()
+                .any(|s: &V2| (p - s).dot(&n).abs() <= near)
+        };
+        self.polarity == other.polarity
+            && self.dir.dot(&other.dir).abs() >= (1.01 * SWEEP_DEG).to_radians().cos()
+            && other.seeds.iter().all(|&p| across(p))
+            && ((other.seeds[1] - other.seeds[0]).norm() - sep).abs() <= 2.0 * near
+    }
+}
+
 /// The reduced image's longer side, pixels: bead edges are large, texture and spatter small.
 const REDUCED: f64 = 160.0;
 /// Smallest grey difference between the band and each side, grey levels.
@@ -60,10 +79,21 @@ const SWEEP_DEG: f64 = 6.0;
 /// Candidates kept per orientation.
 const PER_ORIENTATION: usize = 4;
 
-/// Finds bead candidates in a whole frame, best first; empty when nothing looks like one.
+/// Which orientations [`find_beads`] looks at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Pass {
+    /// The frame's dominant edge orientations.
+    Dominant,
+    /// The sweep between them (see [`orientations`]).
+    Sweep,
+}
+
+/// Finds bead candidates in a whole frame at the orientations of `pass`, best first; empty
+/// when nothing looks like one.
 pub(crate) fn find_beads(
     grey: &Mat,
     candidates: &mut Vec<Segment>,
+    pass: Pass,
 ) -> Result<Vec<Found>, VisionError> {
     let (w, h) = (grey.cols(), grey.rows());
     let f = (w.max(h) as f64 / REDUCED).ceil().max(1.0) as i32;
@@ -121,7 +151,7 @@ pub(crate) fn find_beads(
     // The best four distinct bands of each orientation: a pool or an arc column scores high at
     // many angles and must not crowd out the bead's one (the caller probes each candidate).
     let mut kept: Vec<Band> = Vec::new();
-    for theta in orientations(gx, gy) {
+    for theta in orientations(gx, gy, pass) {
         let mut bands = bands_across(grey, sw, sh, theta, side);
         bands.sort_by(|x, y| y.score.total_cmp(&x.score));
         let mut here: Vec<Band> = Vec::new();
@@ -148,7 +178,10 @@ pub(crate) fn find_beads(
             }
         }
         if let Some(found) = seeds_on(&view, &b, (sw, sh), f, (w, h)) {
-            out.push(found);
+            // Neighbouring orientations and windows see one band: probe it once.
+            if !out.iter().any(|o: &Found| o.same_band(&found)) {
+                out.push(found);
+            }
         }
     }
     Ok(out)
@@ -225,26 +258,27 @@ fn full_line(theta: f64, rho: f64, f: i32) -> (V2, f64) {
 }
 
 /// The orientations a band is looked for at: the [`dominant_orientations`] (exact where the
-/// bead's edges are the frame's strongest) and a sweep every [`SWEEP_DEG`] between them. The
+/// bead's edges are the frame's strongest), or a sweep every [`SWEEP_DEG`] between them. The
 /// sweep is for a bead whose edges do not stand out in the frame's gradients: on look 208
 /// (a bright bead under a glare, on a plate with vertical texture stripes) the texture held
 /// the histogram's top, the glare's round outline spread over every angle, and the bead's own
 /// orientation stood at 9 % of the top (the peaks are taken from 20 %), so it was never tried.
-fn orientations(gx: &[f32], gy: &[f32]) -> Vec<f64> {
-    let mut out = dominant_orientations(gx, gy);
+fn orientations(gx: &[f32], gy: &[f32], pass: Pass) -> Vec<f64> {
+    let dominant = dominant_orientations(gx, gy);
+    if pass == Pass::Dominant {
+        return dominant;
+    }
     let step = SWEEP_DEG.to_radians();
     let pi = std::f64::consts::PI;
-    for k in 0..(180.0 / SWEEP_DEG).round() as usize {
-        let t = k as f64 * step;
-        let apart = |u: &f64| {
-            let d = (u - t).rem_euclid(pi);
-            d.min(pi - d) > 0.5 * step
-        };
-        if out.iter().all(apart) {
-            out.push(t);
-        }
-    }
-    out
+    (0..(180.0 / SWEEP_DEG).round() as usize)
+        .map(|k| k as f64 * step)
+        .filter(|t| {
+            dominant.iter().all(|u| {
+                let d = (u - t).rem_euclid(pi);
+                d.min(pi - d) > 0.5 * step
+            })
+        })
+        .collect()
 }
 
 /// The strongest peaks of the magnitude-weighted histogram of gradient orientation (mod π).
@@ -536,7 +570,8 @@ mod tests {
         ]);
         imgproc::fill_convex_poly(&mut img, &pts, Scalar::all(160.0), imgproc::LINE_8, 0).unwrap();
         let mut c = Vec::new();
-        let found = find_beads(&img, &mut c).unwrap();
+        let mut found = find_beads(&img, &mut c, Pass::Dominant).unwrap();
+        found.extend(find_beads(&img, &mut c, Pass::Sweep).unwrap());
         // The bead's band is among the candidates (the caller probes each; the sweep's
         // orientations also give bands where the bead's ends cross their lines).
         let f = found
@@ -561,7 +596,7 @@ mod tests {
         .unwrap();
         // Across the step the sweep's oblique lines give short bands where their quarter of
         // the frame meets the border; the tracker's probes refuse them: no width from the step.
-        let windowed = find_beads(&step, &mut Vec::new()).unwrap();
+        let windowed = find_beads(&step, &mut Vec::new(), Pass::Sweep).unwrap();
         let mut t = super::super::WidthTracker::new(Default::default(), 400, 300).unwrap();
         let r = t.measure(&step).unwrap();
         assert!(
@@ -571,6 +606,10 @@ mod tests {
             r.confidence
         );
         let blank = Mat::new_rows_cols_with_default(300, 400, CV_8UC1, Scalar::all(70.0)).unwrap();
-        assert!(find_beads(&blank, &mut Vec::new()).unwrap().is_empty());
+        for pass in [Pass::Dominant, Pass::Sweep] {
+            assert!(find_beads(&blank, &mut Vec::new(), pass)
+                .unwrap()
+                .is_empty());
+        }
     }
 }

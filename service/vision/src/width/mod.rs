@@ -262,6 +262,7 @@ const SEAM_SCORE: f64 = 0.8;
 /// One of the finder's candidates, traced: its score, landmarks, width and run geometry.
 struct Candidate {
     score: f64,
+    confidence: f64,
     edges: [Edge; 2],
     width_px: f64,
     /// The run's middle at its pool end, when the pool was seen there.
@@ -271,7 +272,7 @@ struct Candidate {
 }
 
 impl Candidate {
-    fn new(score: f64, edges: [Edge; 2], width_px: f64, r: &run::Run) -> Self {
+    fn new(score: f64, confidence: f64, edges: [Edge; 2], width_px: f64, r: &run::Run) -> Self {
         let mid = |k: usize| {
             V2::new(
                 0.5 * (r.curves[0][k][0] + r.curves[1][k][0]),
@@ -284,6 +285,7 @@ impl Candidate {
             .unwrap_or(V2::new(1.0, 0.0));
         Self {
             score,
+            confidence,
             edges,
             width_px,
             pool_end: r.pool_seen.then(|| mid(0)),
@@ -365,7 +367,9 @@ impl WidthTracker {
     /// Finds the bead without seeds: each of the finder's candidates is traced as a first frame
     /// would be, and the one with the best confidence over the longest run is taken, but for a
     /// seam: where a narrower band runs into the same pool from the other side (the joint ahead
-    /// of the arc), the bead is the wider one behind it, if it scores nearly as well.
+    /// of the arc), the bead is the wider one behind it, if it scores nearly as well. The
+    /// frame's dominant orientations are tried first, the sweep between them only when they
+    /// give no confident candidate (it costs about eight times as much).
     fn acquire<P: Sample>(
         &self,
         mat: &Mat,
@@ -373,31 +377,14 @@ impl WidthTracker {
         debug: &mut WidthDebug,
     ) -> Result<Option<[Edge; 2]>, VisionError> {
         let mut found: Vec<Candidate> = Vec::new();
-        for f in find::find_beads(mat, &mut debug.candidate_lines)? {
-            let m = perp(f.dir);
-            let edges = [
-                Edge::at(f.seeds[0], f.dir, m, Some(f.polarity)),
-                Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
-            ];
-            let knot = knot_for(&edges);
-            let (Some(a), Some(b)) = (
-                refine_edge(view, &edges[0], None, knot, false),
-                refine_edge(view, &edges[1], None, knot, false),
-            ) else {
-                continue;
-            };
-            let Ok(r) = run::measuring_run(view, &a, &b) else {
-                continue;
-            };
-            // A bead runs on for several of its widths; a pool or a light column does not
-            // (counted up to [`RUN_WIDTHS`]).
-            let run_px = polyline_length(&r.curves[0]);
-            let coverage = run_coverage(&r, (self.width, self.height));
-            let width_px = width_spread(&r).0;
-            let score = frame_confidence(&a, &b, &r, coverage, self.seeded)
-                * (run_px / width_px).min(RUN_WIDTHS);
-            if score > 0.0 {
-                found.push(Candidate::new(score, edges, width_px, &r));
+        for pass in [find::Pass::Dominant, find::Pass::Sweep] {
+            if found.iter().any(|c| c.confidence >= 0.5) {
+                break;
+            }
+            for f in find::find_beads(mat, &mut debug.candidate_lines, pass)? {
+                if let Some(c) = self.probe(view, &f) {
+                    found.push(c);
+                }
             }
         }
         let Some(best) = found.iter().max_by(|x, y| x.score.total_cmp(&y.score)) else {
@@ -409,6 +396,28 @@ impl WidthTracker {
             .max_by(|x, y| x.width_px.total_cmp(&y.width_px))
             .unwrap_or(best);
         Ok(Some(bead.edges.clone()))
+    }
+
+    /// One of the finder's candidates traced as a first frame would be; `None` where its edges
+    /// or its run are not found, or it scores nothing.
+    fn probe<P: Sample>(&self, view: &GreyView<P>, f: &find::Found) -> Option<Candidate> {
+        let m = perp(f.dir);
+        let edges = [
+            Edge::at(f.seeds[0], f.dir, m, Some(f.polarity)),
+            Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
+        ];
+        let knot = knot_for(&edges);
+        let a = refine_edge(view, &edges[0], None, knot, false)?;
+        let b = refine_edge(view, &edges[1], None, knot, false)?;
+        let r = run::measuring_run(view, &a, &b).ok()?;
+        // A bead runs on for several of its widths; a pool or a light column does not
+        // (counted up to [`RUN_WIDTHS`]).
+        let run_px = polyline_length(&r.curves[0]);
+        let coverage = run_coverage(&r, (self.width, self.height));
+        let width_px = width_spread(&r).0;
+        let confidence = frame_confidence(&a, &b, &r, coverage, self.seeded);
+        let score = confidence * (run_px / width_px).min(RUN_WIDTHS);
+        (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r))
     }
 
     /// The coarse line near `e` (the PAW paper's steps), logged into `debug`.
