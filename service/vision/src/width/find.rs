@@ -27,8 +27,8 @@ pub(crate) struct Found {
 }
 
 impl Found {
-    /// Whether `other` is the same band: directions a sweep step apart at most and each seed within a
-    /// tenth of the band's width (at least 4 px) of a seed of this one's line.
+    /// Whether `other` is the same band: directions a sweep step apart at most and each seed
+    /// within a tenth of the band's width (at least 4 px) of a seed of this one's line.
     fn same_band(&self, other: &Found) -> bool {
         let sep = (self.seeds[1] - self.seeds[0]).norm();
         let near = (0.1 * sep).max(4.0);
@@ -88,70 +88,103 @@ pub(crate) enum Pass {
     Sweep,
 }
 
-/// Finds bead candidates in a whole frame at the orientations of `pass`, best first; empty
-/// when nothing looks like one.
-pub(crate) fn find_beads(
-    grey: &Mat,
+/// A frame reduced for the search (its longer side [`REDUCED`] px, blurred) and its dominant
+/// edge orientations: made once per search, looked at in one or both [`Pass`]es.
+pub(crate) struct Finder {
+    blur: Mat,
+    dominant: Vec<f64>,
+    /// The reduction factor, and the full frame's size.
+    f: i32,
+    size: (i32, i32),
+}
+
+impl Finder {
+    /// The reduced frame; `None` when it would be too small to search (under 24 px a side).
+    pub(crate) fn new(grey: &Mat) -> Result<Option<Self>, VisionError> {
+        let (w, h) = (grey.cols(), grey.rows());
+        let f = (w.max(h) as f64 / REDUCED).ceil().max(1.0) as i32;
+        let (sw, sh) = (w / f, h / f);
+        if sw < 24 || sh < 24 {
+            return Ok(None);
+        }
+        let mut small = Mat::default();
+        imgproc::resize(
+            grey,
+            &mut small,
+            Size::new(sw, sh),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
+        let mut blur = Mat::default();
+        imgproc::gaussian_blur(
+            &small,
+            &mut blur,
+            Size::new(0, 0),
+            1.5,
+            1.5,
+            core::BORDER_REPLICATE,
+        )?;
+        let (mut dx, mut dy) = (Mat::default(), Mat::default());
+        for (d, (ox, oy)) in [(&mut dx, (1, 0)), (&mut dy, (0, 1))] {
+            imgproc::sobel(
+                &blur,
+                d,
+                CV_32F,
+                ox,
+                oy,
+                3,
+                1.0,
+                0.0,
+                core::BORDER_REPLICATE,
+            )?;
+        }
+        let dominant = dominant_orientations(dx.data_typed::<f32>()?, dy.data_typed::<f32>()?);
+        Ok(Some(Self {
+            blur,
+            dominant,
+            f,
+            size: (w, h),
+        }))
+    }
+
+    /// Bead candidates at the orientations of `pass`, best first; empty when nothing looks
+    /// like one.
+    pub(crate) fn find(
+        &self,
+        candidates: &mut Vec<Segment>,
+        pass: Pass,
+    ) -> Result<Vec<Found>, VisionError> {
+        find_beads(
+            &self.blur,
+            &self.dominant,
+            self.f,
+            self.size,
+            candidates,
+            pass,
+        )
+    }
+}
+
+/// Finds bead candidates in the reduced, blurred frame `blur` (reduced `f` times from a `w`×`h`
+/// frame) at the orientations of `pass`, best first.
+fn find_beads(
+    blur: &Mat,
+    dominant: &[f64],
+    f: i32,
+    (w, h): (i32, i32),
     candidates: &mut Vec<Segment>,
     pass: Pass,
 ) -> Result<Vec<Found>, VisionError> {
-    let (w, h) = (grey.cols(), grey.rows());
-    let f = (w.max(h) as f64 / REDUCED).ceil().max(1.0) as i32;
-    let (sw, sh) = (w / f, h / f);
-    if sw < 24 || sh < 24 {
-        return Ok(Vec::new());
-    }
-    let mut small = Mat::default();
-    imgproc::resize(
-        grey,
-        &mut small,
-        Size::new(sw, sh),
-        0.0,
-        0.0,
-        imgproc::INTER_AREA,
-    )?;
-    let mut blur = Mat::default();
-    imgproc::gaussian_blur(
-        &small,
-        &mut blur,
-        Size::new(0, 0),
-        1.5,
-        1.5,
-        core::BORDER_REPLICATE,
-    )?;
-    let view = GreyView::of(&blur)?;
+    let view = GreyView::of(blur)?;
     let grey = blur.data_bytes()?;
-    let (mut dx, mut dy) = (Mat::default(), Mat::default());
-    imgproc::sobel(
-        &blur,
-        &mut dx,
-        CV_32F,
-        1,
-        0,
-        3,
-        1.0,
-        0.0,
-        core::BORDER_REPLICATE,
-    )?;
-    imgproc::sobel(
-        &blur,
-        &mut dy,
-        CV_32F,
-        0,
-        1,
-        3,
-        1.0,
-        0.0,
-        core::BORDER_REPLICATE,
-    )?;
-    let (gx, gy) = (dx.data_typed::<f32>()?, dy.data_typed::<f32>()?);
-    let (sw, sh) = (sw as usize, sh as usize);
+    let (sw, sh) = (blur.cols() as usize, blur.rows() as usize);
     let side = sw.min(sh) as f64;
 
     // The best four distinct bands of each orientation: a pool or an arc column scores high at
     // many angles and must not crowd out the bead's one (the caller probes each candidate).
     let mut kept: Vec<Band> = Vec::new();
-    for theta in orientations(gx, gy, pass) {
+    for theta in orientations(dominant, pass) {
         let mut bands = bands_across(grey, sw, sh, theta, side);
         bands.sort_by(|x, y| y.score.total_cmp(&x.score));
         let mut here: Vec<Band> = Vec::new();
@@ -263,10 +296,9 @@ fn full_line(theta: f64, rho: f64, f: i32) -> (V2, f64) {
 /// (a bright bead under a glare, on a plate with vertical texture stripes) the texture held
 /// the histogram's top, the glare's round outline spread over every angle, and the bead's own
 /// orientation stood at 9 % of the top (the peaks are taken from 20 %), so it was never tried.
-fn orientations(gx: &[f32], gy: &[f32], pass: Pass) -> Vec<f64> {
-    let dominant = dominant_orientations(gx, gy);
+fn orientations(dominant: &[f64], pass: Pass) -> Vec<f64> {
     if pass == Pass::Dominant {
-        return dominant;
+        return dominant.to_vec();
     }
     let step = SWEEP_DEG.to_radians();
     let pi = std::f64::consts::PI;
@@ -558,6 +590,13 @@ mod tests {
     use super::*;
     use opencv::core::{Point, Scalar, Vector, CV_8UC1};
 
+    fn find(img: &Mat, c: &mut Vec<Segment>, pass: Pass) -> Vec<Found> {
+        let finder = Finder::new(img)
+            .unwrap()
+            .expect("a frame large enough to search");
+        finder.find(c, pass).unwrap()
+    }
+
     #[test]
     fn a_bright_band_is_found_and_a_single_step_is_not() {
         let mut img =
@@ -570,8 +609,8 @@ mod tests {
         ]);
         imgproc::fill_convex_poly(&mut img, &pts, Scalar::all(160.0), imgproc::LINE_8, 0).unwrap();
         let mut c = Vec::new();
-        let mut found = find_beads(&img, &mut c, Pass::Dominant).unwrap();
-        found.extend(find_beads(&img, &mut c, Pass::Sweep).unwrap());
+        let mut found = find(&img, &mut c, Pass::Dominant);
+        found.extend(find(&img, &mut c, Pass::Sweep));
         // The bead's band is among the candidates (the caller probes each; the sweep's
         // orientations also give bands where the bead's ends cross their lines).
         let f = found
@@ -596,7 +635,7 @@ mod tests {
         .unwrap();
         // Across the step the sweep's oblique lines give short bands where their quarter of
         // the frame meets the border; the tracker's probes refuse them: no width from the step.
-        let windowed = find_beads(&step, &mut Vec::new(), Pass::Sweep).unwrap();
+        let windowed = find(&step, &mut Vec::new(), Pass::Sweep);
         let mut t = super::super::WidthTracker::new(Default::default(), 400, 300).unwrap();
         let r = t.measure(&step).unwrap();
         assert!(
@@ -607,9 +646,7 @@ mod tests {
         );
         let blank = Mat::new_rows_cols_with_default(300, 400, CV_8UC1, Scalar::all(70.0)).unwrap();
         for pass in [Pass::Dominant, Pass::Sweep] {
-            assert!(find_beads(&blank, &mut Vec::new(), pass)
-                .unwrap()
-                .is_empty());
+            assert!(find(&blank, &mut Vec::new(), pass).is_empty());
         }
     }
 }

@@ -211,17 +211,11 @@ fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
 fn run_coverage(r: &run::Run, size: (u32, u32)) -> f64 {
     let run_px = polyline_length(&r.curves[0]);
     let n = r.curves[0].len();
-    let mid = |k: usize| {
-        V2::new(
-            0.5 * (r.curves[0][k][0] + r.curves[1][k][0]),
-            0.5 * (r.curves[0][k][1] + r.curves[1][k][1]),
-        )
-    };
     if n < 2 {
         return 0.0;
     }
-    match (mid(n - 1) - mid(0)).try_normalize(1e-9) {
-        Some(d) => (run_px / chord_px(mid(0), d, size).max(1.0)).min(1.0),
+    match (r.mid(n - 1) - r.mid(0)).try_normalize(1e-9) {
+        Some(d) => (run_px / chord_px(r.mid(0), d, size).max(1.0)).min(1.0),
         None => 0.0,
     }
 }
@@ -273,14 +267,8 @@ struct Candidate {
 
 impl Candidate {
     fn new(score: f64, confidence: f64, edges: [Edge; 2], width_px: f64, r: &run::Run) -> Self {
-        let mid = |k: usize| {
-            V2::new(
-                0.5 * (r.curves[0][k][0] + r.curves[1][k][0]),
-                0.5 * (r.curves[0][k][1] + r.curves[1][k][1]),
-            )
-        };
         let n = r.curves[0].len();
-        let dir = (mid(n - 1) - mid(0))
+        let dir = (r.mid(n - 1) - r.mid(0))
             .try_normalize(1e-9)
             .unwrap_or(V2::new(1.0, 0.0));
         Self {
@@ -288,7 +276,7 @@ impl Candidate {
             confidence,
             edges,
             width_px,
-            pool_end: r.pool_seen.then(|| mid(0)),
+            pool_end: r.pool_seen.then(|| r.mid(0)),
             dir,
         }
     }
@@ -376,12 +364,15 @@ impl WidthTracker {
         view: &GreyView<P>,
         debug: &mut WidthDebug,
     ) -> Result<Option<[Edge; 2]>, VisionError> {
+        let Some(finder) = find::Finder::new(mat)? else {
+            return Ok(None);
+        };
         let mut found: Vec<Candidate> = Vec::new();
         for pass in [find::Pass::Dominant, find::Pass::Sweep] {
             if found.iter().any(|c| c.confidence >= 0.5) {
                 break;
             }
-            for f in find::find_beads(mat, &mut debug.candidate_lines, pass)? {
+            for f in finder.find(&mut debug.candidate_lines, pass)? {
                 if let Some(c) = self.probe(view, &f) {
                     found.push(c);
                 }

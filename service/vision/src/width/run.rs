@@ -38,6 +38,12 @@ pub(crate) enum End {
 }
 
 impl Run {
+    /// The middle of the run's `k`-th section (between its two edge points), raw pixels.
+    pub fn mid(&self, k: usize) -> V2 {
+        let (p, q) = (self.curves[0][k], self.curves[1][k]);
+        V2::new(0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1]))
+    }
+
     /// How many of the run's ends are [`End::Closed`].
     pub fn closed_ends(&self) -> usize {
         self.ends.iter().filter(|e| **e == End::Closed).count()
@@ -310,19 +316,24 @@ pub(crate) fn measuring_run<P: Sample>(
     // What lies beyond each end (the end section carried along the axis, half a width, one and
     // one and a half widths out; the first that is not more band tells): the band stopping
     // inside the image (no band against both sides any more), the border, the pool or glare,
-    // or more band. A run can stop short of where
-    // its band does (a printed bar's corner, where the next bar begins, is a width long).
-    // The pool or glare is brighter than the band and than the brighter of its sides along the
-    // run (a floor beyond a dark gap between two white objects is not).
-    let mut brighter_side: Vec<f64> = kept
-        .iter()
-        .step_by((kept.len() / 8).max(1))
-        .filter_map(|r| section_greys(img, r.1, r.3).map(|g| g.out_a.max(g.out_b)))
-        .collect();
-    brighter_side.sort_by(|x, y| x.total_cmp(y));
-    let brightest = brighter_side
-        .get(brighter_side.len() / 2)
-        .map_or(inside_mean, |&g| g.max(inside_mean));
+    // or more band. A run can stop short of where its band does (a printed bar's corner, where
+    // the next bar begins, is a width long). The pool or glare is brighter than the band and
+    // than the brighter of its sides along the run (a floor beyond a dark gap between two
+    // white objects is not); that side is read only for an end inside the image.
+    let brightest = std::cell::OnceCell::new();
+    let brightest = || {
+        *brightest.get_or_init(|| {
+            let mut brighter_side: Vec<f64> = kept
+                .iter()
+                .step_by((kept.len() / 8).max(1))
+                .filter_map(|r| section_greys(img, r.1, r.3).map(|g| g.out_a.max(g.out_b)))
+                .collect();
+            brighter_side.sort_by(|x, y| x.total_cmp(y));
+            brighter_side
+                .get(brighter_side.len() / 2)
+                .map_or(inside_mean, |&g| g.max(inside_mean))
+        })
+    };
     let end = |r: &Row, out: f64| {
         for k in 1..=3 {
             let go = axis * (out * (0.5 * k as f64 * med).max(6.0 * k as f64));
@@ -331,7 +342,7 @@ pub(crate) fn measuring_run<P: Sample>(
             }
             match band_at(img, r.1 + go, r.3 + go, a.polarity) {
                 Some((_, inside))
-                    if inside >= SATURATED * img.headroom || inside > brightest + 10.0 =>
+                    if inside >= SATURATED * img.headroom || inside > brightest() + 10.0 =>
                 {
                     return End::Bright
                 }
