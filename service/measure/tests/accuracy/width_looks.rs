@@ -34,13 +34,9 @@ const SHORT_LOOKS: [(u64, bool, &str); 2] = [
 const FAINT_UNDER_GLOW: &str = "a dark bead 0.1 of full scale below the plate under sensor noise \
     σ 16.6 and a glow over half the view: the band is barely visible outside the glow";
 
-/// Families whose u_mm is smaller than their errors, with the largest RMS z allowed and why.
-const Z_LIMITS: [(&str, f64, &str); 1] = [(
-    "dark-plain",
-    3.0,
-    "a bead within a few grey levels of black under noise σ 7–19 clips at 0, which moves both \
-     edges' gradient peaks outward (0.1–0.45 px); u_mm has no term for clipping yet",
-)];
+/// Families whose u_mm is smaller than their errors, with the largest RMS z allowed and why
+/// (none since the clipping at black beside a dark bead is undone, `vision/width/clip.rs`).
+const Z_LIMITS: [(&str, f64, &str); 0] = [];
 const FRAMES: usize = 60;
 
 /// One measured frame against truth.

@@ -1,6 +1,7 @@
 //! One edge in one frame: from the coarse line (or the last frame's curve) to sub-pixel points traced along the whole
 //! visible edge and the robust curve through them ([`curve`]); the plausibility gates. Owns no state between frames.
 
+use super::clip;
 use super::coarse::Segment;
 use super::curve::{self, Curve};
 use super::lines::V2;
@@ -207,6 +208,7 @@ pub(super) fn refine_edge<P: Sample>(
         radius: if guide_curve.is_some() { 5 } else { 7 } + 2 * lost,
         max_miss: if guide_curve.is_some() { 12 } else { 8 },
         max_s: diagonal,
+        declip: None,
     };
     let polarity = match e.polarity {
         Some(p) => p,
@@ -218,7 +220,13 @@ pub(super) fn refine_edge<P: Sample>(
     });
     let guide_ref: Option<&dyn Fn(f64) -> Option<f64>> =
         guide.as_ref().map(|g| g as &dyn Fn(f64) -> Option<f64>);
-    let pts = trace::trace(img, &frame, start, slope0, polarity, guide_ref, &reach);
+    let mut pts = trace::trace(img, &frame, start, slope0, polarity, guide_ref, &reach);
+    // Where the dark side's noise is clipped at black, trace again with the clipping undone.
+    let declip = clip::at_edge(img, &frame, &pts, polarity);
+    if declip.is_some() {
+        let reach = Reach { declip, ..reach };
+        pts = trace::trace(img, &frame, start, slope0, polarity, guide_ref, &reach);
+    }
     if pts.len() < MIN_INLIERS {
         return None;
     }

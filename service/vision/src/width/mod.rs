@@ -10,6 +10,7 @@
 //! matched sections from the pool end, and `width_profile` turns them into local widths on the
 //! work surface. Without seeds the bead is found first ([`find`]).
 
+mod clip;
 pub mod coarse;
 mod curve;
 mod edge;
@@ -192,7 +193,8 @@ fn width_spread(r: &run::Run) -> (f64, f64) {
 /// Each edge's systematic localisation error, pixels: what the sub-pixel gradient peak misses
 /// beyond what the fit's scatter says (JPEG blocks, blur, the edge's own profile). Measured on
 /// the randomized looks (`benches/random_looks.sh`), the fits' scatter already accounts for the
-/// errors (RMS z 0.8–1.1 with no floor, but where a dark bead's noise clips at black); on
+/// errors (RMS z 0.8–1.1 with no floor; 1.3–1.9 on the dark-plain family, since the clipping
+/// at black beside a dark bead is undone, [`clip`]); on
 /// clean easy frames (errors ≈ 0.015 px) a floor of 0.05 px made u 4× the error, so it is small.
 const EDGE_FLOOR_PX: f64 = 0.01;
 

@@ -2,6 +2,7 @@
 //! on a prediction (the last frame's curve, or a local line through the points just found), its gradient peak of the
 //! edge's polarity interpolated to sub-pixel. Stops where the edge fades (pool, glare, image border). No fitting, no state.
 
+use super::clip::Declip;
 use super::lines::V2;
 use crate::grey::{GreyView, Sample};
 
@@ -51,6 +52,8 @@ pub(crate) struct Reach {
     pub max_miss: usize,
     /// Farthest the trace goes from the anchor on each side, pixels.
     pub max_s: f64,
+    /// The undoing of noise clipped at black on the edge's dark side, where it shows.
+    pub declip: Option<Declip>,
 }
 
 /// Spacing of the profiles along the edge, pixels.
@@ -64,13 +67,14 @@ const SATURATED: f64 = 250.0;
 pub(crate) const MIN_PEAK: f64 = 2.0;
 
 /// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample the 1-2-1
-/// mean of three points along the edge; `None` when the profile leaves the image.
+/// mean of three points along the edge, clipping at black undone where `declip` says; `None`
+/// when the profile leaves the image.
 fn derivative<P: Sample>(
     img: &GreyView<P>,
     f: &Frame,
-    s: f64,
-    tc: f64,
+    (s, tc): (f64, f64),
     r: i32,
+    declip: Option<&Declip>,
     out: &mut Vec<f64>,
 ) -> bool {
     out.clear();
@@ -82,9 +86,13 @@ fn derivative<P: Sample>(
     let grey = |j: i32| {
         let p = c + f.n * j as f64;
         let (a, b) = (p - f.d, p + f.d);
-        0.25 * img.bilinear_inside(a.x, a.y)
+        let seen = 0.25 * img.bilinear_inside(a.x, a.y)
             + 0.5 * img.bilinear_inside(p.x, p.y)
-            + 0.25 * img.bilinear_inside(b.x, b.y)
+            + 0.25 * img.bilinear_inside(b.x, b.y);
+        match declip {
+            Some(d) => d.apply(seen),
+            None => seen,
+        }
     };
     let mut prev = grey(-r - 1);
     let mut here = grey(-r);
@@ -161,7 +169,7 @@ pub(crate) fn polarity_at<P: Sample>(
     for o in offsets {
         let (mut up, mut down, mut seen) = (0.0, 0.0, 0usize);
         for k in -6..=6 {
-            if derivative(img, f, s0 + o + 3.0 * k as f64, t0, r, &mut d) {
+            if derivative(img, f, (s0 + o + 3.0 * k as f64, t0), r, None, &mut d) {
                 let (u, w) = (
                     d.iter().cloned().fold(0.0, f64::max),
                     d.iter().map(|v| -v).fold(0.0, f64::max),
@@ -249,7 +257,7 @@ pub(crate) fn trace<P: Sample>(
                 }
                 None => extrapolate(&recent, s, slope0),
             };
-            if !derivative(img, f, s, pred, r, &mut d) {
+            if !derivative(img, f, (s, pred), r, reach.declip.as_ref(), &mut d) {
                 break;
             }
             // Once the edge's strength is known, a much weaker peak is texture and a much
@@ -360,6 +368,7 @@ mod tests {
             radius: 6,
             max_miss: 6,
             max_s: 400.0,
+            declip: None,
         };
         let pts = trace(&img, &f, (0.0, upper(100.0) - 40.0), 0.0, 1.0, None, &reach);
         assert!(pts.len() > 55, "{} points", pts.len());

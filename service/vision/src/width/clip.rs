@@ -1,0 +1,187 @@
+//! Sensor noise clipped at black beside a dark edge, and its undoing: whether an edge's dark side
+//! shows it (pixels at 0 beside a traced edge) and the table from the mean grey seen to the mean
+//! grey the scene had there.
+//!
+//! Where the dark side's level lies within the noise of black, the sensor (and the JPEG decoder
+//! after it) clips the noise's low half at 0, so the mean grey seen is raised: by σ·φ(0) ≈ 0.4σ
+//! at the level of black, by nothing well above it. Across a dark-to-bright edge this flattens
+//! the dark half of the ramp, and the gradient peak moves towards the bright side: a dark bead
+//! reads wider (0.3–0.8 px on the randomized looks with a bead at 2–6 % reflectance under noise
+//! σ 7–19). For Gaussian noise of σ the mean seen is g(I) = I·Φ(I/σ) + σ·φ(I/σ); the profiles
+//! are local means, so g⁻¹ applied to each profile sample gives back the scene's grey. σ comes
+//! from the edge's bright side, which nothing clips. (The same at the sensor's top, a bright
+//! bead lit near the clip, was tried: it moved a held-out look's bias by a fifth, and beside
+//! glare, whose halo climbs to the clip, it derailed traces; not kept.)
+
+use super::trace::{Frame, Point, STEP};
+use crate::grey::{GreyView, Sample};
+
+/// Entries of the inverse table over seen means 0 … [`REACH`]·σ.
+const N: usize = 64;
+
+/// Seen means above this many σ are the scene's own (g(I) − I < 10⁻⁴ σ there).
+const REACH: f64 = 4.0;
+
+/// The share of the dark side's pixels at 0 from which clipping is undone: below it the dark
+/// level lies more than about 2σ above black and the peak moves by less than 0.02 px.
+const MIN_ZEROS: f64 = 0.02;
+
+/// Offsets from the edge point, pixels along the normal, at which its two sides are read:
+/// past a blurred edge's ramp, inside a band 12 px or wider.
+const SIDE_PX: [f64; 2] = [4.0, 5.0];
+
+/// The inverse of noise clipping at black for one σ: the scene's mean grey from the mean seen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Declip {
+    /// Seen grey per table step.
+    step: f64,
+    /// Scene grey at seen grey `k · step`, k = 0 … N.
+    table: [f32; N + 1],
+}
+
+impl Declip {
+    /// The table for Gaussian noise of `sigma` grey levels clipped at 0.
+    pub fn for_noise(sigma: f64) -> Self {
+        let step = REACH * sigma / N as f64;
+        let mut table = [0f32; N + 1];
+        for (k, e) in table.iter_mut().enumerate() {
+            let seen = k as f64 * step;
+            // g is increasing: bisect on the scene grey. No scene is darker than black: a mean
+            // seen below g(0) = 0.4σ is noise's.
+            let (mut lo, mut hi) = (0.0, REACH * sigma);
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if clipped_mean(mid, sigma) < seen {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            *e = (0.5 * (lo + hi)) as f32;
+        }
+        Declip { step, table }
+    }
+
+    /// The scene's mean grey where `seen` is the mean grey read.
+    #[inline(always)]
+    pub fn apply(&self, seen: f64) -> f64 {
+        let x = seen / self.step;
+        if x >= N as f64 {
+            return seen;
+        }
+        let x = x.max(0.0);
+        let k = x as usize;
+        let f = x - k as f64;
+        let a = self.table[k] as f64;
+        let b = self.table[(k + 1).min(N)] as f64;
+        a + (b - a) * f
+    }
+}
+
+/// E[max(0, I + n)] for n ~ N(0, σ²).
+fn clipped_mean(i: f64, sigma: f64) -> f64 {
+    let k = i / sigma;
+    i * normal_cdf(k) + sigma * (-0.5 * k * k).exp() / (2.0 * std::f64::consts::PI).sqrt()
+}
+
+/// Φ(x), from erfc by Abramowitz and Stegun 7.1.26 (absolute error < 1.5·10⁻⁷).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erfc = poly * (-z * z).exp();
+    if x >= 0.0 {
+        1.0 - 0.5 * erfc
+    } else {
+        0.5 * erfc
+    }
+}
+
+/// Whether the dark side of an edge traced at `points` (in `frame`, polarity `pol`: +1 when the
+/// grey rises along the normal) shows noise clipped at black, and if so the table that undoes
+/// it, for the noise of the bright side (the robust spread of neighbouring points' differences,
+/// which a plate's slow texture leaves alone). `None` where fewer than [`MIN_ZEROS`] of the
+/// dark side's pixels are 0, or too few pixels could be read.
+pub(crate) fn at_edge<P: Sample>(
+    img: &GreyView<P>,
+    frame: &Frame,
+    points: &[Point],
+    pol: f64,
+) -> Option<Declip> {
+    let pixel = |s: f64, t: f64| {
+        let q = frame.at(s, t);
+        img.bilinear(q.x.round(), q.y.round())
+    };
+    let (mut zeros, mut dark) = (0usize, 0usize);
+    for o in SIDE_PX {
+        // Every other point: as many pixels as the clipping needs to show, half the reads.
+        for v in points
+            .iter()
+            .step_by(2)
+            .filter_map(|p| pixel(p.s, p.t - pol * o))
+        {
+            dark += 1;
+            zeros += usize::from(v < 0.5);
+        }
+    }
+    if dark < 10 || (zeros as f64) < MIN_ZEROS * dark as f64 {
+        return None;
+    }
+    let mut diffs: Vec<f64> = Vec::with_capacity(2 * points.len());
+    for o in SIDE_PX {
+        let mut last: Option<(f64, f64)> = None;
+        for p in points {
+            match pixel(p.s, p.t + pol * o) {
+                Some(v) => {
+                    // Neighbours only: across a gap in the trace lies another stretch of plate.
+                    if let Some((_, w)) = last.filter(|(s, _)| p.s - s <= 2.0 * STEP) {
+                        diffs.push(v - w);
+                    }
+                    last = Some((p.s, v));
+                }
+                None => last = None,
+            }
+        }
+    }
+    if diffs.len() < 20 {
+        return None;
+    }
+    let sigma = robust_sigma(&mut diffs) / std::f64::consts::SQRT_2;
+    (sigma >= 1.0).then(|| Declip::for_noise(sigma))
+}
+
+/// 1.4826 × the median absolute deviation from the median.
+fn robust_sigma(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let med = v[v.len() / 2];
+    let mut dev: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+    dev.sort_by(|a, b| a.total_cmp(b));
+    1.4826 * dev[dev.len() / 2]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_inverts_the_clipped_mean() {
+        let d = Declip::for_noise(12.0);
+        for i in [3.0, 10.0, 25.0, 60.0] {
+            let seen = clipped_mean(i, 12.0);
+            assert!((d.apply(seen) - i).abs() < 0.05, "{i}: {}", d.apply(seen));
+        }
+        // At black itself the table's kink (0 below g(0), slope 2 above) is interpolated
+        // across one step.
+        let at_black = d.apply(clipped_mean(0.0, 12.0));
+        assert!(at_black.abs() < d.step, "{at_black}");
+        // Below the mean of black's noise, black.
+        assert!(d.apply(1.0).abs() < 1e-6);
+        // Well above black the grey is the scene's.
+        assert_eq!(d.apply(80.0), 80.0);
+        assert!((normal_cdf(0.0) - 0.5).abs() < 1e-7);
+        assert!((normal_cdf(1.0) - 0.841_344_7).abs() < 1e-6);
+    }
+}
