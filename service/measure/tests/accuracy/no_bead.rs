@@ -116,27 +116,11 @@ fn circle_frames() -> Vec<(String, Mat)> {
 /// Frames where a real band the tracker cannot tell from a bead is found (by a fresh tracker,
 /// or one carried over the folder), with why: each is checked to be still found, so that this
 /// list shrinks when the tracker learns to tell.
-const KNOWN: [(&str, &[&str], &str); 2] = [
-    (
-        "handeye-webcam",
-        &["color_image008.png"],
-        "a straight dark shadow along an aluminium profile runs across the frame's corner: a \
-         band darker than both its sides between two long parallel edges, out of view at both ends",
-    ),
-    (
-        "lightplane-dots",
-        &[
-            "board1.jpg",
-            "board2.jpg",
-            "board5.jpg",
-            "laser1.jpg",
-            "laser5.jpg",
-        ],
-        "the gap between the board's white edge and the white side of a cabinet behind it: the \
-         cabinet's darker front, 60-70 px wide between two long straight parallel edges, running \
-         out of view at the top and on into the floor's shade below",
-    ),
-];
+/// Empty since a band found without seeds needs its line to cross the view (the handeye
+/// photo's shadow cutting a corner, 0.40 of the smaller side, is refused) and one bright end at
+/// most (the dot board's gap between the board and a cabinet, bright desk above and bright floor
+/// below, is refused).
+const KNOWN: [(&str, &[&str], &str); 0] = [];
 
 /// Measures each group's frames fresh and in sequence; every frame's answer must be no width
 /// or one below confidence 0.5, with a warning; the [`KNOWN`] bands are pushed to `known`, any

@@ -130,7 +130,16 @@ const REACQUIRE_AFTER: u32 = 3;
 ///   the pool at one end; of the randomized looks' confident frames 3 of 2700 have a closed
 ///   end with the border at the other (look 112), none both closed. And at most what a quarter
 ///   of the chord gives (0 at ≤ 10 %): a weld bead crosses the view behind the pool (on the
-///   Xiris footage the run covers 25–37 % of it), a pen or a cable end held in view does not;
+///   Xiris footage the run covers 25–37 % of it), a pen or a cable end held in view does not.
+///   Found automatically, also 0 with the pool or glare at both ends: a bead has one pool and
+///   runs from it out of view; a band bright beyond both ends lies between two bright things (a
+///   gap between a white board and a white cabinet, ending at a bright floor and a bright
+///   desk); of the randomized looks' 2649 candidates 3 had both ends bright, all below 0.02.
+///   And found automatically, at most what the chord's crossing of the view gives (0 at ≤ half
+///   the image's smaller side, 1 at ≥ three quarters): a weld camera is aimed at the weld, so the
+///   bead's line crosses its view (every confident candidate of the randomized looks crosses ≥ 1
+///   smaller side, the Xiris bead 1.33), a bar cutting a corner of the view does not (0.40–0.42
+///   on a robot cell's photo);
 /// - the band's shape: 1 / (1 + (spread / 0.12)²) with spread the local widths' standard
 ///   deviation over their mean (a bead's ripple is a few per cent of its width; a pool's
 ///   outline or a column of arc light widens and narrows by tens of per cent).
@@ -138,7 +147,7 @@ pub(crate) fn frame_confidence(
     a: &EdgeCurve,
     b: &EdgeCurve,
     r: &run::Run,
-    coverage: f64,
+    InView { coverage, crossing }: InView,
     seeded: bool,
 ) -> f64 {
     let (width_px, spread) = width_spread(r);
@@ -153,13 +162,15 @@ pub(crate) fn frame_confidence(
     let band = ((band - 3.0) / 7.0).clamp(0.0, 1.0);
     let widths = run_px / width_px.max(1.0);
     let lying = !seeded && r.closed_ends() > 0 && !r.ends.contains(&run::End::Bright);
+    let between_lights = !seeded && r.ends.iter().all(|e| *e == run::End::Bright);
     let length = match r.closed_ends() {
-        _ if lying => 0.0,
+        _ if lying || between_lights => 0.0,
         0 => ((widths - 0.5) / 1.0).max((coverage - 0.3) / 0.5),
         1 => (widths - 1.0) / 2.0,
         _ => (widths - 2.0) / 2.0,
     }
     .min((coverage - 0.1) / 0.15)
+    .min(if seeded { 1.0 } else { (crossing - 0.5) / 0.25 })
     .clamp(0.0, 1.0);
     let shape = 1.0 / (1.0 + (spread / 0.12).powi(2));
     let density = |c: &EdgeCurve, (lo, hi): (f64, f64)| {
@@ -208,18 +219,38 @@ fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
     (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2)).sqrt()
 }
 
-/// The share of the bead's chord through the image (the line through the run's ends) that
-/// the run covers, 0..1.
-fn run_coverage(r: &run::Run, size: (u32, u32)) -> f64 {
+/// Where a run lies in the image: the share of the bead's chord through the image (the line
+/// through the run's ends) that the run covers, 0..1, and that chord's length over the image's
+/// smaller side (a line through the middle crosses ≥ 1, one cutting a corner less).
+fn run_in_view(r: &run::Run, size: (u32, u32)) -> InView {
     let run_px = polyline_length(&r.curves[0]);
     let n = r.curves[0].len();
+    let none = InView {
+        coverage: 0.0,
+        crossing: 0.0,
+    };
     if n < 2 {
-        return 0.0;
+        return none;
     }
     match (r.mid(n - 1) - r.mid(0)).try_normalize(1e-9) {
-        Some(d) => (run_px / chord_px(r.mid(0), d, size).max(1.0)).min(1.0),
-        None => 0.0,
+        Some(d) => {
+            let chord = chord_px(r.mid(0), d, size).max(1.0);
+            InView {
+                coverage: (run_px / chord).min(1.0),
+                crossing: chord / size.0.min(size.1).max(1) as f64,
+            }
+        }
+        None => none,
     }
+}
+
+/// See [`run_in_view`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct InView {
+    /// The share of the bead's chord through the image the run covers, 0..1.
+    pub coverage: f64,
+    /// The chord's length over the image's smaller side.
+    pub crossing: f64,
 }
 
 /// The length of the line through `p` along unit `d` inside a `size` image, pixels.
@@ -406,9 +437,9 @@ impl WidthTracker {
         // A bead runs on for several of its widths; a pool or a light column does not
         // (counted up to [`RUN_WIDTHS`]).
         let run_px = polyline_length(&r.curves[0]);
-        let coverage = run_coverage(&r, (self.width, self.height));
+        let view_of_run = run_in_view(&r, (self.width, self.height));
         let width_px = width_spread(&r).0;
-        let confidence = frame_confidence(&a, &b, &r, coverage, self.seeded);
+        let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeded);
         let score = confidence * (run_px / width_px).min(RUN_WIDTHS);
         (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r))
     }
@@ -682,8 +713,9 @@ impl WidthTracker {
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
             let (width_px, spread) = width_spread(&r);
             let run_px = polyline_length(&r.curves[0]);
-            out.coverage = run_coverage(&r, (self.width, self.height));
-            out.confidence = frame_confidence(a, b, &r, out.coverage, self.seeded).clamp(0.0, 1.0);
+            let view_of_run = run_in_view(&r, (self.width, self.height));
+            out.coverage = view_of_run.coverage;
+            out.confidence = frame_confidence(a, b, &r, view_of_run, self.seeded).clamp(0.0, 1.0);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;

@@ -334,21 +334,57 @@ pub(crate) fn measuring_run<P: Sample>(
                 .map_or(inside_mean, |&g| g.max(inside_mean))
         })
     };
+    // A probe that would leave the image looks instead at four sections evenly spaced up to
+    // the farthest still in it (a band wider than its distance to the border can end short of
+    // it: a board's white inside, 680 px wide, ends at its frame's bar 30 px beyond the run,
+    // 220 px from the border); only a band that goes on to the border, or ends within a
+    // quarter of its width of it, runs out of view.
     let end = |r: &Row, out: f64| {
-        for k in 1..=3 {
-            let go = axis * (out * (0.5 * k as f64 * med).max(6.0 * k as f64));
-            if !(img.inside(r.1 + go) && img.inside(r.3 + go)) {
-                return End::Border;
-            }
+        let fits = |len: f64| {
+            let go = axis * (out * len);
+            img.inside(r.1 + go) && img.inside(r.3 + go)
+        };
+        let beyond = |len: f64| {
+            let go = axis * (out * len);
             match band_at(img, r.1 + go, r.3 + go, a.polarity) {
                 Some((_, inside))
                     if inside >= SATURATED * img.headroom || inside > brightest() + 10.0 =>
                 {
-                    return End::Bright
+                    Some(End::Bright)
                 }
-                Some((c, _)) if c < 0.5 * band_contrast => return End::Closed,
-                _ => {}
+                Some((c, _)) if c < 0.5 * band_contrast => Some(End::Closed),
+                _ => None,
             }
+        };
+        let mut last = 0.0;
+        for k in 1..=3 {
+            let len = (0.5 * k as f64 * med).max(6.0 * k as f64);
+            if fits(len) {
+                if let Some(e) = beyond(len) {
+                    return e;
+                }
+                last = len;
+                continue;
+            }
+            let (mut lo, mut hi) = (last, len);
+            for _ in 0..12 {
+                let mid = 0.5 * (lo + hi);
+                if fits(mid) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            // Within a quarter width of the border the band reaches it (and a section there
+            // reads the border's vignetting and JPEG blocks as often as the band's end).
+            if lo >= last + (0.25 * med).max(6.0) {
+                for j in 1..=4 {
+                    if let Some(e) = beyond(last + (lo - last) * j as f64 / 4.0) {
+                        return e;
+                    }
+                }
+            }
+            return End::Border;
         }
         End::Open
     };
