@@ -84,9 +84,15 @@ pub struct WidthTracker {
     width: u32,
     height: u32,
     seeded: bool,
+    /// The user's seeds, one on each edge: where a seeded tracker starts, and what the bead
+    /// it finds again once lost must agree with.
+    seeds: Option<[V2; 2]>,
     edges: Option<[Edge; 2]>,
     /// No frame has been measured since the start or the last (re)acquisition.
     fresh: bool,
+    /// The edges were found by the finder (at the start of an automatic tracker, or again
+    /// near the seeds), not put at the seeds.
+    from_finder: bool,
     /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
     capture: bool,
     /// What the last frame's measurement read (the next frames' decode region).
@@ -106,7 +112,8 @@ const WINDOW: i32 = 128;
 /// edges and the pool move between frames (a frame that needs more is decoded whole). On the
 /// Xiris footage 8 rows had 23–29 of 150 frames decoded again, 24 rows 9–14, 32 rows 8–12.
 const REGION_MARGIN: usize = 24;
-/// Frames with an edge lost after which an automatic tracker looks for the bead afresh.
+/// Frames with an edge lost after which a tracker looks for the bead afresh (near its seeds, if
+/// it has them).
 const REACQUIRE_AFTER: u32 = 3;
 
 /// The confidence of a frame, 0..1: the product of
@@ -283,6 +290,14 @@ fn polyline_length(p: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
+/// The two edges at the user's seeds: each along the perpendicular of the line between them,
+/// facing the other.
+fn seed_edges([pa, pb]: [V2; 2]) -> [Edge; 2] {
+    let m = (pb - pa).try_normalize(1e-9).unwrap_or(V2::new(1.0, 0.0));
+    let d = perp(m);
+    [Edge::at(pa, d, m, None), Edge::at(pb, d, -m, None)]
+}
+
 /// Share of the best candidate's score a wider band behind a seam needs to be taken instead.
 const SEAM_SCORE: f64 = 0.8;
 
@@ -296,6 +311,8 @@ struct Candidate {
     pool_end: Option<V2>,
     /// The run's direction, from the pool end.
     dir: V2,
+    /// Each edge's line through the run's first and last points on it: (point, unit direction).
+    lines: [(V2, V2); 2],
 }
 
 impl Candidate {
@@ -304,6 +321,10 @@ impl Candidate {
         let dir = (r.mid(n - 1) - r.mid(0))
             .try_normalize(1e-9)
             .unwrap_or(V2::new(1.0, 0.0));
+        let line = |c: &[[f64; 2]]| {
+            let (p, q) = (V2::new(c[0][0], c[0][1]), V2::new(c[n - 1][0], c[n - 1][1]));
+            (p, (q - p).try_normalize(1e-9).unwrap_or(dir))
+        };
         Self {
             score,
             confidence,
@@ -311,7 +332,21 @@ impl Candidate {
             width_px,
             pool_end: r.pool_seen.then(|| r.mid(0)),
             dir,
+            lines: [line(&r.curves[0]), line(&r.curves[1])],
         }
+    }
+
+    /// Whether the user's two seeds lie one on each of this band's edges (their lines carried
+    /// past the run, where seeds under glare are): within a sixth of the width, 8 px at least.
+    fn agrees_with(&self, seeds: &[V2; 2]) -> bool {
+        let tol = (self.width_px / 6.0).max(8.0);
+        let off = |s: V2, (p, d): (V2, V2)| {
+            let q = s - p;
+            (q.x * d.y - q.y * d.x).abs()
+        };
+        let [l0, l1] = self.lines;
+        (off(seeds[0], l0) <= tol && off(seeds[1], l1) <= tol)
+            || (off(seeds[0], l1) <= tol && off(seeds[1], l0) <= tol)
     }
 
     /// Whether this band leaves the pool `seam` runs into, the other way, and is wider by half
@@ -363,17 +398,17 @@ impl WidthTracker {
                         "the two width seeds are {gap:.1} pixels apart; put one on each edge of the bead"
                     )));
                 }
-                let m = (pb - pa) / gap;
-                let d = perp(m);
-                Some([Edge::at(pa, d, m, None), Edge::at(pb, d, -m, None)])
+                Some([pa, pb])
             }
         };
         Ok(Self {
             width,
             height,
             seeded: config.seeds.is_some(),
-            edges,
+            seeds: edges,
+            edges: edges.map(seed_edges),
             fresh: true,
+            from_finder: false,
             capture: false,
             reads: Reads::new(height as usize),
         })
@@ -390,7 +425,8 @@ impl WidthTracker {
     /// seam: where a narrower band runs into the same pool from the other side (the joint ahead
     /// of the arc), the bead is the wider one behind it, if it scores nearly as well. The
     /// frame's dominant orientations are tried first, the sweep between them only when they
-    /// give no confident candidate (it costs about eight times as much).
+    /// give no confident candidate (it costs about eight times as much). A seeded tracker that
+    /// lost the bead takes only candidates its seeds lie on ([`Candidate::agrees_with`]).
     fn acquire<P: Sample>(
         &self,
         mat: &Mat,
@@ -407,7 +443,9 @@ impl WidthTracker {
             }
             for f in finder.find(&mut debug.candidate_lines, pass)? {
                 if let Some(c) = self.probe(view, &f) {
-                    found.push(c);
+                    if self.seeds.is_none_or(|s| c.agrees_with(&s)) {
+                        found.push(c);
+                    }
                 }
             }
         }
@@ -456,7 +494,7 @@ impl WidthTracker {
             inward: e.inward,
             polarity: e.polarity,
             tol_deg: if self.fresh {
-                if self.seeded {
+                if !self.from_finder {
                     25.0
                 } else {
                     8.0
@@ -499,8 +537,8 @@ impl WidthTracker {
                 }
             }
         }
-        // Just found automatically: the finder's line is the start (its probe traced from it).
-        if self.fresh && !self.seeded {
+        // Just found by the finder: its line is the start (its probe traced from it).
+        if self.fresh && self.from_finder {
             if let Some(c) = refine_edge(view, e, None, knot, false) {
                 if implausible(e, &c, true).is_none() {
                     return Ok(Ok(c));
@@ -624,6 +662,13 @@ impl WidthTracker {
                 Some(edges) => {
                     self.edges = Some(edges);
                     self.fresh = true;
+                    self.from_finder = true;
+                }
+                // Nothing near the seeds: start from them again.
+                None if self.seeds.is_some() => {
+                    self.edges = self.seeds.map(seed_edges);
+                    self.fresh = true;
+                    self.from_finder = false;
                 }
                 None => {
                     out.warnings.push((
@@ -734,7 +779,9 @@ impl WidthTracker {
             }
             self.fresh = false;
         }
-        let give_up = !self.seeded && next.iter().any(|e| e.lost >= REACQUIRE_AFTER);
+        // Lost for a few frames, a tracker looks for the bead afresh (a seeded one near its
+        // seeds): the frame's evidence wins over the last curve.
+        let give_up = next.iter().any(|e| e.lost >= REACQUIRE_AFTER);
         self.edges = if give_up { None } else { Some(next) };
         Ok(out)
     }
