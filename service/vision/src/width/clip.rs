@@ -13,6 +13,7 @@
 //! bead lit near the clip, was tried: it moved a held-out look's bias by a fifth, and beside
 //! glare, whose halo climbs to the clip, it derailed traces; not kept.)
 
+use super::lines::median;
 use super::trace::{Frame, Point, STEP};
 use crate::grey::{GreyView, Sample};
 
@@ -153,13 +154,13 @@ pub(crate) fn at_edge<P: Sample>(
     (sigma >= 1.0).then(|| Declip::for_noise(sigma))
 }
 
-/// 1.4826 × the median absolute deviation from the median.
+/// 1.4826 × the median absolute deviation from the median (0 for no values).
 fn robust_sigma(v: &mut [f64]) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let med = v[v.len() / 2];
+    let Some(med) = median(v) else {
+        return 0.0;
+    };
     let mut dev: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
-    dev.sort_by(|a, b| a.total_cmp(b));
-    1.4826 * dev[dev.len() / 2]
+    1.4826 * median(&mut dev).unwrap_or(0.0)
 }
 
 #[cfg(test)]

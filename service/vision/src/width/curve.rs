@@ -2,6 +2,8 @@
 //! own (s along, t across) frame. A penalised cubic B-spline (P-spline) fitted by iteratively reweighted least squares
 //! with Tukey's biweight: ripple is followed, spatter, glare and tint stripes are outliers. Pure maths, no images.
 
+use super::lines::median;
+
 /// A fitted edge curve and which points it kept.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Curve {
@@ -174,15 +176,6 @@ fn fit_weighted(
     }
     solve_band(&mut a, &mut b)?;
     Some(b)
-}
-
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let m = v.len() / 2;
-    v.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
-    Some(v[m])
 }
 
 /// The least residual scale taken, pixels (sub-pixel peaks are not better than this).
