@@ -165,7 +165,49 @@ fn robust_sigma(v: &mut [f64]) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::lines::V2;
     use super::*;
+
+    /// A vertical edge at x = 100 of a 200 × 100 image: `dark` grey left of it, 60 right,
+    /// under Gaussian noise σ 12 clipped at 0 and 255; the points traced along it.
+    fn clipped_edge(dark: f64) -> (Vec<u8>, Frame, Vec<Point>) {
+        let mut rng = weldvision_geometry::rng::Rng::new(7);
+        let pixels = (0..200 * 100)
+            .map(|i| {
+                let level = if i % 200 < 100 { dark } else { 60.0 };
+                (level + 12.0 * rng.normal()).round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        let frame = Frame {
+            origin: V2::new(99.5, 0.0),
+            d: V2::new(0.0, 1.0),
+            n: V2::new(1.0, 0.0),
+        };
+        let points = (0..30)
+            .map(|k| Point {
+                s: 5.0 + 3.0 * k as f64,
+                t: 0.0,
+                peak: 20.0,
+            })
+            .collect();
+        (pixels, frame, points)
+    }
+
+    #[test]
+    fn a_dark_side_at_black_is_seen_and_its_noise_read_from_the_bright_side() {
+        let (pixels, frame, points) = clipped_edge(4.0);
+        let img = GreyView::new(200, 100, 200, &pixels).unwrap();
+        let d = at_edge(&img, &frame, &points, 1.0).expect("clipping at black is seen");
+        // The table's step is 4σ / 64: σ from the bright side's neighbouring differences.
+        let sigma = d.step * N as f64 / REACH;
+        assert!((sigma - 12.0).abs() < 2.5, "σ {sigma}");
+        // The other polarity puts the dark side on the right, where nothing is clipped.
+        assert!(at_edge(&img, &frame, &points, -1.0).is_none());
+        // A dark side well above black shows no clipping.
+        let (pixels, frame, points) = clipped_edge(40.0);
+        let img = GreyView::new(200, 100, 200, &pixels).unwrap();
+        assert!(at_edge(&img, &frame, &points, 1.0).is_none());
+    }
 
     #[test]
     fn the_table_inverts_the_clipped_mean() {
