@@ -9,6 +9,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::coarse::Segment;
+use super::edge::perp;
 use super::lines::{clip_line, V2};
 use crate::grey::GreyView;
 use crate::VisionError;
@@ -32,7 +33,7 @@ impl Found {
     fn same_band(&self, other: &Found) -> bool {
         let sep = (self.seeds[1] - self.seeds[0]).norm();
         let near = (0.1 * sep).max(4.0);
-        let n = V2::new(-self.dir.y, self.dir.x);
+        let n = perp(self.dir);
         let across = |p: V2| {
             self.seeds
                 .iter()

@@ -83,7 +83,6 @@ pub struct WidthFrame {
 pub struct WidthTracker {
     width: u32,
     height: u32,
-    seeded: bool,
     /// The user's seeds, one on each edge: where a seeded tracker starts, and what the bead
     /// it finds again once lost must agree with.
     seeds: Option<[V2; 2]>,
@@ -340,10 +339,7 @@ impl Candidate {
     /// past the run, where seeds under glare are): within a sixth of the width, 8 px at least.
     fn agrees_with(&self, seeds: &[V2; 2]) -> bool {
         let tol = (self.width_px / 6.0).max(8.0);
-        let off = |s: V2, (p, d): (V2, V2)| {
-            let q = s - p;
-            (q.x * d.y - q.y * d.x).abs()
-        };
+        let off = |s: V2, (p, d): (V2, V2)| (s - p).dot(&perp(d)).abs();
         let [l0, l1] = self.lines;
         (off(seeds[0], l0) <= tol && off(seeds[1], l1) <= tol)
             || (off(seeds[0], l1) <= tol && off(seeds[1], l0) <= tol)
@@ -373,7 +369,7 @@ impl WidthTracker {
                 "a {width}×{height} frame cannot be measured; frames must be 32 to 16384 pixels a side"
             )));
         }
-        let edges = match config.seeds {
+        let seeds = match config.seeds {
             None => None,
             Some([a, b]) => {
                 for (i, s) in [a, b].iter().enumerate() {
@@ -404,9 +400,8 @@ impl WidthTracker {
         Ok(Self {
             width,
             height,
-            seeded: config.seeds.is_some(),
-            seeds: edges,
-            edges: edges.map(seed_edges),
+            seeds,
+            edges: seeds.map(seed_edges),
             fresh: true,
             from_finder: false,
             capture: false,
@@ -477,7 +472,7 @@ impl WidthTracker {
         let run_px = polyline_length(&r.curves[0]);
         let view_of_run = run_in_view(&r, (self.width, self.height));
         let width_px = width_spread(&r).0;
-        let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeded);
+        let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeds.is_some());
         let score = confidence * (run_px / width_px).min(RUN_WIDTHS);
         (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r))
     }
@@ -760,7 +755,8 @@ impl WidthTracker {
             let run_px = polyline_length(&r.curves[0]);
             let view_of_run = run_in_view(&r, (self.width, self.height));
             out.coverage = view_of_run.coverage;
-            out.confidence = frame_confidence(a, b, &r, view_of_run, self.seeded).clamp(0.0, 1.0);
+            out.confidence =
+                frame_confidence(a, b, &r, view_of_run, self.seeds.is_some()).clamp(0.0, 1.0);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;

@@ -3,7 +3,7 @@
 //! Owns where a width may be measured; the sections on the work surface are `width_profile`'s.
 
 use super::edge::EdgeCurve;
-use super::lines::V2;
+use super::lines::{clip_line, V2};
 use crate::grey::{GreyView, Sample};
 
 /// Both edges sampled at the same places along the bead, from the pool end.
@@ -340,10 +340,12 @@ pub(crate) fn measuring_run<P: Sample>(
     // 220 px from the border); only a band that goes on to the border, or ends within a
     // quarter of its width of it, runs out of view.
     let end = |r: &Row, out: f64| {
-        let fits = |len: f64| {
-            let go = axis * (out * len);
-            img.inside(r.1 + go) && img.inside(r.3 + go)
-        };
+        // The farthest the end section can be carried out and stay in the image.
+        let reach = [r.1, r.3]
+            .iter()
+            .map(|&p| clip_line(p, axis * out, img.width, img.height, 1e-6).map_or(0.0, |c| c.1))
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0);
         let beyond = |len: f64| {
             let go = axis * (out * len);
             match band_at(img, r.1 + go, r.3 + go, a.polarity) {
@@ -359,27 +361,18 @@ pub(crate) fn measuring_run<P: Sample>(
         let mut last = 0.0;
         for k in 1..=3 {
             let len = (0.5 * k as f64 * med).max(6.0 * k as f64);
-            if fits(len) {
+            if len < reach {
                 if let Some(e) = beyond(len) {
                     return e;
                 }
                 last = len;
                 continue;
             }
-            let (mut lo, mut hi) = (last, len);
-            for _ in 0..12 {
-                let mid = 0.5 * (lo + hi);
-                if fits(mid) {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
             // Within a quarter width of the border the band reaches it (and a section there
             // reads the border's vignetting and JPEG blocks as often as the band's end).
-            if lo >= last + (0.25 * med).max(6.0) {
+            if reach >= last + (0.25 * med).max(6.0) {
                 for j in 1..=4 {
-                    if let Some(e) = beyond(last + (lo - last) * j as f64 / 4.0) {
+                    if let Some(e) = beyond(last + (reach - last) * j as f64 / 4.0) {
                         return e;
                     }
                 }
