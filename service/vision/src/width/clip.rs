@@ -1,6 +1,6 @@
-//! Sensor noise clipped at black beside a dark edge, and its undoing: whether an edge's dark side
-//! shows it (pixels at 0 beside a traced edge) and the table from the mean grey seen to the mean
-//! grey the scene had there.
+//! Sensor noise clipped beside an edge: at black, whether an edge's dark side shows it (pixels at
+//! 0 beside a traced edge) and the table from the mean grey seen to the mean grey the scene had
+//! there; at the top, how much of the bright side is clipped and what that leaves uncertain.
 //!
 //! Where the dark side's level lies within the noise of black, the sensor (and the JPEG decoder
 //! after it) clips the noise's low half at 0, so the mean grey seen is raised: by σ·φ(0) ≈ 0.4σ
@@ -11,7 +11,8 @@
 //! are local means, so g⁻¹ applied to each profile sample gives back the scene's grey. σ comes
 //! from the edge's bright side, which nothing clips. (The same at the sensor's top, a bright
 //! bead lit near the clip, was tried: it moved a held-out look's bias by a fifth, and beside
-//! glare, whose halo climbs to the clip, it derailed traces; not kept.)
+//! glare, whose halo climbs to the clip, it derailed traces; not kept. There the share of the
+//! bright side at the top is read instead and stated as an uncertainty of the edge's place.)
 
 use super::lines::median;
 use super::trace::{Frame, Point, STEP};
@@ -154,6 +155,53 @@ pub(crate) fn at_edge<P: Sample>(
     (sigma >= 1.0).then(|| Declip::for_noise(sigma))
 }
 
+/// The bright side of an edge traced at `points` (as [`at_edge`]): the share of its pixels at
+/// the sensor's top, and the mean grey step from the dark side to the bright side, both read at
+/// [`SIDE_PX`] (every other point). `None` where too few pixels could be read.
+pub(crate) fn bright_side<P: Sample>(
+    img: &GreyView<P>,
+    frame: &Frame,
+    points: &[Point],
+    pol: f64,
+) -> Option<(f64, f64)> {
+    let pixel = |s: f64, t: f64| {
+        let q = frame.at(s, t);
+        img.bilinear(q.x.round(), q.y.round())
+    };
+    let top = 255.0 * img.headroom - 0.5;
+    let (mut n, mut at_top, mut bright, mut dark) = (0usize, 0usize, 0.0, 0.0);
+    for o in SIDE_PX {
+        for p in points.iter().step_by(2) {
+            if let (Some(b), Some(d)) = (pixel(p.s, p.t + pol * o), pixel(p.s, p.t - pol * o)) {
+                n += 1;
+                at_top += usize::from(b >= top);
+                bright += b;
+                dark += d;
+            }
+        }
+    }
+    (n >= 10).then(|| (at_top as f64 / n as f64, (bright - dark) / n as f64))
+}
+
+/// The share of an edge's bright-side pixels at the sensor's top from which its place is
+/// uncertain by a part of its ramp (as [`MIN_ZEROS`] at black), and the share at which by all of it.
+const CLIPPED_SHARES: [f64; 2] = [0.02, 0.22];
+
+/// The standard uncertainty of an edge's place, pixels, when its bright side is clipped at the
+/// sensor's top on `share` of its pixels: noise clipped there lowers the bright side's mean as
+/// it raises a dark side's at black, the ramp's top flattens and the gradient peak moves towards
+/// the dark side, by up to the ramp's scale σ = step / (peak · √(2π)) (of a Gaussian-blurred
+/// step). Undoing it as at black was tried and not kept (see the module's opening), so it is
+/// stated instead: 0 below 2 % of the pixels, σ from 22 %, linear between.
+pub(crate) fn clipped_ramp_u_px(share: f64, step: f64, peak: f64) -> f64 {
+    if peak <= 0.0 || step <= 0.0 {
+        return 0.0;
+    }
+    let sigma = step / (peak * (2.0 * std::f64::consts::PI).sqrt());
+    let [lo, hi] = CLIPPED_SHARES;
+    sigma * ((share - lo) / (hi - lo)).clamp(0.0, 1.0)
+}
+
 /// 1.4826 × the median absolute deviation from the median (0 for no values).
 fn robust_sigma(v: &mut [f64]) -> f64 {
     let Some(med) = median(v) else {
@@ -207,6 +255,37 @@ mod tests {
         let (pixels, frame, points) = clipped_edge(40.0);
         let img = GreyView::new(200, 100, 200, &pixels).unwrap();
         assert!(at_edge(&img, &frame, &points, 1.0).is_none());
+    }
+
+    #[test]
+    fn a_bright_side_at_the_top_is_counted_and_makes_the_edge_uncertain_by_its_ramp() {
+        // Bright side at 250 under σ 12: about a third of its pixels clip at 255.
+        let (pixels, frame, points) = clipped_edge(4.0);
+        let bright: Vec<u8> = pixels
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                if i % 200 < 100 {
+                    v
+                } else {
+                    v.saturating_add(190)
+                }
+            })
+            .collect();
+        let img = GreyView::new(200, 100, 200, &bright).unwrap();
+        let (share, step) = bright_side(&img, &frame, &points, 1.0).unwrap();
+        assert!((0.2..0.5).contains(&share), "share {share}");
+        assert!((step - 240.0).abs() < 10.0, "step {step}");
+        // The plain image's bright side (60) never reaches the top.
+        let img = GreyView::new(200, 100, 200, &pixels).unwrap();
+        assert_eq!(bright_side(&img, &frame, &points, 1.0).unwrap().0, 0.0);
+        // A step of 100 grey with a peak of 20 grey/px is a ramp of σ 2 px: all of it from 22 %
+        // of the pixels clipped, none below 2 %, half between.
+        let sigma = 100.0 / (20.0 * (2.0 * std::f64::consts::PI).sqrt());
+        assert!((clipped_ramp_u_px(0.3, 100.0, 20.0) - sigma).abs() < 1e-12);
+        assert!((clipped_ramp_u_px(0.12, 100.0, 20.0) - 0.5 * sigma).abs() < 1e-12);
+        assert_eq!(clipped_ramp_u_px(0.01, 100.0, 20.0), 0.0);
+        assert_eq!(clipped_ramp_u_px(0.3, 100.0, 0.0), 0.0);
     }
 
     #[test]

@@ -66,6 +66,9 @@ pub(crate) struct EdgeCurve {
     pub polarity: f64,
     /// The knot spacing of the curve, pixels.
     pub knot: f64,
+    /// The standard uncertainty of the edge's place from its bright side being clipped at the
+    /// sensor's top, pixels ([`clip::clipped_ramp_u_px`]; 0 where it is not).
+    pub clipped_px: f64,
 }
 
 impl EdgeCurve {
@@ -246,6 +249,9 @@ pub(super) fn refine_edge<P: Sample>(
     }
     peaks.sort_by(|a, b| a.total_cmp(b));
     let contrast = *peaks.get(peaks.len() / 2)?;
+    let clipped_px = clip::bright_side(img, &frame, &pts, polarity).map_or(0.0, |(share, step)| {
+        clip::clipped_ramp_u_px(share, step, contrast)
+    });
     Some(EdgeCurve {
         frame,
         attempted: pts.len(),
@@ -257,5 +263,6 @@ pub(super) fn refine_edge<P: Sample>(
         contrast,
         polarity,
         knot,
+        clipped_px,
     })
 }

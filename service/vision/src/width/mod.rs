@@ -215,14 +215,16 @@ fn width_spread(r: &run::Run) -> (f64, f64) {
 /// clean easy frames (errors ≈ 0.015 px) a floor of 0.05 px made u 4× the error, so it is small.
 const EDGE_FLOOR_PX: f64 = 0.01;
 
-/// The standard uncertainty of the mean width from the edges, pixels, of two parts: the
+/// The standard uncertainty of the mean width from the edges, pixels, of three parts: the
 /// edge fits' statistical part (each curve's residual over the square root of its points,
-/// neighbouring profiles counted as one: they share blur and the 1-2-1 mean) and each edge's
-/// systematic floor, [`EDGE_FLOOR_PX`]. What the run leaves unseen is the caller's
+/// neighbouring profiles counted as one: they share blur and the 1-2-1 mean), each edge's
+/// systematic floor, [`EDGE_FLOOR_PX`], and where an edge's bright side is clipped at the
+/// sensor's top, the part of its ramp the peak may have moved by ([`clip::clipped_ramp_u_px`]). What the run leaves unseen is the caller's
 /// ([`WidthFrame::coverage`]): only on the work surface is a trend along the bead a width's.
 fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
     let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
-    (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2)).sqrt()
+    (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2) + a.clipped_px.powi(2) + b.clipped_px.powi(2))
+        .sqrt()
 }
 
 /// Where a run lies in the image: the share of the bead's chord through the image (the line
@@ -466,7 +468,7 @@ impl WidthTracker {
         let knot = knot_for(&edges);
         let a = refine_edge(view, &edges[0], None, knot, false)?;
         let b = refine_edge(view, &edges[1], None, knot, false)?;
-        let r = run::measuring_run(view, &a, &b).ok()?;
+        let r = run::measuring_run(view, &a, &b, false).ok()?;
         // A bead runs on for several of its widths; a pool or a light column does not
         // (counted up to [`RUN_WIDTHS`]).
         let run_px = polyline_length(&r.curves[0]);
@@ -696,7 +698,7 @@ impl WidthTracker {
                     "the two edges found are {apart:.1} px apart across the bead; not a bead"
                 ))
             } else {
-                run::measuring_run(view, a, b)
+                run::measuring_run(view, a, b, self.seeds.is_some())
             };
             match found {
                 Ok(r) => run = Some(r),

@@ -185,11 +185,15 @@ fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
 
 /// Finds the run; `Err` says why there is none. A section is measured where both curves are
 /// data and bound a band brighter (or darker, as the edges say) than both sides by at least
-/// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such.
+/// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such, and not saturated
+/// inside, unless `seeded` and the band is bright: a bright bead near the pool is often lit
+/// to the sensor's top, and with its edges given it is that bead (found without seeds, a
+/// saturated band is as likely glare, a light column or a white chessboard square).
 pub(crate) fn measuring_run<P: Sample>(
     img: &GreyView<P>,
     a: &EdgeCurve,
     b: &EdgeCurve,
+    seeded: bool,
 ) -> Result<Run, String> {
     if a.polarity != b.polarity {
         return Err(
@@ -219,6 +223,7 @@ pub(crate) fn measuring_run<P: Sample>(
         ));
     }
     let n = ((x1 - x0) / STEP).floor() as usize + 1;
+    let bright_seeded = seeded && a.polarity > 0.0;
     // Per section: the two points, their s, the band test and the local width.
     let mut rows: Vec<Option<Row>> = Vec::with_capacity(n);
     for k in 0..n {
@@ -231,11 +236,12 @@ pub(crate) fn measuring_run<P: Sample>(
                     && along_axis(b, sb, axis) =>
             {
                 // A band the wrong way round (the pool's light inside a dark bead) or saturated
-                // is no bead; a weak one (a tint stripe across it) may be, if its stretch
+                // (but a seeded bright bead's) is no bead; a weak one (a tint stripe across it) may be, if its stretch
                 // is mostly clear (see `stretches`).
                 band_at(img, qa, qb, a.polarity)
                     .filter(|&(c, inside)| {
-                        c > -MIN_SIDE_CONTRAST && inside < SATURATED * img.headroom
+                        c > -MIN_SIDE_CONTRAST
+                            && (bright_seeded || inside < SATURATED * img.headroom)
                     })
                     .map(|(c, _)| (sa, qa, sb, qb, c, (qb - qa).norm()))
             }
