@@ -114,7 +114,6 @@ impl Along {
     }
 }
 
-/// Centroid and unit direction of the total-least-squares line through the points.
 /// The sampling part of a mean width's uncertainty: the run is `coverage` of the bead in view
 /// and the width varies along it, so the mean of the rest may differ. The standard error of
 /// the mean of `widths` (local widths at equal steps, in order along the bead) from blocks a
@@ -141,6 +140,7 @@ pub fn unseen_u(widths: &[f64], step: f64, coverage: f64) -> f64 {
     (var / blocks as f64).sqrt() * (1.0 - coverage.clamp(0.0, 1.0)).sqrt()
 }
 
+/// Centroid and unit direction of the total-least-squares line through the points.
 fn principal_axis(points: &[V2]) -> Option<(V2, V2)> {
     let n = points.len() as f64;
     if points.len() < 2 {

@@ -282,9 +282,12 @@ pub(crate) fn measuring_run<P: Sample>(
         return Err("no stretch of bead where both edges bound a band unlike both sides".into());
     };
     let kept: Vec<&Row> = keep.iter().filter_map(|&i| rows[i].as_ref()).collect();
-    // A bead seen over less than half its width is a guess, not a measurement.
+    // A bead seen over less than half its width is a guess, not a measurement; with seeds (the
+    // user's word that these are its edges) a quarter: a wide bead near the pool, its middle
+    // under glare, shows both edges over a short stretch only, and the frame's confidence
+    // then says how little of it was seen.
     let seen = kept.len() as f64 * STEP;
-    if seen < 0.5 * med {
+    if seen < if seeded { 0.25 } else { 0.5 } * med {
         return Err(format!(
             "the two edges bound a band over {seen:.0} px only, less than half its width ({med:.0} px)"
         ));
