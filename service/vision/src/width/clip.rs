@@ -157,7 +157,8 @@ pub(crate) fn at_edge<P: Sample>(
 
 /// The bright side of an edge traced at `points` (as [`at_edge`]): the share of its pixels at
 /// the sensor's top, and the mean grey step from the dark side to the bright side, both read at
-/// [`SIDE_PX`] (every other point). `None` where too few pixels could be read.
+/// [`SIDE_PX`] (every other point), leaving out points whose bright side is saturated at both
+/// (under glare: a patch of the edge, not its level). `None` where too few pixels could be read.
 pub(crate) fn bright_side<P: Sample>(
     img: &GreyView<P>,
     frame: &Frame,
@@ -170,15 +171,20 @@ pub(crate) fn bright_side<P: Sample>(
     };
     let top = 255.0 * img.headroom - 0.5;
     let (mut n, mut at_top, mut bright, mut dark) = (0usize, 0usize, 0.0, 0.0);
-    for o in SIDE_PX {
-        for p in points.iter().step_by(2) {
-            if let (Some(b), Some(d)) = (pixel(p.s, p.t + pol * o), pixel(p.s, p.t - pol * o)) {
-                n += 1;
-                at_top += usize::from(b >= top);
-                bright += b;
-                dark += d;
-            }
+    for p in points.iter().step_by(2) {
+        let read = SIDE_PX.map(|o| (pixel(p.s, p.t + pol * o), pixel(p.s, p.t - pol * o)));
+        let [(Some(b0), Some(d0)), (Some(b1), Some(d1))] = read else {
+            continue;
+        };
+        // Saturated at both offsets, the bright side lies under glare (its level is the
+        // glare's); one of the two is noise clipped at a level near the top.
+        if b0 >= top && b1 >= top {
+            continue;
         }
+        n += 2;
+        at_top += usize::from(b0 >= top) + usize::from(b1 >= top);
+        bright += b0 + b1;
+        dark += d0 + d1;
     }
     (n >= 10).then(|| (at_top as f64 / n as f64, (bright - dark) / n as f64))
 }
