@@ -113,10 +113,7 @@ pub(crate) fn at_edge<P: Sample>(
     points: &[Point],
     pol: f64,
 ) -> Option<Declip> {
-    let pixel = |s: f64, t: f64| {
-        let q = frame.at(s, t);
-        img.bilinear(q.x.round(), q.y.round())
-    };
+    let pixel = |s: f64, t: f64| pixel_at(img, frame, s, t);
     let (mut zeros, mut dark) = (0usize, 0usize);
     for o in SIDE_PX {
         // Every other point: as many pixels as the clipping needs to show, half the reads.
@@ -165,10 +162,7 @@ pub(crate) fn bright_side<P: Sample>(
     points: &[Point],
     pol: f64,
 ) -> Option<(f64, f64)> {
-    let pixel = |s: f64, t: f64| {
-        let q = frame.at(s, t);
-        img.bilinear(q.x.round(), q.y.round())
-    };
+    let pixel = |s: f64, t: f64| pixel_at(img, frame, s, t);
     let top = 255.0 * img.headroom - 0.5;
     let (mut n, mut at_top, mut bright, mut dark) = (0usize, 0usize, 0.0, 0.0);
     for p in points.iter().step_by(2) {
@@ -206,6 +200,12 @@ pub(crate) fn clipped_ramp_u_px(share: f64, step: f64, peak: f64) -> f64 {
     let sigma = step / (peak * (2.0 * std::f64::consts::PI).sqrt());
     let [lo, hi] = CLIPPED_SHARES;
     sigma * ((share - lo) / (hi - lo)).clamp(0.0, 1.0)
+}
+
+/// The grey of the pixel nearest (s, t) in `frame`; `None` outside the image.
+fn pixel_at<P: Sample>(img: &GreyView<P>, frame: &Frame, s: f64, t: f64) -> Option<f64> {
+    let q = frame.at(s, t);
+    img.bilinear(q.x.round(), q.y.round())
 }
 
 /// 1.4826 × the median absolute deviation from the median (0 for no values).

@@ -219,8 +219,9 @@ const EDGE_FLOOR_PX: f64 = 0.01;
 /// edge fits' statistical part (each curve's residual over the square root of its points,
 /// neighbouring profiles counted as one: they share blur and the 1-2-1 mean), each edge's
 /// systematic floor, [`EDGE_FLOOR_PX`], and where an edge's bright side is clipped at the
-/// sensor's top, the part of its ramp the peak may have moved by ([`clip::clipped_ramp_u_px`]). What the run leaves unseen is the caller's
-/// ([`WidthFrame::coverage`]): only on the work surface is a trend along the bead a width's.
+/// sensor's top, the part of its ramp the peak may have moved by ([`clip::clipped_ramp_u_px`]).
+/// What the run leaves unseen is the caller's ([`WidthFrame::coverage`]): only on the work
+/// surface is a trend along the bead a width's.
 fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
     let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
     (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2) + a.clipped_px.powi(2) + b.clipped_px.powi(2))

@@ -236,8 +236,8 @@ pub(crate) fn measuring_run<P: Sample>(
                     && along_axis(b, sb, axis) =>
             {
                 // A band the wrong way round (the pool's light inside a dark bead) or saturated
-                // (but a seeded bright bead's) is no bead; a weak one (a tint stripe across it) may be, if its stretch
-                // is mostly clear (see `stretches`).
+                // (but a seeded bright bead's) is no bead; a weak one (a tint stripe across it)
+                // may be, if its stretch is mostly clear (see `stretches`).
                 band_at(img, qa, qb, a.polarity)
                     .filter(|&(c, inside)| {
                         c > -MIN_SIDE_CONTRAST
@@ -287,9 +287,14 @@ pub(crate) fn measuring_run<P: Sample>(
     // under glare, shows both edges over a short stretch only, and the frame's confidence
     // then says how little of it was seen.
     let seen = kept.len() as f64 * STEP;
-    if seen < if seeded { 0.25 } else { 0.5 } * med {
+    let (least, share) = if seeded {
+        (0.25, "a quarter")
+    } else {
+        (0.5, "half")
+    };
+    if seen < least * med {
         return Err(format!(
-            "the two edges bound a band over {seen:.0} px only, less than half its width ({med:.0} px)"
+            "the two edges bound a band over {seen:.0} px only, less than {share} its width ({med:.0} px)"
         ));
     }
     let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
