@@ -57,13 +57,13 @@ async function guarded(work) {
 }
 
 // ---- Tabs.
-const tabs = ["models", "calibrate", "pose", "live", "welds"];
+const tabs = ["models", "calibrate", "pose", "plane", "live", "welds"];
 function selectTab(name) {
   for (const t of tabs) {
     $(`#tab-${t}`).setAttribute("aria-selected", String(t === name));
     $(`#panel-${t}`).hidden = t !== name;
   }
-  if (name === "pose" || name === "live") refreshModelChoices();
+  if (name === "pose" || name === "live" || name === "plane") refreshModelChoices();
   if (name === "live") guarded(refreshSessions);
   if (name === "welds") guarded(() => loadWelds()); // welds.js
 }
@@ -105,7 +105,7 @@ async function loadModels(select) {
   else $("#model-detail").innerHTML = "<p>Pick a model to see its calibration.</p>";
 }
 function refreshModelChoices() {
-  for (const id of ["#pose-model", "#live-model"]) {
+  for (const id of ["#pose-model", "#live-model", "#plane-model"]) {
     const sel = $(id), keep = sel.value;
     sel.innerHTML = models.map((m) => `<option value="${esc(m.id)}">${esc(m.name)} (rev ${m.revision})</option>`).join("");
     if (keep && models.some((m) => m.id === keep)) sel.value = keep;
@@ -128,7 +128,7 @@ async function showModel(id) {
       <tr><th>distortion</th><td><code>${m.dist.map((d) => fmt(d, 5)).join(", ")}</code></td></tr>
       <tr><th>RMS error</th><td>${fmt(m.rms_px)} px</td></tr>
       <tr><th>pose</th><td>${p ? `camera at t<sub>NC</sub> = ${vec(p.t_nc, 2)} mm; Euler ψθφ ${vec(p.euler_deg[0], 2)}° or ${vec(p.euler_deg[1], 2)}°` : "not set (Pose tab)"}</td></tr>
-      <tr><th>light plane</th><td>${lp ? `n = ${vec(lp.n, 4)}, d = ${fmt(lp.d, 3)} mm, RMS ${fmt(lp.rms_mm, 4)} mm over ${lp.points} points` : "not calibrated"}</td></tr>
+      <tr><th>light plane</th><td>${lp ? `${lp.n ? `n = ${vec(lp.n, 4)}, d = ${fmt(lp.d, 3)} mm (nozzle frame); ` : ""}camera frame n = ${vec(lp.n_c, 4)}, d = ${fmt(lp.d_c, 3)} mm${lp.u ? ` ± ${fmt(lp.u.angle_deg, 3)}°, ± ${fmt(lp.u.d_mm, 3)} mm` : ""}; RMS ${fmt(lp.rms_mm, 4)} mm over ${lp.points} points` : "not calibrated"}</td></tr>
       <tr><th>scale</th><td>${sc ? `F = ${fmt(sc.f_px_per_mm, 4)} px/mm at ${fmt(sc.range_mm, 1)} mm, RMS ${fmt(sc.rms_mm, 3)} mm` : "not taught"}</td></tr>
     </table>
     <p>

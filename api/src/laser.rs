@@ -16,42 +16,91 @@ pub enum LaserPlaneMethod {
     Board,
 }
 
-/// One calibration image of the laser line.
+/// One calibration image of the laser line (one tool raise, or one board pose).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct LaserImageReport {
     pub file: String,
     pub sha256: String,
+    /// The laser-off photo of the same board pose, when one was sent (board method).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_file: Option<String>,
     /// How far the tool was raised for this image, mm (offsets method).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raise_mm: Option<f64>,
+    /// This image's mean signed distance from the fitted plane, mm: a pose whose board or line
+    /// is off shows here. `null` when the image was not used.
     pub offset_mm: Option<f64>,
-    /// Stripe centres found in the image.
+    /// Line points found in the image (on the board, for the board method).
     pub points: usize,
-    /// Of those, the points the plane fit kept.
+    /// Of those, the points the plane fit kept (0: the image was left out; `reason` says why).
     pub used: usize,
-    /// RMS distance of this image's points to the fitted plane, mm.
+    /// RMS distance of this image's kept points to the fitted plane, mm.
     pub residual_mm: Option<f64>,
-    /// Why the image gave no points, when it did not.
+    /// Why the image was left out, when it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Board method: the grid's outline grown by its margin, where the line was looked for,
+    /// image pixels (raw, as in the photo).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_outline_px: Option<Vec<[f64; 2]>>,
+    /// Board method: the straight line fitted to this pose's line points, as its two ends on
+    /// the board, image pixels (raw).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line_px: Option<[[f64; 2]; 2]>,
+    /// Board method: which image the line was taken from (`difference` of the laser and
+    /// laser-off photos, or `laser` alone) and from which channel (`red`, `green`, `blue`,
+    /// `grey`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line_source: Option<String>,
 }
 
-/// The laser's light plane, nozzle frame: n · x = d (n unit).
+/// Standard uncertainty of a light plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PlaneUncertainty {
+    /// Of the normal's direction, degrees (1 σ of the angle it may be off by).
+    pub angle_deg: f64,
+    /// Of `d`, mm.
+    pub d_mm: f64,
+}
+
+/// The laser's light plane: n · x = d (n unit), in the nozzle frame once the model has a pose and
+/// in the camera frame always.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct LaserPlane {
-    pub n: [f64; 3],
-    /// mm.
-    pub d: f64,
+    /// Unit normal, nozzle frame; `null` while the model has no pose (set on `/extrinsics`).
+    pub n: Option<[f64; 3]>,
+    /// mm, nozzle frame; `null` while the model has no pose.
+    pub d: Option<f64>,
+    /// Unit normal, camera frame.
+    #[serde(default)]
+    pub n_c: [f64; 3],
+    /// mm, camera frame.
+    #[serde(default)]
+    pub d_c: f64,
+    /// Standard uncertainty of the normal's direction and of `d`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u: Option<PlaneUncertainty>,
     /// RMS distance of the used points to the plane, mm.
     pub rms_mm: f64,
     /// Points used in the fit.
     pub points: usize,
     /// Points found but left out as stray (RANSAC outliers).
     pub outliers: usize,
-    /// Angle between the light plane and the work surface, degrees.
-    pub elevation_deg: f64,
+    /// Angle between the light plane and the work surface, degrees; `null` while the model has
+    /// no pose.
+    pub elevation_deg: Option<f64>,
+    /// Median angle between the camera's rays to the line and the light plane, degrees: the
+    /// smaller, the more a pixel of line position moves a point (depth per pixel grows as 1/sin).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ray_angle_deg: Option<f64>,
     pub method: LaserPlaneMethod,
-    /// Covariance of (`nx`, `ny`, `nz`, `d`) from the fit's residuals and the points' spread.
+    /// Covariance of (`nx`, `ny`, `nz`, `d`), nozzle frame (`null` while the model has no pose).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub covariance: Option<crate::common::Covariance>,
+    /// Covariance of (`nx`, `ny`, `nz`, `d`), camera frame: the points' scatter and, for the board
+    /// method, each pose's board uncertainty.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance_c: Option<crate::common::Covariance>,
     pub per_image: Vec<LaserImageReport>,
     pub warnings: Vec<Warning>,
 }
@@ -69,6 +118,12 @@ pub struct LaserPlaneForm {
     pub offsets: Option<String>,
     /// `offsets` (default) or `board`: the line across the grid at unknown board poses.
     pub method: Option<String>,
+    /// For `board`: the same board poses with the laser off, in the images' order (optional;
+    /// with them the line is the difference of the two photos).
+    #[schema(value_type = Option<Vec<String>>, format = Binary)]
+    pub boards: Option<Vec<Vec<u8>>>,
+    /// For `board`: `true` records the fit to Rerun (header `Rerun-Recording`).
+    pub rerun: Option<bool>,
     /// For `board`: the grid, as JSON (`Pattern`); default: the model's.
     #[schema(value_type = Option<String>)]
     pub pattern: Option<String>,

@@ -6,7 +6,7 @@
 // Usage: WELDVISION_BIN=target/debug/weldvision node tests/browser/dashboard.mjs
 import { chromium } from "playwright-core";
 import { spawn, execFileSync } from "node:child_process";
-import { mkdtempSync, mkdirSync, readdirSync, readFileSync, rmSync } from "node:fs";
+import { existsSync, mkdtempSync, mkdirSync, readdirSync, readFileSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join, resolve } from "node:path";
 import assert from "node:assert/strict";
@@ -282,6 +282,49 @@ try {
     await page.screenshot({ path: join(OUT, "watch.png"), fullPage: true });
   } finally {
     feeder.kill();
+  }
+
+  step("fit the light plane from real board photos, no pose: the plane, its uncertainty, each pose's line drawn");
+  // ../shared/data beside the repository (or $WELDVISION_TEST_DATA): the green-line chessboard set.
+  const boardSet = [process.env.WELDVISION_TEST_DATA, resolve("../shared/data"), resolve("../../../shared/data")]
+    .filter(Boolean).map((d) => join(d, "laser-plane-board")).find((d) => existsSync(d));
+  if (!boardSet) {
+    if (process.env.CI) throw new Error("laser-plane-board is missing (set WELDVISION_TEST_DATA)");
+    console.log("== SKIPPED the light-plane step: laser-plane-board not found (set WELDVISION_TEST_DATA)");
+  } else {
+    const rig = await (await fetch(`${base}/v1/models`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({
+      name: "green line rig", image_size: { width: 640, height: 480 },
+      K: [[514.41205, 0, 329.83671], [0, 685.92876, 237.71471], [0, 0, 1]], dist: [-0.350373, 0.158447, 0.000735, -0.000231, 0],
+    }) })).json();
+    // Made through the API, not the page: read the model list again.
+    await page.reload();
+    await page.getByRole("heading", { name: "Camera models" }).waitFor();
+    await page.getByRole("tab", { name: "Light plane" }).click();
+    const lp = page.getByRole("tabpanel", { name: "Light plane" });
+    await lp.getByLabel("Model").selectOption(rig.id);
+    await lp.getByLabel("Photos with the line").setInputFiles([0, 1, 2, 3, 4, 5].map((i) => join(boardSet, `${i}_right.jpg`)));
+    await lp.getByLabel("Pattern").selectOption("chessboard");
+    await lp.getByLabel("Corners (dots) across").fill("8");
+    await lp.getByLabel("Corners (dots) down").fill("6");
+    await lp.getByLabel("Square (spacing), mm").fill("40");
+    await lp.getByRole("button", { name: "Fit the light plane" }).click();
+    await lp.getByRole("status").filter({ hasText: "plane fitted" }).waitFor({ timeout: 60000 });
+    const table = lp.getByRole("table", { name: "Light plane", exact: true });
+    await eventually(async () => {
+      const text = await table.textContent();
+      assert.match(text, /normal [0-9.]+°, d [0-9.]+ mm/, "the plane's uncertainty is shown");
+      assert.match(text, /when the model has a pose/, "no pose: no nozzle frame yet");
+    });
+    const poses = lp.getByRole("table", { name: "Board poses" }).locator("tbody tr");
+    await eventually(async () => assert.equal(await poses.count(), 6, "one row per pose"));
+    await eventually(async () => assert.match(await lp.getByRole("img", { name: /Board outline and fitted line over 0_right.jpg/ }).getAttribute("aria-label"), /0_right/));
+    await lp.getByRole("button", { name: "3_right.jpg" }).click();
+    await eventually(async () => assert.equal(await page.locator("#plane-canvas").getAttribute("data-pose"), "3"));
+    await page.screenshot({ path: join(OUT, "light-plane.png"), fullPage: true });
+    assert.equal((await fetch(`${base}/v1/models/${rig.id}`, { method: "DELETE" })).status, 204);
+    // The page's model list was read before the delete: read it again.
+    await page.reload();
+    await page.getByRole("heading", { name: "Camera models" }).waitFor();
   }
 
   step("the same page on a 1024×768 tablet");

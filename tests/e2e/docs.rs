@@ -79,6 +79,36 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
     ] {
         assert!(width[f].is_object(), "WidthMeasurement.{f}");
     }
+    // A laser plane holds (API.md "A laser plane holds").
+    for (schema, fields) in [
+        (
+            "LaserPlane",
+            &[
+                "n",
+                "d",
+                "n_c",
+                "d_c",
+                "rms_mm",
+                "points",
+                "u",
+                "per_image",
+                "warnings",
+            ][..],
+        ),
+        (
+            "LaserImageReport",
+            &["file", "used", "reason", "points", "offset_mm"][..],
+        ),
+        ("PlaneUncertainty", &["angle_deg", "d_mm"][..]),
+        (
+            "LaserPlaneForm",
+            &["images", "offsets", "method", "boards", "pattern"][..],
+        ),
+    ] {
+        for f in fields {
+            assert!(schemas[schema]["properties"][f].is_object(), "{schema}.{f}");
+        }
+    }
     // Uncertainty (API.md "Uncertainty").
     for (schema, field) in [
         ("Model", "covariance"),

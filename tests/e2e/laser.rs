@@ -337,59 +337,52 @@ fn the_cross_hair_gives_camera_and_laser_geometry_or_says_what_is_wrong() {
     assert!(!problem["detail"].as_str().unwrap().is_empty());
 }
 
+fn file_part(dir: &std::path::Path, name: &str) -> reqwest::blocking::multipart::Part {
+    reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
+        .file_name(name.to_string())
+}
+
+/// The board method needs no pose: the plane comes back in the camera frame, and setting the
+/// pose afterwards carries it into the nozzle frame. Every refusal says what to change and
+/// stores nothing.
 #[test]
-fn the_board_method_over_http_on_the_real_photos() {
+fn the_board_method_over_http_needs_no_pose_and_the_pose_carries_it() {
     use weldvision_testkit::laser_plane_board as set;
-    let Some(dir) =
-        crate::harness::real_data("the_board_method_over_http_on_the_real_photos", set::NAME)
-    else {
+    let Some(dir) = crate::harness::real_data(
+        "the_board_method_over_http_needs_no_pose_and_the_pose_carries_it",
+        set::NAME,
+    ) else {
         return;
     };
     let server = Server::start();
     let http = reqwest::blocking::Client::new();
     let (width, height) = set::SIZE;
-    let mut body = json!({"image_size": {"width": width, "height": height}, "K": set::K,
-                          "dist": set::DIST});
+    let body = json!({"image_size": {"width": width, "height": height}, "K": set::K,
+                      "dist": set::DIST});
     let (cols, rows, square) = set::BOARD;
     let pattern =
         json!({"kind": "chessboard", "cols": cols, "rows": rows, "square_mm": square}).to_string();
     let bare = http.post(server.at("/v1/models")).json(&body).ok_json();
-    // A pose found elsewhere: the camera looking straight down 300 mm above the grid origin.
-    body["pose"] = json!({"R_cw": [[1,0,0],[0,1,0],[0,0,1]], "t_cw": [0,0,300],
-                          "machine": {"cnc_origin": [0,0,0], "cnc_capture": [0,0,0]}});
-    let posed = http.post(server.at("/v1/models")).json(&body).ok_json();
+    let id = bare["id"].as_str().unwrap().to_string();
+    let url = server.at(&format!("/v1/models/{id}/laser-plane"));
     let form = || {
         let mut f = reqwest::blocking::multipart::Form::new()
             .text("method", "board")
             .text("pattern", pattern.clone());
         for name in set::FILES {
-            f = f.part(
-                "images",
-                reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
-                    .file_name(name),
-            );
+            f = f.part("images", file_part(&dir, name));
         }
         f
     };
-    let url = |m: &Value| {
-        server.at(&format!(
-            "/v1/models/{}/laser-plane",
-            m["id"].as_str().unwrap()
-        ))
-    };
-    let res = http.post(url(&bare)).multipart(form()).answer();
-    assert_eq!(res.status, 404, "no pose, no nozzle frame");
-    assert_eq!(res.body["code"], "no_pose");
     // Refusals, each saying what to change; nothing is stored by any of them.
-    let part = |name: &str| {
-        reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
-            .file_name(name.to_string())
-    };
+    let other = crate::harness::udacity().join("calibration2.jpg");
+    let wrong_size = reqwest::blocking::multipart::Part::bytes(std::fs::read(&other).unwrap())
+        .file_name("calibration2.jpg");
     let refusals = [
         (
             reqwest::blocking::multipart::Form::new()
                 .text("method", "sheet")
-                .part("images", part(set::FILES[0])),
+                .part("images", file_part(&dir, set::FILES[0])),
             400,
             "offsets (default) or board",
         ),
@@ -397,14 +390,14 @@ fn the_board_method_over_http_on_the_real_photos() {
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
                 .text("pattern", "{\"kind\":\"chessboard\"")
-                .part("images", part(set::FILES[0])),
+                .part("images", file_part(&dir, set::FILES[0])),
             400,
             "pattern",
         ),
         (
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
-                .part("images", part(set::FILES[0])),
+                .part("images", file_part(&dir, set::FILES[0])),
             400,
             "pattern",
         ),
@@ -412,35 +405,175 @@ fn the_board_method_over_http_on_the_real_photos() {
             reqwest::blocking::multipart::Form::new()
                 .text("method", "board")
                 .text("pattern", pattern.clone())
-                .part("images", part(set::FILES[0])),
+                .part("images", file_part(&dir, set::FILES[0])),
             422,
-            "",
+            "at least two",
+        ),
+        (
+            form().part("boards", file_part(&dir, set::FILES[0])),
+            400,
+            "6 images but 1 boards",
+        ),
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("offsets", "[0, 1]")
+                .part("images", file_part(&dir, set::FILES[0]))
+                .part("boards", file_part(&dir, set::FILES[1])),
+            400,
+            "method=board",
+        ),
+        (
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "board")
+                .text("pattern", pattern.clone())
+                .part("images", file_part(&dir, set::FILES[0]))
+                .part("images", wrong_size),
+            422,
+            "calibration2.jpg",
+        ),
+        (
+            // The same pose twice: both boards face the same way.
+            reqwest::blocking::multipart::Form::new()
+                .text("method", "board")
+                .text("pattern", pattern.clone())
+                .part("images", file_part(&dir, set::FILES[0]))
+                .part("images", file_part(&dir, set::FILES[0])),
+            422,
+            "tilt the board",
         ),
     ];
     for (form, status, says) in refusals {
-        let res = http.post(url(&posed)).multipart(form).send().unwrap();
+        let res = http.post(&url).multipart(form).send().unwrap();
         assert_eq!(res.status(), status);
         let problem: Value = res.json().unwrap();
         let detail = problem["detail"].as_str().unwrap_or_default();
-        assert!(detail.contains(says), "{problem}");
+        assert!(detail.contains(says), "{says:?} not in {problem}");
     }
-    let model = http
-        .get(server.at(&format!("/v1/models/{}", posed["id"].as_str().unwrap())))
-        .ok_json();
+    let model = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(model["revision"], 1, "refusals store nothing");
-    let res = http.post(url(&posed)).multipart(form()).answer();
-    assert_eq!(res.status, 200);
+    // No pose: the plane in the camera frame only.
+    let res = http.post(&url).multipart(form()).answer();
+    assert_eq!(res.status, 200, "{}", res.body);
     let plane = res.body;
     assert_eq!(plane["method"], "board");
-    let rms = plane["rms_mm"].as_f64().unwrap();
-    assert!((rms - set::REFERENCE_RMS_MM).abs() < 0.05, "{plane}");
-    assert_eq!(
-        plane["per_image"].as_array().unwrap().len(),
-        set::FILES.len()
+    assert!(plane["n"].is_null() && plane["d"].is_null(), "{plane}");
+    let n_c: Vec<f64> = (0..3).map(|i| plane["n_c"][i].as_f64().unwrap()).collect();
+    assert!(n_c[0].abs() > 0.999, "the README's plane, x ≈ ±1: {plane}");
+    assert!((plane["d_c"].as_f64().unwrap() - set::REFERENCE_D_MM).abs() < 0.5);
+    assert!(plane["u"]["angle_deg"].as_f64().unwrap() > 0.0);
+    assert!(plane["u"]["d_mm"].as_f64().unwrap() > 0.0);
+    let per_image = plane["per_image"].as_array().unwrap();
+    assert_eq!(per_image.len(), set::FILES.len());
+    for r in per_image {
+        assert!(r["used"].as_u64().unwrap() > 100, "{r}");
+        assert!(r["offset_mm"].as_f64().unwrap().abs() < 0.5, "{r}");
+        assert_eq!(r["board_outline_px"].as_array().unwrap().len(), 4);
+        assert!(r["line_px"].is_array());
+    }
+    // The pose, set afterwards: the stored plane gains the nozzle frame (R_cw = I, so the
+    // nozzle axes are the camera's and n = ±n_c), and depth can use it.
+    let pose = json!({"R_cw": [[1,0,0],[0,1,0],[0,0,1]], "t_cw": [0,0,300],
+                      "machine": {"cnc_origin": [0,0,0], "cnc_capture": [0,0,0]}});
+    let res = http
+        .put(server.at(&format!("/v1/models/{id}/extrinsics")))
+        .json(&pose)
+        .answer();
+    assert_eq!(res.status, 200, "{}", res.body);
+    let model = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
+    assert_eq!(model["revision"], 3, "import, plane, pose");
+    let lp = &model["laser_plane"];
+    let n: Vec<f64> = (0..3).map(|i| lp["n"][i].as_f64().unwrap()).collect();
+    let dot: f64 = n.iter().zip(&n_c).map(|(a, b)| a * b).sum();
+    assert!(dot.abs() > 0.999_999, "{lp}");
+    assert!(
+        lp["d"].is_number() && lp["elevation_deg"].is_number(),
+        "{lp}"
     );
-    // With R_cw = I the nozzle axes are the camera's: n is the README's reference (up to sign).
-    let nx = plane["n"][0].as_f64().unwrap();
-    assert!(nx.abs() > 0.999, "{plane}");
+    assert_eq!(lp["n_c"], plane["n_c"], "the camera frame stays");
+}
+
+/// The real line-laser rig over HTTP as a user runs it: calibrate on the six laser-off photos,
+/// then the board method with the laser photos and their laser-off twins; every pose used, the
+/// shallow geometry said, and a Rerun recording of the fit.
+#[test]
+fn the_real_dot_board_rig_over_http_with_its_laser_off_photos() {
+    use weldvision_testkit::lightplane_dots as set;
+    let Some(dir) = crate::harness::real_data(
+        "the_real_dot_board_rig_over_http_with_its_laser_off_photos",
+        set::NAME,
+    ) else {
+        return;
+    };
+    let server = Server::start();
+    let http = reqwest::blocking::Client::new();
+    let (cols, rows, spacing) = set::GRID;
+    let pattern =
+        json!({"kind": "circles", "cols": cols, "rows": rows, "square_mm": spacing}).to_string();
+    let mut form = reqwest::blocking::multipart::Form::new().text("pattern", pattern.clone());
+    for name in set::BOARDS {
+        form = form.part("images", file_part(&dir, name));
+    }
+    let res = http
+        .post(server.at("/v1/models/calibrate"))
+        .multipart(form)
+        .answer();
+    assert_eq!(res.status, 201, "{}", res.body);
+    let id = res.body["id"].as_str().unwrap().to_string();
+    let mut form = reqwest::blocking::multipart::Form::new()
+        .text("method", "board")
+        .text("rerun", "true");
+    for (laser, board) in set::LASERS.iter().zip(set::BOARDS) {
+        form = form
+            .part("images", file_part(&dir, laser))
+            .part("boards", file_part(&dir, board));
+    }
+    let res = http
+        .post(server.at(&format!("/v1/models/{id}/laser-plane")))
+        .multipart(form)
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    let recording = res
+        .headers()
+        .get("rerun-recording")
+        .map(|v| v.to_str().unwrap().to_string());
+    let plane: Value = res.json().unwrap();
+    let weak = plane["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["code"] == "weak_triangulation")
+        .unwrap_or_else(|| panic!("no weak_triangulation warning: {plane}"));
+    assert!(
+        weak["message"].as_str().unwrap().contains("mm per pixel"),
+        "{weak}"
+    );
+    for r in plane["per_image"].as_array().unwrap() {
+        assert!(r["reason"].is_null(), "{r}");
+        assert!(r["used"].as_u64().unwrap() > 300, "{r}");
+        assert!(
+            r["board_file"].as_str().unwrap().starts_with("board"),
+            "{r}"
+        );
+    }
+    let at = recording.expect("a Rerun recording when asked");
+    let dir = tempfile::tempdir().unwrap();
+    let res = http.get(server.at(&at)).send().unwrap();
+    assert_eq!(res.status(), 200);
+    let file = dir.path().join("plane.rrd");
+    std::fs::write(&file, res.bytes().unwrap()).unwrap();
+    let printed = crate::recording::print_rrd(&file);
+    for entity in [
+        "/light_plane/plane",
+        "/light_plane/points/pose0",
+        "/light_plane/boards/pose5",
+        "/light_plane/log",
+    ] {
+        assert!(
+            printed.contains(entity),
+            "{entity} not in the recording:\n{printed}"
+        );
+    }
 }
 
 /// The cross-hair as an image: rendered from a known camera and laser (the paper's set-up), found

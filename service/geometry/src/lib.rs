@@ -13,6 +13,7 @@ pub mod covariance;
 pub mod crosshair;
 pub mod euler;
 pub mod frames;
+pub mod line_fit;
 pub mod plane;
 pub mod plane_fit;
 pub mod position;

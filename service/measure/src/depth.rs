@@ -107,7 +107,13 @@ impl DepthGauge {
         let tool = tool_pose_of(pose)?;
         let (n, d) = tool.work_plane_in_nozzle();
         let surface = Plane::new(n, d).ok_or("the pose's work surface is degenerate")?;
-        let light = Plane::new(Vector3::from(plane.n), plane.d)
+        let (Some(n_light), Some(d_light)) = (plane.n, plane.d) else {
+            return Err(format!(
+                "depth needs the light plane in the nozzle frame, and model {}'s plane has none yet; set the pose again (POST or PUT /extrinsics) to carry it over",
+                model.id
+            ));
+        };
+        let light = Plane::new(Vector3::from(n_light), d_light)
             .ok_or("the stored light plane has a zero normal; calibrate it again")?;
         let camera = camera_of(model);
         let size = (
@@ -127,11 +133,11 @@ impl DepthGauge {
                         let moved = |k: f64| {
                             Plane::new(
                                 Vector3::new(
-                                    plane.n[0] + k * s[0],
-                                    plane.n[1] + k * s[1],
-                                    plane.n[2] + k * s[2],
+                                    n_light[0] + k * s[0],
+                                    n_light[1] + k * s[1],
+                                    n_light[2] + k * s[2],
                                 ),
-                                plane.d + k * s[3],
+                                d_light + k * s[3],
                             )
                         };
                         Some((moved(1.0)?, moved(-1.0)?))

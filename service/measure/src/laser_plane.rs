@@ -3,14 +3,16 @@
 //! → stripe centres → undistorted rays → the surface shifted by each raise → a plane fitted in
 //! the nozzle frame, with per-image residuals. Stores nothing.
 
-use nalgebra::{Point2, Vector3};
+use nalgebra::{Matrix4, Point2, Vector3};
 use opencv::core::Mat;
-use weldvision_api::{LaserImageReport, LaserPlane, LaserPlaneMethod, Model, Warning};
+use weldvision_api::{
+    LaserImageReport, LaserPlane, LaserPlaneMethod, Model, PlaneUncertainty, Warning,
+};
 
 use crate::convert::{camera_of, tool_pose_of};
 use crate::tool_pose::PoseError;
 use weldvision_geometry::plane_fit::{fit_robust, PlaneFitError};
-use weldvision_geometry::{intersect, Plane};
+use weldvision_geometry::{intersect, Plane, Rigid};
 use weldvision_vision::laser::stripe_pixels;
 use weldvision_vision::VisionError;
 
@@ -112,17 +114,22 @@ pub fn plane_from_offsets(
         reports.push(LaserImageReport {
             file: img.file.clone(),
             sha256: img.sha256.clone(),
-            offset_mm: Some(h),
+            board_file: None,
+            raise_mm: Some(h),
+            offset_mm: None,
             points,
             used: 0,
             residual_mm: None,
             reason,
+            board_outline_px: None,
+            line_px: None,
+            line_source: None,
         });
     }
     let heights: Vec<f64> = reports
         .iter()
         .filter(|r| r.reason.is_none())
-        .filter_map(|r| r.offset_mm)
+        .filter_map(|r| r.raise_mm)
         .collect();
     let distinct = distinct_heights(&heights);
     if distinct < 2 {
@@ -152,18 +159,27 @@ pub fn plane_from_offsets(
             "only two tool heights: the fit cannot show whether the points really lie on a plane; add a third",
         ));
     }
-    Ok(LaserPlane {
-        n: [plane.n.x, plane.n.y, plane.n.z],
-        d: plane.d,
-        rms_mm: fit.rms,
-        points: used,
+    let _ = elevation_deg;
+    // The same plane in the camera frame (it rides with the camera), then back into the nozzle
+    // frame through the pose: one path for both methods.
+    let to_camera = tool.nc.inverse();
+    let kept_c: Vec<Vector3<f64>> = all
+        .iter()
+        .zip(&fit.inliers)
+        .filter(|(_, &k)| k)
+        .map(|(p, _)| to_camera.apply(p))
+        .collect();
+    let mut result = camera_frame_plane(
+        plane.moved(&to_camera),
+        &moved_covariance(&fit.covariance, &to_camera),
+        fit.rms,
+        &kept_c,
         outliers,
-        elevation_deg,
-        method: LaserPlaneMethod::Offsets,
-        covariance: Some(plane_covariance_api(&fit.covariance)),
-        per_image: reports,
-        warnings,
-    })
+        LaserPlaneMethod::Offsets,
+        reports,
+    );
+    result.warnings = warnings;
+    in_nozzle(model, result)
 }
 
 /// The composed transforms of the model's pose (a light plane lives in the nozzle frame).
@@ -204,11 +220,13 @@ fn per_image_residuals(
             .zip(points)
             .zip(inliers)
             .filter(|((&o, _), &inl)| o == i && inl)
-            .map(|((_, p), _)| plane.distance(p).powi(2))
+            .map(|((_, p), _)| plane.distance(p))
             .collect();
         r.used = mine.len();
         if !mine.is_empty() {
-            r.residual_mm = Some((mine.iter().sum::<f64>() / mine.len() as f64).sqrt());
+            let n = mine.len() as f64;
+            r.offset_mm = Some(mine.iter().sum::<f64>() / n);
+            r.residual_mm = Some((mine.iter().map(|d| d * d).sum::<f64>() / n).sqrt());
         }
     }
 }
@@ -221,146 +239,16 @@ fn distinct_heights(h: &[f64]) -> usize {
     v.len()
 }
 
-/// One image of the laser line across the calibration grid (colour: the grid is found in the
-/// red channel, where a green line nearly vanishes; the line is green minus red).
-pub struct BoardImage {
-    /// The image's file name.
-    pub file: String,
-    /// The SHA-256 of the image file's bytes, lower-case hex.
-    pub sha256: String,
-    /// BGR, 8-bit.
-    pub color: Mat,
-}
-
-/// The light plane in the CAMERA frame from the classic board method: each image's grid pose
-/// (solvePnP), its stripe centres inside the grid, their rays met with the board's plane; one
-/// plane through all. With the model's pose the caller turns it into the nozzle frame.
-pub fn plane_from_board(
-    camera: &weldvision_geometry::CameraModel,
-    pattern: &weldvision_api::Pattern,
-    images: &[BoardImage],
-) -> Result<
-    (
-        Plane,
-        weldvision_geometry::plane_fit::PlaneFit,
-        Vec<LaserImageReport>,
-    ),
-    LaserError,
-> {
-    use opencv::core::{self, Vector};
-    use opencv::prelude::*;
-    let mut all = Vec::new();
-    let mut owner = Vec::new();
-    let mut reports = Vec::new();
-    for (i, img) in images.iter().enumerate() {
-        let mut ch = Vector::<Mat>::new();
-        core::split(&img.color, &mut ch).map_err(VisionError::from)?;
-        if ch.len() < 3 {
-            return Err(LaserError::Invalid(format!(
-                "{} is not a colour image; the board method needs the grid in red and the line in green",
-                img.file
-            )));
-        }
-        let (green, red) = (
-            ch.get(1).map_err(VisionError::from)?,
-            ch.get(2).map_err(VisionError::from)?,
-        );
-        let mut report = LaserImageReport {
-            file: img.file.clone(),
-            sha256: img.sha256.clone(),
-            offset_mm: None,
-            points: 0,
-            used: 0,
-            residual_mm: None,
-            reason: None,
-        };
-        let Some(det) = weldvision_vision::detect::detect(&red, pattern)? else {
-            report.reason = Some("the grid was not found in the red channel".into());
-            reports.push(report);
-            continue;
-        };
-        let pose = weldvision_vision::pose::solve_grid_pose_both(&det, camera)?.pose;
-        let mut line = Mat::default();
-        core::subtract(&green, &red, &mut line, &core::no_array(), -1)
-            .map_err(VisionError::from)?;
-        let found = stripe_pixels(&line)?;
-        // The board's plane in the camera frame, and the grid's outline in the image.
-        let n = pose.r * Vector3::z();
-        let board = Plane::new(n, n.dot(&pose.t))
-            .ok_or_else(|| LaserError::Invalid("degenerate grid pose".into()))?;
-        let (cols, rows) = (pattern.cols as usize, pattern.rows as usize);
-        let at = |c: usize, r: usize| det.image_points.get(r * cols + c).copied();
-        let quad: Vec<Point2<f64>> = [
-            at(0, 0),
-            at(cols - 1, 0),
-            at(cols - 1, rows - 1),
-            at(0, rows - 1),
-        ]
-        .into_iter()
-        .flatten()
-        .collect();
-        for px in &found.points {
-            let p = Point2::new(px[0], px[1]);
-            if quad.len() != 4 || !inside(&quad, &p) {
-                continue;
-            }
-            let Some(ray) = camera.undistort(p) else {
-                continue;
-            };
-            if let Ok(x) = intersect(&Vector3::zeros(), &Vector3::new(ray.x, ray.y, 1.0), &board) {
-                all.push(x);
-                owner.push(i);
-                report.points += 1;
-            }
-        }
-        if report.points < MIN_POINTS {
-            report.reason = Some(format!("only {} stripe points on the grid", report.points));
-        }
-        reports.push(report);
-    }
-    let poses = reports.iter().filter(|r| r.points >= MIN_POINTS).count();
-    if poses < 2 {
-        return Err(LaserError::Degenerate(format!(
-            "{poses} image(s) show the line on the grid; the board method needs at least two board poses (better five or more)"
-        )));
-    }
-    let fit =
-        fit_robust(&all, 1.0, MIN_SPREAD_MM).map_err(|e| LaserError::Degenerate(e.to_string()))?;
-    per_image_residuals(&mut reports, &owner, &all, &fit.inliers, &fit.plane);
-    Ok((fit.plane, fit, reports))
-}
-
-/// Point in a convex quadrilateral (either winding).
-fn inside(quad: &[Point2<f64>], p: &Point2<f64>) -> bool {
-    let mut sign = 0.0;
-    for i in 0..quad.len() {
-        let (a, b) = (quad[i], quad[(i + 1) % quad.len()]);
-        let cross = (b - a).perp(&(p - a));
-        if cross.abs() < 1e-12 {
-            continue;
-        }
-        if sign == 0.0 {
-            sign = cross.signum();
-        } else if cross.signum() != sign {
-            return false;
-        }
-    }
-    true
-}
-
 /// A plane's (n, d) covariance as the API shows it.
-fn plane_covariance_api(c: &nalgebra::Matrix4<f64>) -> weldvision_api::Covariance {
+fn plane_covariance_api(c: &Matrix4<f64>) -> weldvision_api::Covariance {
     let m = nalgebra::DMatrix::from_fn(4, 4, |r, k| c[(r, k)]);
     let names: Vec<String> = ["nx", "ny", "nz", "d"].map(String::from).to_vec();
     crate::convert::covariance_to_api(&names, &m)
 }
 
 /// The (n, d) covariance of a plane moved by `by` (x' = R·x + t: n' = R·n, d' = d + n'·t).
-fn moved_covariance(
-    c: &nalgebra::Matrix4<f64>,
-    by: &weldvision_geometry::Rigid,
-) -> nalgebra::Matrix4<f64> {
-    let mut j = nalgebra::Matrix4::zeros();
+fn moved_covariance(c: &Matrix4<f64>, by: &Rigid) -> Matrix4<f64> {
+    let mut j = Matrix4::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&by.r);
     let row = by.t.transpose() * by.r;
     for k in 0..3 {
@@ -370,31 +258,136 @@ fn moved_covariance(
     j * c * j.transpose()
 }
 
-/// The board method as an API plane in the nozzle frame (the model needs its pose).
-pub fn plane_from_board_images(
-    model: &Model,
-    pattern: &weldvision_api::Pattern,
-    images: &[BoardImage],
-) -> Result<LaserPlane, LaserError> {
-    let tool = posed_tool(model)?;
-    let camera = camera_of(model);
-    let (plane_c, fit, per_image) = plane_from_board(&camera, pattern, images)?;
-    let (n_s, _) = tool.work_plane_in_nozzle();
-    let (plane, elevation_deg) = oriented(plane_c.moved(&tool.nc), &n_s);
-    let used = fit.inliers.iter().filter(|&&f| f).count();
-    Ok(LaserPlane {
-        n: [plane.n.x, plane.n.y, plane.n.z],
-        d: plane.d,
-        rms_mm: fit.rms,
-        points: used,
-        outliers: fit.inliers.len() - used,
-        elevation_deg,
-        method: LaserPlaneMethod::Board,
-        covariance: Some(plane_covariance_api(&moved_covariance(
-            &fit.covariance,
-            &tool.nc,
-        ))),
+/// The standard uncertainty of a plane's normal direction (RMS angle, degrees) and offset (mm)
+/// from its (n, d) covariance.
+fn uncertainty(c: &Matrix4<f64>) -> PlaneUncertainty {
+    let nn = c.fixed_view::<3, 3>(0, 0);
+    PlaneUncertainty {
+        angle_deg: nn.trace().max(0.0).sqrt().to_degrees(),
+        d_mm: c[(3, 3)].max(0.0).sqrt(),
+    }
+}
+
+/// A light plane found in the camera frame, as the API shows it before the model has a pose:
+/// `n_c`, `d_c`, their covariance and `u`, the median angle between the rays to the used
+/// `points_c` (camera frame) and the plane; `n`, `d`, `elevation_deg` `null` until
+/// [`in_nozzle`].
+pub(crate) fn camera_frame_plane(
+    plane: Plane,
+    covariance: &Matrix4<f64>,
+    rms: f64,
+    points_c: &[Vector3<f64>],
+    outliers: usize,
+    method: LaserPlaneMethod,
+    per_image: Vec<LaserImageReport>,
+) -> LaserPlane {
+    // Deterministic orientation: the normal points away from the camera (d > 0).
+    let plane = if plane.d < 0.0 {
+        Plane {
+            n: -plane.n,
+            d: -plane.d,
+        }
+    } else {
+        plane
+    };
+    LaserPlane {
+        n: None,
+        d: None,
+        n_c: [plane.n.x, plane.n.y, plane.n.z],
+        d_c: plane.d,
+        u: Some(uncertainty(covariance)),
+        rms_mm: rms,
+        points: points_c.len(),
+        outliers,
+        elevation_deg: None,
+        ray_angle_deg: median_ray_angle(&plane, points_c),
+        method,
+        covariance: None,
+        covariance_c: Some(plane_covariance_api(covariance)),
         per_image,
-        warnings: vec![],
-    })
+        warnings: Vec::new(),
+    }
+}
+
+/// The median angle between the camera's rays to `points` (camera frame) and `plane`, degrees.
+fn median_ray_angle(plane: &Plane, points: &[Vector3<f64>]) -> Option<f64> {
+    let mut a: Vec<f64> = points
+        .iter()
+        .filter(|p| p.norm() > 0.0)
+        .map(|p| {
+            plane
+                .n
+                .dot(&p.normalize())
+                .abs()
+                .min(1.0)
+                .asin()
+                .to_degrees()
+        })
+        .collect();
+    a.sort_by(f64::total_cmp);
+    a.get(a.len() / 2).copied()
+}
+
+/// The plane in the nozzle frame through the model's pose: `n`, `d`, `elevation_deg` and the
+/// nozzle-frame covariance from `n_c`, `d_c` (a plane stored before the pose is carried into
+/// the nozzle frame when the pose is set). A model without a pose gives the plane unchanged
+/// with `n`, `d` `null`.
+pub fn in_nozzle(model: &Model, mut plane: LaserPlane) -> Result<LaserPlane, LaserError> {
+    let Some(pose) = model.pose.as_ref() else {
+        plane.n = None;
+        plane.d = None;
+        plane.elevation_deg = None;
+        plane.covariance = None;
+        return Ok(plane);
+    };
+    let tool = tool_pose_of(pose).map_err(PoseError::Invalid)?;
+    let camera_plane = Plane::new(Vector3::from(plane.n_c), plane.d_c).ok_or_else(|| {
+        LaserError::Invalid(
+            "the stored light plane has no camera-frame normal; calibrate it again".into(),
+        )
+    })?;
+    let (n_s, _) = tool.work_plane_in_nozzle();
+    let (moved, elevation_deg) = oriented(camera_plane.moved(&tool.nc), &n_s);
+    plane.n = Some([moved.n.x, moved.n.y, moved.n.z]);
+    plane.d = Some(moved.d);
+    plane.elevation_deg = Some(elevation_deg);
+    plane.covariance = plane
+        .covariance_c
+        .as_ref()
+        .and_then(crate::convert::covariance_from_api)
+        .filter(|c| c.nrows() == 4)
+        .map(|c| {
+            let c4 = Matrix4::from_fn(|r, k| c[(r, k)]);
+            // The orientation flip (n, d) → (−n, −d) leaves the covariance as it is.
+            plane_covariance_api(&moved_covariance(&c4, &tool.nc))
+        });
+    Ok(plane)
+}
+
+/// The light plane in the camera frame, whichever way it was stored: `n_c`, `d_c`, or (a plane
+/// stored before they existed) `n`, `d` carried back through the model's pose.
+pub fn camera_plane(model: &Model, plane: &LaserPlane) -> Option<Plane> {
+    if plane.n_c.iter().any(|v| *v != 0.0) {
+        return Plane::new(Vector3::from(plane.n_c), plane.d_c);
+    }
+    let tool = tool_pose_of(model.pose.as_ref()?).ok()?;
+    Plane::new(Vector3::from(plane.n?), plane.d?).map(|p| p.moved(&tool.nc.inverse()))
+}
+
+/// Sets the model's pose and carries its light plane (if any) into the new nozzle frame: the
+/// plane rides with the camera, so its camera-frame `n_c`, `d_c` stay and `n`, `d` follow the
+/// pose. A plane stored before `n_c` existed is first taken back into the camera frame through
+/// the old pose.
+pub fn set_pose(model: &mut Model, pose: weldvision_api::Pose) {
+    let plane = model.laser_plane.take().map(|mut lp| {
+        if lp.n_c.iter().all(|v| *v == 0.0) {
+            if let Some(c) = camera_plane(model, &lp) {
+                lp.n_c = [c.n.x, c.n.y, c.n.z];
+                lp.d_c = c.d;
+            }
+        }
+        lp
+    });
+    model.pose = Some(pose);
+    model.laser_plane = plane.map(|lp| in_nozzle(model, lp.clone()).unwrap_or(lp));
 }

@@ -10,6 +10,7 @@ pub mod calibration;
 pub mod convert;
 pub mod depth;
 pub mod judge;
+pub mod laser_board;
 pub mod laser_plane;
 pub mod measurer;
 pub mod natural_order;

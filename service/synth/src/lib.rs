@@ -13,6 +13,7 @@ pub mod circle_look;
 pub mod crosshair;
 pub mod endface;
 pub mod laser;
+pub mod laser_board;
 mod render;
 pub mod target;
 pub mod torch;

@@ -96,6 +96,33 @@ pub fn jpgs(dir: &Path) -> Vec<PathBuf> {
     files
 }
 
+/// What `shared/data/README.md` says of `lightplane-dots` (a real line-laser rig: a 7×7 dot board
+/// at six poses, each photographed with the laser off and on, 1920×1080 colour JPEG).
+pub mod lightplane_dots {
+    /// The folder's name under the real data root.
+    pub const NAME: &str = "lightplane-dots";
+    /// The laser-off photos, in pose order.
+    pub const BOARDS: [&str; 6] = [
+        "board0.jpg",
+        "board1.jpg",
+        "board2.jpg",
+        "board3.jpg",
+        "board4.jpg",
+        "board5.jpg",
+    ];
+    /// The photos with the line, in the same order.
+    pub const LASERS: [&str; 6] = [
+        "laser0.jpg",
+        "laser1.jpg",
+        "laser2.jpg",
+        "laser3.jpg",
+        "laser4.jpg",
+        "laser5.jpg",
+    ];
+    /// The grid: dots per row, rows, centre spacing (mm); a symmetric circle grid.
+    pub const GRID: (u32, u32, f64) = (7, 7, 37.5);
+}
+
 /// What `shared/data/laser-plane-board/README.md` says of that set (six 640×480 photos of an
 /// 8×6 chessboard with 40 mm squares and a green laser line): the source's own lens and the
 /// reference light plane, for the suites that check the board method against it.

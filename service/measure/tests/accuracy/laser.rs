@@ -20,7 +20,8 @@ fn the_light_plane_from_known_raises_is_within_five_hundredths_of_a_degree() {
     // The service orients n like the work surface's normal (into the surface); the rig's
     // truth has it the other way up.
     let mut truth = rig.light_plane_nozzle();
-    let n = nalgebra::Vector3::from(plane.n);
+    let n = nalgebra::Vector3::from(plane.n.expect("posed: a nozzle-frame plane"));
+    let (d, elevation) = (plane.d.unwrap(), plane.elevation_deg.unwrap());
     if n.dot(&truth.n) < 0.0 {
         truth.n = -truth.n;
         truth.d = -truth.d;
@@ -28,16 +29,11 @@ fn the_light_plane_from_known_raises_is_within_five_hundredths_of_a_degree() {
     let angle = n.angle(&truth.n).to_degrees();
     eprintln!(
         "light plane: {angle:.4}° from the truth, d {:.4} mm (truth {:.4}), rms {:.4} mm over {} points, elevation {:.3}°",
-        plane.d, truth.d, plane.rms_mm, plane.points, plane.elevation_deg
+        d, truth.d, plane.rms_mm, plane.points, elevation
     );
     assert!(angle < 0.05, "{angle}°");
-    assert!(
-        (plane.d - truth.d).abs() < 0.02,
-        "{} vs {}",
-        plane.d,
-        truth.d
-    );
-    assert!((plane.elevation_deg - 25.0).abs() < 0.05);
+    assert!((d - truth.d).abs() < 0.02, "{d} vs {}", truth.d);
+    assert!((elevation - 25.0).abs() < 0.05);
     assert!(plane.rms_mm < 0.02);
     assert_eq!(plane.per_image.len(), offsets.len());
     assert!(plane
@@ -183,70 +179,6 @@ fn a_dark_frame_gives_no_depth_and_says_why() {
     assert!(err.contains("light plane, and model"), "{err}");
 }
 
-#[test]
-fn the_board_method_on_the_real_photos_matches_the_reference_plane() {
-    use weldvision_measure::laser_plane::{plane_from_board, BoardImage};
-    use weldvision_testkit::laser_plane_board as set;
-    let Some(dir) = weldvision_testkit::real_data(
-        "the_board_method_on_the_real_photos_matches_the_reference_plane",
-        set::NAME,
-    ) else {
-        return;
-    };
-    let k = nalgebra::Matrix3::from_fn(|r, c| set::K[r][c]);
-    let camera = weldvision_geometry::CameraModel::new(k, &set::DIST);
-    let (cols, rows, square) = set::BOARD;
-    let pattern = weldvision_api::Pattern::chessboard(cols, rows, square);
-    let images: Vec<BoardImage> = set::FILES
-        .iter()
-        .map(|file| {
-            let bytes = std::fs::read(dir.join(file)).unwrap();
-            BoardImage {
-                file: file.to_string(),
-                sha256: String::new(),
-                color: opencv::imgcodecs::imdecode(
-                    &opencv::core::Vector::from_slice(&bytes),
-                    opencv::imgcodecs::IMREAD_COLOR,
-                )
-                .unwrap(),
-            }
-        })
-        .collect();
-    let (mut plane, fit, reports) = plane_from_board(&camera, &pattern, &images).unwrap();
-    if plane.n.x > 0.0 {
-        plane.n = -plane.n;
-        plane.d = -plane.d;
-    }
-    let reference = nalgebra::Vector3::from(set::REFERENCE_N).normalize();
-    let angle = plane.n.angle(&reference).to_degrees();
-    let used = fit.inliers.iter().filter(|&&f| f).count();
-    eprintln!(
-        "board method: n {:?}, d {:.2} mm, {angle:.2}° from the reference, rms {:.3} mm over {used} points; per image {:?}",
-        plane.n.as_slice(),
-        plane.d,
-        fit.rms,
-        reports.iter().map(|r| (r.points, r.used)).collect::<Vec<_>>()
-    );
-    // The folder's README: n ≈ (−0.9999, −0.0151, −0.0052), d ≈ 39.4 mm, ≈ 0.29 mm RMS over
-    // about 1200 points.
-    assert!(angle < 0.3, "{angle}° from the reference normal");
-    assert!(
-        (plane.d.abs() - set::REFERENCE_D_MM).abs() < 0.5,
-        "d {}",
-        plane.d
-    );
-    assert!(
-        (fit.rms - set::REFERENCE_RMS_MM).abs() < 0.05,
-        "rms {}",
-        fit.rms
-    );
-    assert!((1000..1400).contains(&used), "{used} points");
-    assert!(
-        reports.iter().all(|r| r.used > 100),
-        "every pose gives the line on the grid"
-    );
-}
-
 /// The torch camera sees the bead and, 4 mm behind the image centre, the laser line across
 /// it dipping into a 0.30 mm pool: width and depth measured together on the same frames. (The
 /// torch's view is 20 mm wide; a raise of h moves the line 2.1·h along the bead, so the plane is
@@ -264,7 +196,7 @@ fn width_and_depth_on_one_camera_that_sees_bead_and_line() {
     let model = calibrated_model_with(&rig, &[0.0, 1.0, 2.0, 3.0]);
     let plane = model.laser_plane.clone().unwrap();
     let truth = rig.light_plane_nozzle();
-    let n = plane.n;
+    let n = plane.n.expect("posed");
     // The same plane either way round (the service orients n; the rig does not).
     let angle = (n[0] * truth.n.x + n[1] * truth.n.y + n[2] * truth.n.z)
         .abs()

@@ -6,6 +6,7 @@ mod calibration;
 mod circles;
 mod common;
 mod laser;
+mod laser_board;
 mod laser_rig;
 mod no_bead;
 mod partial_decode;

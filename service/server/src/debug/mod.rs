@@ -9,6 +9,7 @@
 
 pub mod calibration;
 mod draw;
+pub mod light_plane;
 pub mod stream;
 
 use std::path::{Path, PathBuf};

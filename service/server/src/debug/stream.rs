@@ -67,10 +67,14 @@ pub fn model_job(model: Model) -> Job {
                 )?;
             }
         }
-        if let Some(lp) = &model.laser_plane {
+        if let Some((n, d)) = model
+            .laser_plane
+            .as_ref()
+            .and_then(|lp| Some((lp.n?, lp.d?)))
+        {
             rec.log_static(
                 "world/light_plane",
-                &rerun::LineStrips3D::new([draw::plane_outline(lp.n, lp.d, 15.0)])
+                &rerun::LineStrips3D::new([draw::plane_outline(n, d, 15.0)])
                     .with_colors([draw::RED])
                     .with_radii([0.05]),
             )?;

@@ -3,6 +3,7 @@
 
 use axum::extract::{Multipart, State};
 use axum::http::StatusCode;
+use axum::response::IntoResponse;
 use axum::Json;
 use opencv::prelude::*;
 use weldvision_api::{
@@ -15,6 +16,7 @@ use super::revise::revise;
 use super::AppState;
 use weldvision_api::sha256_hex;
 use weldvision_geometry::crosshair::{self, CrosshairInput};
+use weldvision_measure::laser_board::BoardPhotos;
 use weldvision_measure::laser_plane::{plane_from_offsets, LaserError, LaserImage};
 use weldvision_vision::decode::decode_grey;
 use weldvision_vision::VisionError;
@@ -35,28 +37,40 @@ impl From<LaserError> for ApiError {
 /// Calibrate the laser's light plane from images of the line on the flat work surface (or, with
 /// `method=board`, across the calibration grid at several board poses).
 ///
-/// With `method=board` (the classic method; `pattern` defaults to the model's): colour images,
-/// the grid found in the red channel, the line taken as green minus red; each image's grid pose
-/// gives the board's plane, the stripe points inside the grid meet it, and one plane is fitted
-/// through all, turned into the nozzle frame through the model's pose.
+/// With `method=board` (the classic method; `pattern` defaults to the model's) no pose is needed:
+/// send one photo of the line across the grid per board pose (`images`) and, optionally, the same
+/// poses with the laser off (`boards`, same order and size). The line may be any colour, or grey:
+/// it is what the laser adds to the board (the difference of the two photos, or without them
+/// the photo's own colour or brightness excess of a thin line), looked for only inside the
+/// grid's outline grown by its margin, sub-pixel across it and straight in the undistorted
+/// image. Each pose's grid gives its board plane; the line's rays meet it; one plane is fitted
+/// over all poses in the camera frame (`n_c`, `d_c`), with stray points and poses that do not
+/// fit left out (`per_image[].reason`). `u` is its standard uncertainty (from the points'
+/// scatter and the poses' disagreement), `per_image[].offset_mm` each pose's mean distance from
+/// it, and `weak_triangulation` warns, with the depth per pixel, when the camera sees the plane
+/// at a shallow angle. `n`, `d` (nozzle frame) come with a pose, now or when one is set later.
+/// With `rerun=true` the fit is recorded (header `Rerun-Recording`).
 ///
-/// Send one image per tool height and `offsets`, how far the tool was raised (away from the
-/// surface, along its normal) for each, mm, in the same order. Each image's stripe centres
-/// (sub-pixel, per column or row) become undistorted rays from the camera's pose, which meet the
-/// work surface shifted by that image's raise; a plane is fitted through all those points in
-/// the nozzle frame (least squares inside RANSAC against stray light). `n` is oriented like
-/// the work surface's normal (into the surface). The model needs a pose (`/extrinsics`).
+/// Without `method` (offsets): one image per tool height and `offsets`, how far the tool was
+/// raised (away from the surface, along its normal) for each, mm, in the same order. Each
+/// image's stripe centres (sub-pixel, per column or row) become undistorted rays from the
+/// camera's pose, which meet the work surface shifted by that image's raise; a plane is fitted
+/// through all those points in the nozzle frame (least squares inside RANSAC against stray
+/// light). `n` is oriented like the work surface's normal (into the surface). This method needs
+/// a pose (`/extrinsics`).
+///
 /// Refused with 422 `degenerate_geometry` when the images cannot fix a plane (fewer than two
-/// different raises with a usable line, too few stripe points, all points on one line).
-/// Creates a new model revision.
+/// usable raises or poses, too few line points, all points on one line, all boards facing one
+/// way). Creates a new model revision.
 #[utoipa::path(
     post, path = "/v1/models/{id}/laser-plane", tag = "laser",
     params(("id" = String, Path, description = "Model id")),
     request_body(content = weldvision_api::LaserPlaneForm, content_type = "multipart/form-data"),
     responses(
-        (status = 200, description = "The light plane (stored as a new revision)", body = LaserPlane),
-        (status = 400, description = "`invalid_parameter`: a field missing or malformed, offsets not matching the images", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "`model_not_found`, `no_pose`", body = Problem, content_type = "application/problem+json"),
+        (status = 200, description = "The light plane (stored as a new revision)", body = LaserPlane,
+            headers(("Rerun-Recording" = String, description = "With `rerun=true` (board method): where the fit's `.rrd` is, `/v1/sessions/{id}/recording`"))),
+        (status = 400, description = "`invalid_parameter`: a field missing or malformed, offsets not matching the images, boards not matching the images", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "`model_not_found`; `no_pose` (offsets method only)", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "`revision_conflict`: another change came first; retry", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "`payload_too_large`, `too_many_images`, `image_too_large`", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "`unsupported_image`", body = Problem, content_type = "application/problem+json"),
@@ -67,13 +81,15 @@ pub async fn laser_plane(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
     mut form: Multipart,
-) -> Result<Json<LaserPlane>, ApiError> {
+) -> Result<axum::response::Response, ApiError> {
     let (mut uploads, mut offsets) = (Vec::<(String, Vec<u8>)>::new(), None);
-    let (mut method, mut pattern) = (None, None);
+    let mut boards = Vec::<(String, Vec<u8>)>::new();
+    let (mut method, mut pattern, mut rerun) = (None, None, false);
     while let Some(field) = form.next_field().await? {
         match field.name().unwrap_or_default() {
-            "images" => {
-                if uploads.len() >= state.limits.max_images {
+            name @ ("images" | "boards") => {
+                let is_board = name == "boards";
+                if uploads.len() + boards.len() >= state.limits.max_images {
                     return Err(ApiError::new(
                         StatusCode::PAYLOAD_TOO_LARGE,
                         "too_many_images",
@@ -83,18 +99,30 @@ pub async fn laser_plane(
                         ),
                     ));
                 }
+                let list = if is_board { &mut boards } else { &mut uploads };
                 let file = field
                     .file_name()
                     .map(str::to_string)
-                    .unwrap_or_else(|| format!("image{}", uploads.len()));
-                uploads.push((file, field.bytes().await?.to_vec()));
+                    .unwrap_or_else(|| format!("{name}{}", list.len()));
+                list.push((file, field.bytes().await?.to_vec()));
             }
             "offsets" => offsets = Some(field.text().await?),
             "method" => method = Some(field.text().await?),
             "pattern" => pattern = Some(field.text().await?),
+            "rerun" => {
+                rerun = match field.text().await?.trim() {
+                    "true" | "1" => true,
+                    "false" | "0" | "" => false,
+                    other => {
+                        return Err(ApiError::invalid(format!(
+                            "the rerun field is {other:?}; send rerun=true or rerun=false"
+                        )))
+                    }
+                }
+            }
             other => {
                 return Err(ApiError::invalid(format!(
-                    "unknown form field {other:?}; the fields are images (repeated), offsets, method and pattern"
+                    "unknown form field {other:?}; the fields are images (repeated), offsets, method, boards (repeated, method=board), pattern and rerun"
                 )))
             }
         }
@@ -105,8 +133,14 @@ pub async fn laser_plane(
         ));
     }
     match method.as_deref().map(str::trim) {
-        None | Some("") | Some("offsets") => {}
-        Some("board") => return board(state, id, uploads, pattern).await,
+        None | Some("") | Some("offsets") => {
+            if !boards.is_empty() {
+                return Err(ApiError::invalid(
+                    "boards (laser-off photos) go with method=board only; add -F method=board, or leave the boards out",
+                ));
+            }
+        }
+        Some("board") => return board(state, id, uploads, boards, pattern, rerun).await,
         Some(other) => {
             return Err(ApiError::invalid(format!(
                 "method {other:?} is not known; use offsets (default) or board"
@@ -133,16 +167,29 @@ pub async fn laser_plane(
         })
         .await?
     };
-    store_plane(&state, model, plane?, &uploads).await
+    Ok(store_plane(&state, model, plane?, &uploads)
+        .await?
+        .into_response())
 }
 
-/// The board method: the line across the grid at several board poses (colour images).
+/// The board method: the line across the grid at several board poses, each optionally with its
+/// laser-off photo. Needs no pose: the plane is found in the camera frame and, when the model has
+/// a pose, also given in the nozzle frame.
 async fn board(
     state: AppState,
     id: String,
     uploads: Vec<(String, Vec<u8>)>,
+    boards: Vec<(String, Vec<u8>)>,
     pattern: Option<String>,
-) -> Result<Json<LaserPlane>, ApiError> {
+    rerun: bool,
+) -> Result<axum::response::Response, ApiError> {
+    if !boards.is_empty() && boards.len() != uploads.len() {
+        return Err(ApiError::invalid(format!(
+            "{} images but {} boards; send one laser-off photo (boards) per laser photo (images), in the same order, or no boards at all",
+            uploads.len(),
+            boards.len()
+        )));
+    }
     let model = state.store.get(&id, None).await?;
     let pattern: weldvision_api::Pattern = match pattern.as_deref().map(str::trim) {
         None | Some("") => model.pattern.clone().ok_or_else(|| {
@@ -154,31 +201,78 @@ async fn board(
     };
     pattern.validate().map_err(ApiError::invalid)?;
     let limits = state.limits.decode;
-    let (plane, uploads) = {
+    let recording = state.rerun.open(&crate::ids::new_id(), rerun)?;
+    let (plane, uploads, boards, recording) = {
         let model = model.clone();
         off_runtime("laser plane (board)", move || {
-            let plane = uploads
-                .iter()
-                .map(|(file, bytes)| {
-                    Ok(weldvision_measure::laser_plane::BoardImage {
-                        file: file.clone(),
-                        sha256: sha256_hex(bytes),
-                        color: weldvision_vision::decode::decode_color(file, bytes, &limits)?,
-                    })
-                })
-                .collect::<Result<Vec<_>, VisionError>>()
-                .map_err(ApiError::from)
-                .and_then(|images| {
-                    weldvision_measure::laser_plane::plane_from_board_images(
-                        &model, &pattern, &images,
-                    )
-                    .map_err(ApiError::from)
-                });
-            (plane, uploads)
+            let plane = decode_boards(&model, &uploads, &boards, &limits).and_then(|photos| {
+                let (plane, solve) =
+                    weldvision_measure::laser_board::plane_from_boards(&model, &pattern, &photos)?;
+                if let Some(rec) = recording.as_ref() {
+                    rec.send(crate::debug::light_plane::light_plane_job(
+                        &plane, &solve, &photos,
+                    ));
+                }
+                Ok(weldvision_measure::laser_plane::in_nozzle(&model, plane)?)
+            });
+            let saved = recording.map(|r| (r.id().to_string(), r.finish()));
+            (plane, uploads, boards, saved)
         })
         .await?
     };
-    store_plane(&state, model, plane?, &uploads).await
+    let uploads: Vec<(String, Vec<u8>)> = uploads.into_iter().chain(boards).collect();
+    let stored = store_plane(&state, model, plane?, &uploads).await?;
+    let mut response = stored.into_response();
+    if let Some((id, Ok(Some(_)))) = recording {
+        if let Ok(v) = axum::http::HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
+            response.headers_mut().insert("rerun-recording", v);
+        }
+    }
+    Ok(response)
+}
+
+/// Decodes the laser photos and their laser-off twins, all of the model's image size.
+fn decode_boards(
+    model: &Model,
+    uploads: &[(String, Vec<u8>)],
+    boards: &[(String, Vec<u8>)],
+    limits: &weldvision_vision::decode::DecodeLimits,
+) -> Result<Vec<BoardPhotos>, ApiError> {
+    let size = model.image_size;
+    let mut odd = Vec::new();
+    let mut decode = |(file, bytes): &(String, Vec<u8>)| -> Result<Mat, ApiError> {
+        let m = weldvision_vision::decode::decode_color(file, bytes, limits)?;
+        let got = weldvision_api::ImageSize {
+            width: m.cols() as u32,
+            height: m.rows() as u32,
+        };
+        if got != size {
+            odd.push((file.clone(), got));
+        }
+        Ok(m)
+    };
+    let mut photos = Vec::with_capacity(uploads.len());
+    for (i, up) in uploads.iter().enumerate() {
+        let laser = decode(up)?;
+        let board = boards
+            .get(i)
+            .map(|b| decode(b).map(|m| (b.0.clone(), m)))
+            .transpose()?;
+        photos.push(BoardPhotos {
+            file: up.0.clone(),
+            sha256: sha256_hex(&up.1),
+            laser,
+            board,
+        });
+    }
+    if !odd.is_empty() {
+        return Err(VisionError::ImageSizeMismatch {
+            expected: size,
+            odd,
+        }
+        .into());
+    }
+    Ok(photos)
 }
 
 /// Keeps the images and stores the plane as the model's next revision.
@@ -195,7 +289,7 @@ async fn store_plane(
         m.laser_plane = Some(plane.clone())
     })
     .await?;
-    tracing::info!(id = %next.id, revision = next.revision, n = ?plane.n, d = plane.d, rms_mm = plane.rms_mm, "light plane set");
+    tracing::info!(id = %next.id, revision = next.revision, n_c = ?plane.n_c, d_c = plane.d_c, rms_mm = plane.rms_mm, "light plane set");
     Ok(Json(plane))
 }
 

@@ -18,7 +18,8 @@ use weldvision_measure::tool_pose::{self, PoseError};
 async fn store_pose(state: &AppState, model: Model, pose: Pose) -> Result<Json<Pose>, ApiError> {
     let map = weldvision_measure::uncertainty::map_with_pose(&model, &pose);
     let next = revise(state, model, ModelSource::Pose, |m| {
-        m.pose = Some(pose.clone());
+        // A light plane found before (or with another pose) follows the camera's new pose.
+        weldvision_measure::laser_plane::set_pose(m, pose.clone());
         // A pose without a covariance (given as numbers) leaves no surface map: the one of an
         // earlier pose would be stale, the calibration's still holds.
         m.projection_u_px = map.clone().or(m

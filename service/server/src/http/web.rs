@@ -1,4 +1,4 @@
-//! The dashboard: web/ (index.html, app.js, welds.js, app.css) and its npm packages (uPlot), compiled into
+//! The dashboard: web/ (index.html, app.js, welds.js, plane.js, app.css) and its npm packages (uPlot), compiled into
 //! the binary so it works on an offline plant network. Owns serving them; the page calls only the public API.
 
 use axum::http::header;
@@ -9,6 +9,7 @@ use axum::Router;
 const INDEX: &str = include_str!("../../../../web/index.html");
 const APP_JS: &str = include_str!("../../../../web/app.js");
 const WELDS_JS: &str = include_str!("../../../../web/welds.js");
+const PLANE_JS: &str = include_str!("../../../../web/plane.js");
 const APP_CSS: &str = include_str!("../../../../web/app.css");
 const UPLOT_JS: &str = include_str!("../../../../web/node_modules/uplot/dist/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("../../../../web/node_modules/uplot/dist/uPlot.min.css");
@@ -39,6 +40,10 @@ pub fn assets<S: Clone + Send + Sync + 'static>() -> Router<S> {
         .route(
             "/welds.js",
             get(|| async { asset("text/javascript; charset=utf-8", WELDS_JS) }),
+        )
+        .route(
+            "/plane.js",
+            get(|| async { asset("text/javascript; charset=utf-8", PLANE_JS) }),
         )
         .route(
             "/app.css",

@@ -1,6 +1,7 @@
 //! The laser line in a frame (structured-light paper): stripe centres per column or row, sub-pixel,
 //! from an OpenCV grey Mat. Owns the Mat → stripe step; no camera model, no 3-D, no state.
 
+pub mod board_line;
 pub mod crosshair;
 pub mod stripe;
 
