@@ -490,6 +490,30 @@ fn the_board_method_over_http_needs_no_pose_and_the_pose_carries_it() {
         "{lp}"
     );
     assert_eq!(lp["n_c"], plane["n_c"], "the camera frame stays");
+    // Fitted again on the posed model: both frames at once.
+    let res = http.post(&url).multipart(form()).answer();
+    assert_eq!(res.status, 200, "{}", res.body);
+    assert!(
+        res.body["n"].is_array() && res.body["d"].is_number(),
+        "{}",
+        res.body
+    );
+    assert!(res.body["covariance"].is_object(), "{}", res.body);
+    // Depth measures with the plane: a board photo measured for depth is answered
+    // (the line lies on the board, not on the work surface, but the gauge has a plane to use).
+    let form = reqwest::blocking::multipart::Form::new()
+        .part("image", file_part(&dir, set::FILES[2]))
+        .text("request", r#"{"measure":["depth"]}"#);
+    let res = http
+        .post(server.at(&format!("/v1/models/{id}/measure")))
+        .multipart(form)
+        .answer();
+    assert_eq!(res.status, 200, "{}", res.body);
+    assert!(
+        !res.body.to_string().contains("light plane"),
+        "the gauge has its plane: {}",
+        res.body
+    );
 }
 
 /// The real line-laser rig over HTTP as a user runs it: calibrate on the six laser-off photos,

@@ -178,6 +178,44 @@ fn the_real_dot_board_rig_with_and_without_laser_off_photos_matches_the_referenc
         assert!(u.angle_deg > 0.0 && u.angle_deg < 1.0 && u.d_mm > 0.0);
         assert!(plane.n.is_none(), "no pose, no nozzle frame");
     }
+    // A seventh "pose" with no board in it (the board covered): left out with its reason, the
+    // six others used as before.
+    let mut photos: Vec<BoardPhotos> = set::LASERS
+        .iter()
+        .map(|l| BoardPhotos {
+            file: l.to_string(),
+            sha256: String::new(),
+            laser: read(&dir, l),
+            board: None,
+        })
+        .collect();
+    let mut covered = read(&dir, set::LASERS[0]);
+    opencv::imgproc::rectangle(
+        &mut covered,
+        opencv::core::Rect::new(250, 150, 1000, 850),
+        opencv::core::Scalar::all(200.0),
+        -1,
+        opencv::imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
+    photos.push(BoardPhotos {
+        file: "covered.jpg".into(),
+        sha256: String::new(),
+        laser: covered,
+        board: None,
+    });
+    let (plane, _) = plane_from_boards(&model, &pattern, &photos).unwrap();
+    let last = plane.per_image.last().unwrap();
+    assert!(
+        last.reason
+            .as_deref()
+            .unwrap_or_default()
+            .contains("grid was not found"),
+        "{last:?}"
+    );
+    assert_eq!(last.used, 0);
+    assert!(plane.per_image[..6].iter().all(|r| r.reason.is_none()));
 }
 
 #[test]

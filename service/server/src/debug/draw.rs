@@ -105,12 +105,17 @@ pub fn plane_outline(n: [f64; 3], d: f64, half: f64) -> Vec<[f32; 3]> {
     let n = Vector3::from(n)
         .try_normalize(1e-12)
         .unwrap_or(Vector3::z());
+    square(&(n * d), &n, half)
+}
+
+/// A closed square of half-side `half` centred at `c` in the plane through it with normal `n`
+/// (unit).
+pub fn square(c: &Vector3<f64>, n: &Vector3<f64>, half: f64) -> Vec<[f32; 3]> {
     let u = n
         .cross(&Vector3::x())
         .try_normalize(1e-6)
         .unwrap_or_else(|| n.cross(&Vector3::y()).normalize());
     let v = n.cross(&u);
-    let c = n * d;
     [
         (-1.0, -1.0),
         (1.0, -1.0),

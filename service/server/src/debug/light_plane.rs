@@ -110,25 +110,5 @@ fn plane_quad(
     let c = points.iter().fold(Vector3::zeros(), |a, p| a + p) / points.len() as f64;
     let c = c - plane.n * plane.distance(&c);
     let half = points.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
-    let u = plane
-        .n
-        .cross(&Vector3::z())
-        .try_normalize(1e-6)
-        .unwrap_or_else(|| plane.n.cross(&Vector3::x()).normalize());
-    let v = plane.n.cross(&u);
-    Some(
-        [
-            (-1.0, -1.0),
-            (1.0, -1.0),
-            (1.0, 1.0),
-            (-1.0, 1.0),
-            (-1.0, -1.0),
-        ]
-        .iter()
-        .map(|(a, b)| {
-            let p = c + u * (a * half) + v * (b * half);
-            [p.x as f32, p.y as f32, p.z as f32]
-        })
-        .collect(),
-    )
+    Some(draw::square(&c, &plane.n, half))
 }

@@ -265,14 +265,19 @@ fn decode_boards(
             board,
         });
     }
-    if !odd.is_empty() {
-        return Err(VisionError::ImageSizeMismatch {
-            expected: size,
-            odd,
-        }
-        .into());
-    }
+    same_size(size, odd)?;
     Ok(photos)
+}
+
+/// Refuses the request when any image (`odd`: file and size) is not of the model's size.
+fn same_size(
+    expected: weldvision_api::ImageSize,
+    odd: Vec<(String, weldvision_api::ImageSize)>,
+) -> Result<(), ApiError> {
+    if odd.is_empty() {
+        return Ok(());
+    }
+    Err(VisionError::ImageSizeMismatch { expected, odd }.into())
 }
 
 /// Keeps the images and stores the plane as the model's next revision.
@@ -318,13 +323,7 @@ fn decode_all(
             grey,
         });
     }
-    if !odd.is_empty() {
-        return Err(VisionError::ImageSizeMismatch {
-            expected: size,
-            odd,
-        }
-        .into());
-    }
+    same_size(size, odd)?;
     Ok(out)
 }
 
