@@ -9,6 +9,7 @@ pub mod pattern;
 pub mod pose;
 pub mod position;
 pub mod problem;
+pub mod robot;
 pub mod stream;
 pub mod weld;
 
@@ -20,5 +21,6 @@ pub use pattern::*;
 pub use pose::*;
 pub use position::*;
 pub use problem::Problem;
+pub use robot::*;
 pub use stream::*;
 pub use weld::*;

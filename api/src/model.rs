@@ -132,6 +132,8 @@ pub enum ModelSource {
     LaserPlane,
     /// The positioning scale was taught (`/scale`); camera, pose and plane unchanged.
     Scale,
+    /// The camera's transform on a robot was calibrated (`/hand-eye`); the lens unchanged.
+    HandEye,
 }
 
 /// The calibration a model revision holds (absent fields: not known for this revision).
@@ -181,6 +183,9 @@ pub struct Model {
     /// The positioning scale, once taught (`/scale`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<crate::Scale>,
+    /// The camera's transform on a robot, once calibrated (`/hand-eye`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hand_eye: Option<crate::HandEye>,
 }
 
 impl Model {
@@ -217,6 +222,7 @@ impl Model {
             pose: None,
             laser_plane: None,
             scale: None,
+            hand_eye: None,
         }
     }
 }

@@ -21,6 +21,7 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("/v1/models/{id}/laser-plane", &["post"]),
         ("/v1/models/{id}/crosshair", &["post"]),
         ("/v1/models/{id}/scale", &["post"]),
+        ("/v1/models/{id}/hand-eye", &["post"]),
         ("/v1/images/{sha256}", &["get"]),
         ("/v1/welds", &["get"]),
         ("/v1/welds/{weld_id}", &["get", "delete"]),
@@ -100,6 +101,38 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
             &["file", "used", "reason", "points", "offset_mm"][..],
         ),
         ("PlaneUncertainty", &["angle_deg", "d_mm"][..]),
+        // API.md "Hand-eye: a camera on a robot".
+        (
+            "HandEye",
+            &[
+                "setup",
+                "camera_in_flange",
+                "grid_in_base",
+                "camera_in_base",
+                "grid_in_flange",
+                "rms_px",
+                "consistency",
+                "u",
+                "per_view",
+                "method",
+                "warnings",
+            ][..],
+        ),
+        ("HandEyeConsistency", &["t_rms_mm", "r_rms_deg"][..]),
+        ("HandEyeUncertainty", &["t_mm", "r_deg"][..]),
+        (
+            "HandEyeView",
+            &["file", "used", "reason", "rms_px", "t_mm", "r_deg"][..],
+        ),
+        (
+            "RobotPose",
+            &["matrix", "xyz", "quat_wxyz", "abc_deg", "wpr_deg", "rotvec"][..],
+        ),
+        ("Transform", &["R", "t_mm"][..]),
+        (
+            "HandEyeForm",
+            &["images", "poses", "units", "setup", "pattern", "options"][..],
+        ),
         (
             "LaserPlaneForm",
             &["images", "offsets", "method", "boards", "pattern"][..],

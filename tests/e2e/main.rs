@@ -18,6 +18,7 @@ mod pose;
 mod position;
 mod recording;
 mod replicas;
+mod robot;
 mod shutdown;
 mod store_open;
 mod stream;

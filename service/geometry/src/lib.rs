@@ -13,6 +13,7 @@ pub mod covariance;
 pub mod crosshair;
 pub mod euler;
 pub mod frames;
+pub mod hand_eye;
 pub mod line_fit;
 pub mod plane;
 pub mod plane_fit;
@@ -20,6 +21,7 @@ pub mod position;
 pub mod ranging;
 pub mod rigid;
 pub mod rng;
+pub mod robot_pose;
 pub mod scale;
 
 pub use camera::CameraModel;

@@ -9,6 +9,7 @@
 pub mod calibration;
 pub mod convert;
 pub mod depth;
+pub mod hand_eye;
 pub mod judge;
 pub mod laser_board;
 pub mod laser_plane;

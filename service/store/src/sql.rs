@@ -65,6 +65,7 @@ fn source_str(s: ModelSource) -> &'static str {
         ModelSource::Pose => "pose",
         ModelSource::LaserPlane => "laser_plane",
         ModelSource::Scale => "scale",
+        ModelSource::HandEye => "hand_eye",
     }
 }
 
@@ -75,6 +76,7 @@ fn parse_source(s: &str) -> Result<ModelSource, StoreError> {
         "pose" => Ok(ModelSource::Pose),
         "laser_plane" => Ok(ModelSource::LaserPlane),
         "scale" => Ok(ModelSource::Scale),
+        "hand_eye" => Ok(ModelSource::HandEye),
         other => Err(StoreError::Corrupt(format!("unknown source {other:?}"))),
     }
 }

@@ -17,6 +17,7 @@ pub mod detection;
 mod error;
 pub mod grey;
 mod grid_order;
+pub mod hand_eye;
 pub mod hdr;
 mod jpeg;
 pub mod laser;

@@ -5,6 +5,7 @@
 mod calibration;
 mod circles;
 mod common;
+mod hand_eye;
 mod laser;
 mod laser_board;
 mod laser_rig;

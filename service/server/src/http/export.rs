@@ -62,6 +62,16 @@ pub fn opencv_yaml(m: &Model) -> String {
             s += &format!("grid_to_machine: {}\n", quoted(g));
         }
     }
+    if let Some(he) = &m.hand_eye {
+        let (what, t) = match (&he.camera_in_flange, &he.camera_in_base) {
+            (Some(t), _) => ("camera_in_flange", t),
+            (None, Some(t)) => ("camera_in_base", t),
+            _ => return s,
+        };
+        s += &format!("# Hand-eye: x_parent = R x_camera + t (mm), {what}.\n");
+        s += &opencv_matrix(&format!("{what}_R"), 3, 3, t.r.iter().flatten().copied());
+        s += &opencv_matrix(&format!("{what}_t"), 3, 1, t.t_mm);
+    }
     s
 }
 
@@ -80,7 +90,7 @@ pub fn ros_yaml(m: &Model) -> String {
     let p = [
         k[0][0], k[0][1], k[0][2], 0.0, k[1][0], k[1][1], k[1][2], 0.0, 0.0, 0.0, 1.0, 0.0,
     ];
-    format!(
+    let mut text = format!(
         "image_width: {}\nimage_height: {}\ncamera_name: {}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}]\n\
          distortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {}\n  data: [{}]\n\
          rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n\
@@ -92,7 +102,24 @@ pub fn ros_yaml(m: &Model) -> String {
         d.len(),
         list(d.iter().copied()),
         list(p),
-    )
+    );
+    if let Some(he) = &m.hand_eye {
+        let (parent, t) = match (&he.camera_in_flange, &he.camera_in_base) {
+            (Some(t), _) => ("flange", t),
+            (None, Some(t)) => ("base", t),
+            _ => return text,
+        };
+        // As tf2's static_transform_publisher takes it: metres, quaternion x y z w.
+        let r = nalgebra::Matrix3::from_fn(|i, j| t.r[i][j]);
+        let q = nalgebra::UnitQuaternion::from_matrix(&r);
+        text += &format!(
+            "# Hand-eye: the camera in the {parent} frame (x_{parent} = R x_camera + t).\n\
+             static_transform:\n  parent_frame: {parent}\n  child_frame: camera\n  translation: [{}]\n  rotation: [{}]\n",
+            list(t.t_mm.map(|v| v / 1000.0)),
+            list([q.i, q.j, q.k, q.w]),
+        );
+    }
+    text
 }
 
 #[cfg(test)]

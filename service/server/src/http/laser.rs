@@ -270,7 +270,7 @@ fn decode_boards(
 }
 
 /// Refuses the request when any image (`odd`: file and size) is not of the model's size.
-fn same_size(
+pub(super) fn same_size(
     expected: weldvision_api::ImageSize,
     odd: Vec<(String, weldvision_api::ImageSize)>,
 ) -> Result<(), ApiError> {

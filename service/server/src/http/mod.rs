@@ -4,6 +4,7 @@
 pub mod auth;
 pub mod error;
 pub mod export;
+pub mod hand_eye;
 pub mod images;
 pub mod laser;
 pub mod limits;
@@ -160,7 +161,7 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
             let stores = admin
                 && (path == "/v1/models"
                     || path == "/v1/models/calibrate"
-                    || ["/extrinsics", "/laser-plane", "/scale"]
+                    || ["/extrinsics", "/laser-plane", "/scale", "/hand-eye"]
                         .iter()
                         .any(|tail| path.ends_with(tail)));
             if stores {
@@ -186,12 +187,14 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
     modifiers(&BearerScheme),
     // The stream's `start` (and `/measure`'s `request`) is a WebSocket message, not a route
     // body: listed so that the document describes it (width seeds and sections among it).
-    components(schemas(weldvision_api::MeasureRequest)),
+    // `/hand-eye`'s `poses` is a JSON array in a form field: its items are listed too.
+    components(schemas(weldvision_api::MeasureRequest, weldvision_api::RobotPose)),
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),
         (name = "measure", description = "Measuring frames: the WebSocket stream and one-frame /measure"),
         (name = "laser", description = "The laser light plane (structured-light paper) for weld-pool depth"),
+        (name = "robot", description = "A camera on a robot: hand-eye calibration from grid images at flange poses"),
         (name = "positioning", description = "The teaching scale (laser-ranging paper) for robot positioning"),
         (name = "pose", description = "The camera's pose on the tool (PAW paper III-C) and pixels to millimetres (III-D)"),
         (name = "welds", description = "Weld records: every frame of a stream started with a `record`, judged against its tolerances"),
@@ -221,6 +224,7 @@ fn api_router() -> OpenApiRouter<AppState> {
         .routes(routes!(pose::project))
         .routes(routes!(laser::laser_plane))
         .routes(routes!(laser::crosshair))
+        .routes(routes!(hand_eye::hand_eye))
         .routes(routes!(scale::scale))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
