@@ -141,6 +141,9 @@ pub struct DepthMeasurement {
     pub max_height_mm: f64,
     /// The lit profile: stripe centres' rays met with the light plane, nozzle frame, mm.
     pub profile_nozzle_mm: Vec<[f64; 3]>,
+    /// The same profile in the robot's base frame, mm (with a hand-eye result and `robot`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile_base_mm: Option<Vec<[f64; 3]>>,
     /// Height of each profile point above the work surface, mm (negative: below), same order.
     pub heights_mm: Vec<f64>,
 }

@@ -114,6 +114,10 @@ pub struct ProjectRequest {
     /// The plane to project onto, in the nozzle frame; default the work surface.
     #[serde(default)]
     pub plane: Option<PlaneSpec>,
+    /// The robot's flange pose when the image was taken (a hand-eye notation, mm): with the
+    /// model's hand-eye result each point is also given in the robot's base frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::RobotPose>,
 }
 
 /// One projected pixel.
@@ -124,6 +128,9 @@ pub struct ProjectedPoint {
     pub nozzle_mm: [f64; 3],
     /// The same point in the grid frame, mm.
     pub grid_mm: [f64; 3],
+    /// The same point in the robot's base frame, mm (with a hand-eye result and `robot`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_mm: Option<[f64; 3]>,
     /// Standard uncertainty (1 σ) of the point's position, mm: the root of the sum of its
     /// three variances, from the calibration's and the pose's covariance; `null` when the model
     /// carries none (imported) or the pose was given as numbers.

@@ -95,6 +95,9 @@ pub struct WidthMeasurement {
     pub edges_px: [[f64; 2]; 2],
     /// The two landmarks on the work surface, nozzle frame, mm (null without a pose).
     pub edges_nozzle_mm: Option<[[f64; 3]; 2]>,
+    /// The same landmarks in the robot's base frame, mm (with a hand-eye result and `robot`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edges_base_mm: Option<[[f64; 3]; 2]>,
     /// 0–1: how sure the width is (edge fits' residuals, contrast, agreement with the filter).
     pub confidence: f64,
 }
@@ -167,6 +170,10 @@ pub struct PoseMeasurement {
     pub R_nc: [[f64; 3]; 3],
     /// The camera centre in machine coordinates, when the frame carries `cnc`.
     pub camera_in_machine_mm: Option<[f64; 3]>,
+    /// The camera in the robot's base frame, when the model has a hand-eye result (and, for a
+    /// camera on the flange, the frame carries `robot`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_in_base: Option<crate::Transform>,
 }
 
 /// One frame's result. A quantity not asked for is absent; one asked for but not found in
@@ -252,6 +259,10 @@ pub struct FrameHeader {
     /// The machine's nozzle-tip reading for this frame, mm.
     #[serde(default)]
     pub cnc: Option<[f64; 3]>,
+    /// The robot's flange pose in its base frame at this frame (a hand-eye notation, mm): with
+    /// the model's hand-eye result the answer adds the base frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::RobotPose>,
     /// The laser range sensor's reading for this frame, mm.
     #[serde(default)]
     pub range_mm: Option<f64>,

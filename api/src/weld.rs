@@ -216,6 +216,12 @@ pub struct WeldFrame {
     pub max_depth_mm: Option<f64>,
     /// `position.robot_mm`, when positioning was measured.
     pub position_mm: Option<[f64; 3]>,
+    /// The robot's flange pose at this frame (base frame, mm), when the frame carried `robot`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::Transform>,
+    /// The seam at this frame in the robot's base frame: the width's two landmarks' midpoint, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seam_base_mm: Option<[f64; 3]>,
     /// The frame's warning codes.
     pub warnings: Vec<String>,
     /// Below `min_confidence` or without the judged quantities: moves no event.

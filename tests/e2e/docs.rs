@@ -129,6 +129,14 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
             &["matrix", "xyz", "quat_wxyz", "abc_deg", "wpr_deg", "rotvec"][..],
         ),
         ("Transform", &["R", "t_mm"][..]),
+        // Frames from a robot: the base frame beside the nozzle frame.
+        ("FrameHeader", &["robot"][..]),
+        ("PoseMeasurement", &["camera_in_base"][..]),
+        ("WidthMeasurement", &["edges_base_mm"][..]),
+        ("DepthMeasurement", &["profile_base_mm"][..]),
+        ("ProjectRequest", &["robot"][..]),
+        ("ProjectedPoint", &["base_mm"][..]),
+        ("WeldFrame", &["robot", "seam_base_mm"][..]),
         (
             "HandEyeForm",
             &["images", "poses", "units", "setup", "pattern", "options"][..],

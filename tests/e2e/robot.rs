@@ -2,9 +2,13 @@
 //! (the lens from its images, then `/hand-eye` with the robot's 4 × 4 poses in metres), the
 //! result stored on the model and in both exports, and every refusal saying what to change.
 
+use nalgebra::{Matrix3, Vector3};
 use serde_json::{json, Value};
+use tokio_tungstenite::tungstenite::Message;
+use weldvision_api::{encode_envelope, FrameHeader, RobotPose};
 
 use crate::harness::{Call, Server};
+use crate::stream::{recv, started};
 
 fn part(dir: &std::path::Path, name: &str) -> reqwest::blocking::multipart::Part {
     reqwest::blocking::multipart::Part::bytes(std::fs::read(dir.join(name)).unwrap())
@@ -140,4 +144,149 @@ fn the_real_webcam_on_a_robot_is_calibrated_over_http_and_bad_poses_are_refused(
         ros.contains("static_transform:\n  parent_frame: flange\n  child_frame: camera"),
         "{ros}"
     );
+}
+
+/// (R, t) of a `{"R":…,"t_mm":…}` or a 4 × 4 in metres.
+fn transform(v: &Value) -> (Matrix3<f64>, Vector3<f64>) {
+    let r = Matrix3::from_fn(|i, j| v["R"][i][j].as_f64().unwrap());
+    let t = Vector3::from_fn(|i, _| v["t_mm"][i].as_f64().unwrap());
+    (r, t)
+}
+
+fn flange_mm(m: &Value) -> (Matrix3<f64>, Vector3<f64>) {
+    let r = Matrix3::from_fn(|i, j| m[i][j].as_f64().unwrap());
+    let t = Vector3::from_fn(|i, _| m[i][3].as_f64().unwrap() * 1000.0);
+    (r, t)
+}
+
+/// With a hand-eye result and a pose, a frame (or a `/project`) that carries the robot's flange
+/// pose is answered in the base frame too: the camera at flange · camera-in-flange, points
+/// through it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_from_the_robot_are_answered_in_its_base_frame() {
+    let Some(dir) = crate::harness::real_data(
+        "frames_from_the_robot_are_answered_in_its_base_frame",
+        "handeye-webcam",
+    ) else {
+        return;
+    };
+    let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
+    let url = server.url.clone();
+    let d = dir.clone();
+    let (id, flange, x, pose) = tokio::task::spawn_blocking(move || {
+        let http = reqwest::blocking::Client::new();
+        let set: Value =
+            serde_json::from_slice(&std::fs::read(d.join("poses.json")).unwrap()).unwrap();
+        let entries = set["poses"].as_array().unwrap().clone();
+        let pattern =
+            json!({"kind": "chessboard", "cols": 4, "rows": 7, "square_mm": 33}).to_string();
+        let mut form = reqwest::blocking::multipart::Form::new().text("pattern", pattern);
+        for e in &entries {
+            form = form.part("images", part(&d, e["image"].as_str().unwrap()));
+        }
+        let m = http
+            .post(format!("{url}/v1/models/calibrate"))
+            .multipart(form)
+            .ok_json();
+        let id = m["id"].as_str().unwrap().to_string();
+        let poses: Vec<Value> = entries
+            .iter()
+            .map(|e| json!({"matrix": e["matrix"]}))
+            .collect();
+        let mut form = reqwest::blocking::multipart::Form::new()
+            .text("poses", Value::Array(poses).to_string())
+            .text("units", "m");
+        for e in &entries {
+            form = form.part("images", part(&d, e["image"].as_str().unwrap()));
+        }
+        let he = http
+            .post(format!("{url}/v1/models/{id}/hand-eye"))
+            .multipart(form)
+            .ok_json();
+        let body = json!({"R_cw": [[1,0,0],[0,1,0],[0,0,1]], "t_cw": [0,0,300],
+                          "machine": {"cnc_origin": [0,0,0], "cnc_capture": [0,0,0]}});
+        let pose = http
+            .put(format!("{url}/v1/models/{id}/extrinsics"))
+            .json(&body)
+            .ok_json();
+        (
+            id,
+            entries[0]["matrix"].clone(),
+            he["camera_in_flange"].clone(),
+            pose,
+        )
+    })
+    .await
+    .unwrap();
+    let (rb, tb) = flange_mm(&flange);
+    let (rx, tx) = transform(&x);
+    let (rc, tc) = (rb * rx, rb * tx + tb);
+    let robot = RobotPose {
+        matrix: Some(std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                let v = flange[i][j].as_f64().unwrap();
+                if j == 3 && i < 3 {
+                    v * 1000.0
+                } else {
+                    v
+                }
+            })
+        })),
+        ..Default::default()
+    };
+    // One frame with the robot's pose: the camera in the base frame.
+    let (mut ws, _) = started(
+        &server,
+        json!({"type": "start", "model_id": id, "measure": ["pose"]}),
+    )
+    .await;
+    let image = std::fs::read(dir.join("color_image001.png")).unwrap();
+    let header = FrameHeader {
+        seq: Some(0),
+        robot: Some(robot.clone()),
+        ..Default::default()
+    };
+    futures_util::SinkExt::send(
+        &mut ws,
+        Message::Binary(encode_envelope(&header, &image).into()),
+    )
+    .await
+    .unwrap();
+    let m = recv(&mut ws).await.unwrap();
+    assert_eq!(m["type"], "measurement", "{m}");
+    let (r, t) = transform(&m["pose"]["camera_in_base"]);
+    assert!((t - tc).norm() < 1e-6 && (r - rc).norm() < 1e-9, "{m}");
+    // A frame without it: no base frame, no error.
+    let bare = FrameHeader {
+        seq: Some(1),
+        ..Default::default()
+    };
+    futures_util::SinkExt::send(
+        &mut ws,
+        Message::Binary(encode_envelope(&bare, &image).into()),
+    )
+    .await
+    .unwrap();
+    let m = recv(&mut ws).await.unwrap();
+    assert!(m["pose"]["camera_in_base"].is_null(), "{m}");
+    // /project with the robot's pose: each point also in the base frame.
+    let res: Value = reqwest::Client::new()
+        .post(server.at(&format!("/v1/models/{id}/project")))
+        .json(&json!({"pixels": [[320.0, 240.0], [100.0, 50.0]], "robot": robot}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let (r_nc, t_nc) = (
+        Matrix3::from_fn(|i, j| pose["R_nc"][i][j].as_f64().unwrap()),
+        Vector3::from_fn(|i, _| pose["t_nc"][i].as_f64().unwrap()),
+    );
+    for p in res["points"].as_array().unwrap() {
+        let n = Vector3::from_fn(|i, _| p["nozzle_mm"][i].as_f64().unwrap());
+        let b = Vector3::from_fn(|i, _| p["base_mm"][i].as_f64().unwrap());
+        let expected = rc * (r_nc.transpose() * (n - t_nc)) + tc;
+        assert!((b - expected).norm() < 1e-6, "{p}: expected {expected:?}");
+    }
 }

@@ -288,6 +288,7 @@ impl DepthGauge {
         let u_mm = self.depth_u_mm(pixels[deepest], &heights, &smooth);
         Ok(DepthFrame {
             depth: Some(DepthMeasurement {
+                profile_base_mm: None,
                 max_depth_mm: (-lowest).max(0.0),
                 u_mm,
                 max_height_mm: highest.max(0.0),

@@ -309,6 +309,8 @@ mod tests {
             confidence: Some(confidence),
             max_depth_mm: None,
             position_mm: None,
+            robot: None,
+            seam_base_mm: None,
             warnings: vec![],
             doubtful: false,
         }

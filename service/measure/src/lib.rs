@@ -6,6 +6,7 @@
 //! or adds (how to give a model what it lacks) stays there.
 #![warn(missing_docs)]
 
+pub mod base_frame;
 pub mod calibration;
 pub mod convert;
 pub mod depth;

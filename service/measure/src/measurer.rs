@@ -121,6 +121,8 @@ pub struct Measurer {
     width: Option<WidthGauge>,
     depth: Option<DepthGauge>,
     position: Option<PositionGauge>,
+    /// The model's hand-eye result, for answers in the robot's base frame.
+    base: Option<crate::base_frame::BaseFrame>,
 }
 
 impl Measurer {
@@ -195,6 +197,7 @@ impl Measurer {
             None
         };
         Ok(Self {
+            base: crate::base_frame::BaseFrame::of(&model),
             model,
             request,
             width,
@@ -331,21 +334,22 @@ impl Measurer {
                     t_nc: p.t_nc,
                     R_nc: p.R_nc,
                     camera_in_machine_mm,
+                    camera_in_base: None,
                 }
             })
         });
-        Ok((
-            Measurement {
-                seq,
-                width: width_out,
-                pose,
-                depth,
-                position,
-                latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
-                warnings,
-            },
-            trace,
-        ))
+        let mut m = Measurement {
+            seq,
+            width: width_out,
+            pose,
+            depth,
+            position,
+            latency_ms: 0.0,
+            warnings,
+        };
+        crate::base_frame::add_base_frame(&mut m, header, self.base.as_ref());
+        m.latency_ms = arrived.elapsed().as_secs_f64() * 1e3;
+        Ok((m, trace))
     }
 }
 
@@ -517,6 +521,7 @@ impl WidthGauge {
             filtered_px: fpx.value,
             edges_px: p.sections[mid].edges_px,
             edges_nozzle_mm: p.landmarks_nozzle_mm,
+            edges_base_mm: None,
             confidence,
             profile: p.sections,
         };

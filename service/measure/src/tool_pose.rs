@@ -253,6 +253,17 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
     }
     let camera = camera_of(model);
     let spread = Spread::of(model);
+    let to_base = match crate::base_frame::BaseFrame::of(model) {
+        Some(b) => b
+            .nozzle_to_base(request.robot.as_ref())
+            .map_err(|e| PoseError::Invalid(format!("robot: {e}")))?,
+        None if request.robot.is_some() => {
+            return Err(PoseError::Invalid(
+                "robot was given but the model has no hand-eye result; calibrate one, or leave robot out".into(),
+            ))
+        }
+        None => None,
+    };
     let points = request
         .pixels
         .iter()
@@ -273,6 +284,7 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
                 pixel: [u, v],
                 nozzle_mm: arr(&p),
                 grid_mm: arr(&tool.wn.apply(&p)),
+                base_mm: to_base.as_ref().map(|b| arr(&b.apply(&p))),
                 u_mm: spread
                     .as_ref()
                     .filter(|s| s.pose_known)

@@ -264,6 +264,7 @@ pub fn profile(
                     &ProjectRequest {
                         pixels: c.to_vec(),
                         plane: None,
+                        robot: None,
                     },
                 )
             };
@@ -314,6 +315,7 @@ pub fn profile(
             &ProjectRequest {
                 pixels: sections[m].edges_px.to_vec(),
                 plane: None,
+                robot: None,
             },
         )?;
         match on.points.as_slice() {

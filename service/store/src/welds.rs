@@ -424,6 +424,8 @@ mod tests {
             confidence: Some(0.9),
             max_depth_mm: None,
             position_mm: None,
+            robot: None,
+            seam_base_mm: None,
             warnings: vec![],
             doubtful: false,
         }

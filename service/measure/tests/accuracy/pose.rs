@@ -116,6 +116,7 @@ fn the_camera_on_the_torch_is_found_to_a_millimetre_and_pixels_to_twenty_microns
         &ProjectRequest {
             pixels,
             plane: None,
+            robot: None,
         },
     )
     .unwrap();

@@ -138,6 +138,7 @@ fn reported_sigma_matches_the_spread_of_repeated_calibrations() {
             &ProjectRequest {
                 pixels: vec![[q.x, q.y], [a.x, a.y], [b.x, b.y]],
                 plane: None,
+                robot: None,
             },
         )
         .unwrap();

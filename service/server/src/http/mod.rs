@@ -187,8 +187,13 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
     modifiers(&BearerScheme),
     // The stream's `start` (and `/measure`'s `request`) is a WebSocket message, not a route
     // body: listed so that the document describes it (width seeds and sections among it).
-    // `/hand-eye`'s `poses` is a JSON array in a form field: its items are listed too.
-    components(schemas(weldvision_api::MeasureRequest, weldvision_api::RobotPose)),
+    // `/hand-eye`'s `poses` is a JSON array in a form field, and a frame's envelope header
+    // (`robot`, `raw`) rides in a binary WebSocket message: listed too.
+    components(schemas(
+        weldvision_api::MeasureRequest,
+        weldvision_api::RobotPose,
+        weldvision_api::FrameHeader
+    )),
     info(title = "weldvision", version = "1", description = DESCRIPTION, license(name = "MIT")),
     tags(
         (name = "models", description = "Camera models: calibration, import, export, revisions"),

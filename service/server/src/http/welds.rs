@@ -132,7 +132,7 @@ pub struct FramesParams {
 const CSV_PAGE: u32 = 5_000;
 
 /// The header line of a record's CSV.
-pub const CSV_HEADER: &str = "seq,t_ms,cnc_x,cnc_y,cnc_z,width_mm,width_min_mm,width_max_mm,width_filtered_mm,confidence,max_depth_mm,position_x_mm,position_y_mm,position_z_mm,doubtful,warnings\n";
+pub const CSV_HEADER: &str = "seq,t_ms,cnc_x,cnc_y,cnc_z,width_mm,width_min_mm,width_max_mm,width_filtered_mm,confidence,max_depth_mm,position_x_mm,position_y_mm,position_z_mm,robot_x_mm,robot_y_mm,robot_z_mm,seam_base_x_mm,seam_base_y_mm,seam_base_z_mm,doubtful,warnings\n";
 
 fn csv_row(f: &WeldFrame) -> String {
     let n = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
@@ -141,7 +141,7 @@ fn csv_row(f: &WeldFrame) -> String {
         None => ",,".into(),
     };
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
         f.seq,
         n(f.t_ms),
         xyz(f.cnc),
@@ -152,6 +152,8 @@ fn csv_row(f: &WeldFrame) -> String {
         n(f.confidence),
         n(f.max_depth_mm),
         xyz(f.position_mm),
+        xyz(f.robot.as_ref().map(|r| r.t_mm)),
+        xyz(f.seam_base_mm),
         f.doubtful,
         // Codes are snake_case words: no commas or quotes to escape.
         f.warnings.join(";"),
@@ -286,13 +288,20 @@ mod tests {
             confidence: Some(0.9),
             max_depth_mm: None,
             position_mm: None,
+            robot: Some(weldvision_api::Transform {
+                r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                t_mm: [500.0, 20.0, 300.0],
+            }),
+            seam_base_mm: None,
             warnings: vec!["no_pose".into(), "edge_lost".into()],
             doubtful: false,
         };
         let row = csv_row(&f);
         assert_eq!(row.split(',').count(), CSV_HEADER.split(',').count());
         assert!(
-            row.starts_with("7,70.5,1,2,3,6.02,,6.1,,0.9,,,,,false,no_pose;edge_lost\n"),
+            row.starts_with(
+                "7,70.5,1,2,3,6.02,,6.1,,0.9,,,,,500,20,300,,,,false,no_pose;edge_lost\n"
+            ),
             "{row}"
         );
     }

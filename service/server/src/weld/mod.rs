@@ -72,6 +72,23 @@ pub fn frame_of(m: &Measurement, header: Option<&FrameHeader>, min_confidence: f
             .as_ref()
             .and_then(|p| p.as_ref())
             .map(|p| p.robot_mm),
+        robot: header
+            .and_then(|h| h.robot.as_ref())
+            .and_then(|r| {
+                weldvision_measure::hand_eye::flange_poses(std::slice::from_ref(r), "mm").ok()
+            })
+            .and_then(|b| b.first().copied())
+            .map(|b| weldvision_api::Transform {
+                r: weldvision_measure::convert::rows(&b.r),
+                t_mm: [b.t.x, b.t.y, b.t.z],
+            }),
+        seam_base_mm: width.and_then(|w| w.edges_base_mm).map(|[a, b]| {
+            [
+                (a[0] + b[0]) / 2.0,
+                (a[1] + b[1]) / 2.0,
+                (a[2] + b[2]) / 2.0,
+            ]
+        }),
         warnings: m.warnings.iter().map(|w| w.code.clone()).collect(),
         doubtful: false,
     };
