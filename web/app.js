@@ -57,13 +57,13 @@ async function guarded(work) {
 }
 
 // ---- Tabs.
-const tabs = ["models", "calibrate", "pose", "plane", "live", "welds"];
+const tabs = ["models", "calibrate", "pose", "plane", "robot", "live", "welds"];
 function selectTab(name) {
   for (const t of tabs) {
     $(`#tab-${t}`).setAttribute("aria-selected", String(t === name));
     $(`#panel-${t}`).hidden = t !== name;
   }
-  if (name === "pose" || name === "live" || name === "plane") refreshModelChoices();
+  if (["pose", "live", "plane", "robot"].includes(name)) refreshModelChoices();
   if (name === "live") guarded(refreshSessions);
   if (name === "welds") guarded(() => loadWelds()); // welds.js
 }
@@ -105,7 +105,7 @@ async function loadModels(select) {
   else $("#model-detail").innerHTML = "<p>Pick a model to see its calibration.</p>";
 }
 function refreshModelChoices() {
-  for (const id of ["#pose-model", "#live-model", "#plane-model"]) {
+  for (const id of ["#pose-model", "#live-model", "#plane-model", "#robot-model"]) {
     const sel = $(id), keep = sel.value;
     sel.innerHTML = models.map((m) => `<option value="${esc(m.id)}">${esc(m.name)} (rev ${m.revision})</option>`).join("");
     if (keep && models.some((m) => m.id === keep)) sel.value = keep;

@@ -135,4 +135,11 @@ pub struct PositionMeasurement {
     /// The frame's `contact` flag (the paper's resistance circuit), echoed: z is confirmed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub z_confirmed: Option<bool>,
+    /// The target on the face in the camera frame, mm (the ray ∩ face-plane path only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_mm: Option<[f64; 3]>,
+    /// The target in the robot's base frame, mm (with a hand-eye result, `robot` on a camera on
+    /// the flange, and the ray ∩ face-plane path).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_mm: Option<[f64; 3]>,
 }

@@ -327,6 +327,40 @@ try {
     await page.getByRole("heading", { name: "Camera models" }).waitFor();
   }
 
+  step("calibrate a camera on a robot from real images and its poses file: the views, the rejected ones, the axes drawn");
+  const handEyeSet = [process.env.WELDVISION_TEST_DATA, resolve("../shared/data"), resolve("../../../shared/data")]
+    .filter(Boolean).map((d) => join(d, "handeye-webcam")).find((d) => existsSync(d));
+  if (!handEyeSet) {
+    if (process.env.CI) throw new Error("handeye-webcam is missing (set WELDVISION_TEST_DATA)");
+    console.log("== SKIPPED the robot step: handeye-webcam not found (set WELDVISION_TEST_DATA)");
+  } else {
+    const names = readdirSync(handEyeSet).filter((f) => f.endsWith(".png")).sort();
+    const form = new FormData();
+    for (const n of names) form.append("images", new Blob([readFileSync(join(handEyeSet, n))]), n);
+    form.append("pattern", JSON.stringify({ kind: "chessboard", cols: 4, rows: 7, square_mm: 33 }));
+    form.append("name", "arm webcam");
+    const cam = await (await fetch(`${base}/v1/models/calibrate`, { method: "POST", body: form })).json();
+    assert.ok(cam.id, JSON.stringify(cam));
+    await page.reload();
+    await page.getByRole("heading", { name: "Camera models" }).waitFor();
+    await page.getByRole("tab", { name: "Robot" }).click();
+    const rb = page.getByRole("tabpanel", { name: "Robot" });
+    await rb.getByLabel("Model").selectOption(cam.id);
+    await rb.getByLabel("Grid images").setInputFiles(names.map((n) => join(handEyeSet, n)));
+    await rb.getByLabel("Robot poses (JSON or CSV)").setInputFiles(join(handEyeSet, "poses.json"));
+    await rb.getByRole("button", { name: "Calibrate hand-eye" }).click();
+    await rb.getByRole("status").filter({ hasText: "hand-eye set" }).waitFor({ timeout: 60000 });
+    const views = rb.getByRole("table", { name: "Hand-eye views" }).locator("tbody tr");
+    await eventually(async () => assert.equal(await views.count(), names.length, "one row per view"));
+    await eventually(async () => assert.equal(await views.filter({ hasText: "left out" }).count(), 2, "views 007 and 008 left out"));
+    await eventually(async () => assert.match(await rb.getByRole("table", { name: "Hand-eye result" }).textContent(), /camera in the flange/));
+    await eventually(async () => assert.match(await page.locator("#robot-canvas").getAttribute("aria-label"), /axes over color_image001.png/));
+    await page.screenshot({ path: join(OUT, "robot.png"), fullPage: true });
+    assert.equal((await fetch(`${base}/v1/models/${cam.id}`, { method: "DELETE" })).status, 204);
+    await page.reload();
+    await page.getByRole("heading", { name: "Camera models" }).waitFor();
+  }
+
   step("the same page on a 1024×768 tablet");
   await page.setViewportSize({ width: 1024, height: 768 });
   await page.screenshot({ path: join(OUT, "live-tablet.png"), fullPage: true });

@@ -136,6 +136,7 @@ fn openapi_describes_the_served_routes_and_docs_work_offline() {
         ("DepthMeasurement", &["profile_base_mm"][..]),
         ("ProjectRequest", &["robot"][..]),
         ("ProjectedPoint", &["base_mm"][..]),
+        ("PositionMeasurement", &["base_mm"][..]),
         ("WeldFrame", &["robot", "seam_base_mm"][..]),
         (
             "HandEyeForm",

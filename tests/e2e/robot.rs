@@ -95,13 +95,44 @@ fn the_real_webcam_on_a_robot_is_calibrated_over_http_and_bad_poses_are_refused(
     }
     let model = http.get(server.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(model["revision"], 1, "refusals store nothing");
-    // The real calibration.
+    // The real calibration, recorded to Rerun.
     let res = http
         .post(&url)
-        .multipart(form(&all, "m", "eye_in_hand", 16))
-        .answer();
-    assert_eq!(res.status, 200, "{}", res.body);
-    let he = res.body;
+        .multipart(form(&all, "m", "eye_in_hand", 16).text("rerun", "true"))
+        .send()
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    let recording = res
+        .headers()
+        .get("rerun-recording")
+        .map(|v| v.to_str().unwrap().to_string())
+        .expect("a Rerun recording when asked");
+    let he: Value = res.json().unwrap();
+    let rrd = tempfile::tempdir().unwrap();
+    let file = rrd.path().join("hand_eye.rrd");
+    std::fs::write(
+        &file,
+        http.get(server.at(&recording))
+            .send()
+            .unwrap()
+            .bytes()
+            .unwrap(),
+    )
+    .unwrap();
+    let printed = crate::recording::print_rrd(&file);
+    for entity in [
+        "/hand_eye/base",
+        "/hand_eye/flanges",
+        "/hand_eye/grid",
+        "/hand_eye/flange",
+        "/hand_eye/camera",
+        "/hand_eye/log",
+    ] {
+        assert!(
+            printed.contains(entity),
+            "{entity} not in the recording:\n{printed}"
+        );
+    }
     assert_eq!(he["setup"], "eye_in_hand");
     assert!(he["camera_in_flange"]["R"].is_array() && he["grid_in_base"]["t_mm"].is_array());
     let out: Vec<&str> = he["per_view"]

@@ -73,7 +73,7 @@ impl BaseFrame {
     }
 }
 
-/// Adds the base frame to `m` (`pose.camera_in_base`, `width.edges_base_mm`,
+/// Adds the base frame to `m` (`pose.camera_in_base`, `position.base_mm`, `width.edges_base_mm`,
 /// `depth.profile_base_mm`) when the model has a hand-eye result and the frame gives what it
 /// needs; a frame whose `robot` cannot be read gets the warning `robot_invalid`, and a frame
 /// with `robot` for a model without a hand-eye result `no_hand_eye`.
@@ -98,6 +98,12 @@ pub fn add_base_frame(m: &mut Measurement, header: Option<&FrameHeader>, base: O
             return;
         }
     };
+    if let Some(Some(p)) = m.position.as_mut() {
+        p.base_mm = p.camera_mm.map(|c| {
+            let q = camera.apply(&Vector3::from(c));
+            [q.x, q.y, q.z]
+        });
+    }
     if let Some(Some(p)) = m.pose.as_mut() {
         p.camera_in_base = Some(Transform {
             r: rows(&camera.r),
@@ -117,5 +123,123 @@ pub fn add_base_frame(m: &mut Measurement, header: Option<&FrameHeader>, base: O
     }
     if let Some(Some(d)) = m.depth.as_mut() {
         d.profile_base_mm = Some(d.profile_nozzle_mm.iter().map(moved).collect());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use weldvision_api::{
+        HandEye, HandEyeConsistency, HandEyeUncertainty, ImageSize, ModelSource,
+        PositionMeasurement, PositionPath,
+    };
+
+    fn model(hand_eye: Option<HandEye>) -> Model {
+        Model {
+            hand_eye,
+            ..Model::new(
+                "m".into(),
+                "m".into(),
+                "2026-12-24T00:00:00Z".into(),
+                ModelSource::Imported,
+                ImageSize {
+                    width: 640,
+                    height: 480,
+                },
+                [[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]],
+                vec![0.0; 5],
+            )
+        }
+    }
+
+    fn eye_in_hand() -> HandEye {
+        HandEye {
+            setup: HandEyeSetup::EyeInHand,
+            // The camera 100 mm along the flange's z, turned half a turn about it.
+            camera_in_flange: Some(Transform {
+                r: [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]],
+                t_mm: [0.0, 0.0, 100.0],
+            }),
+            grid_in_base: None,
+            camera_in_base: None,
+            grid_in_flange: None,
+            rms_px: 0.1,
+            consistency: HandEyeConsistency {
+                t_rms_mm: 0.0,
+                r_rms_deg: 0.0,
+            },
+            u: HandEyeUncertainty {
+                t_mm: [0.0; 3],
+                r_deg: [0.0; 3],
+            },
+            per_view: vec![],
+            method: "park+joint".into(),
+            warnings: vec![],
+        }
+    }
+
+    fn measured() -> Measurement {
+        Measurement {
+            seq: 0,
+            width: None,
+            pose: None,
+            depth: None,
+            position: Some(Some(PositionMeasurement {
+                robot_mm: [0.0; 3],
+                pixel: [320.0, 240.0],
+                path: PositionPath::Ray,
+                f_px_per_mm: 1.0,
+                range_mm: None,
+                z_confirmed: None,
+                camera_mm: Some([10.0, 0.0, 200.0]),
+                base_mm: None,
+            })),
+            latency_ms: 0.0,
+            warnings: vec![],
+        }
+    }
+
+    #[test]
+    fn a_point_seen_from_the_flange_lands_where_flange_and_camera_put_it() {
+        let base = BaseFrame::of(&model(Some(eye_in_hand())));
+        // The flange 500 mm along the base's x, square to it.
+        let header = FrameHeader {
+            robot: Some(weldvision_api::RobotPose {
+                xyz: Some([500.0, 0.0, 0.0]),
+                abc_deg: Some([0.0, 0.0, 0.0]),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let mut m = measured();
+        add_base_frame(&mut m, Some(&header), base.as_ref());
+        let p = m.position.unwrap().unwrap();
+        // camera (10, 0, 200) → flange (−10, 0, 300) → base (490, 0, 300).
+        let b = p.base_mm.unwrap();
+        assert!(
+            (b[0] - 490.0).abs() < 1e-9 && b[1].abs() < 1e-9 && (b[2] - 300.0).abs() < 1e-9,
+            "{b:?}"
+        );
+        assert!(m.warnings.is_empty());
+    }
+
+    #[test]
+    fn a_robot_pose_without_a_hand_eye_result_or_that_is_no_rotation_is_a_warning() {
+        let header = FrameHeader {
+            robot: Some(weldvision_api::RobotPose {
+                xyz: Some([0.0; 3]),
+                quat_wxyz: Some([2.0, 0.0, 0.0, 0.0]),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let mut m = measured();
+        add_base_frame(&mut m, Some(&header), BaseFrame::of(&model(None)).as_ref());
+        assert_eq!(m.warnings[0].code, "no_hand_eye");
+        let mut m = measured();
+        let base = BaseFrame::of(&model(Some(eye_in_hand())));
+        add_base_frame(&mut m, Some(&header), base.as_ref());
+        assert_eq!(m.warnings[0].code, "robot_invalid", "{:?}", m.warnings);
+        assert!(m.position.unwrap().unwrap().base_mm.is_none());
     }
 }

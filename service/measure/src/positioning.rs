@@ -438,12 +438,17 @@ impl PositionGauge {
         };
         let z = self.request.z_mm;
         let l0 = self.scale.range_mm;
+        let mut camera_mm = None;
         let mapped = match &self.face {
             Some((pose, origin)) => {
                 // The face plane moved along the camera's axis by the change in range.
                 let shift = range.map_or(0.0, |r| r - l0);
                 let moved = Translation3::new(0.0, 0.0, shift) * pose;
                 let k = Matrix3::from_fn(|r, c| self.camera.k[(r, c)]);
+                if let Ok([x, y]) = position::ray_to_face(&k, &moved, px) {
+                    let p = moved.transform_point(&nalgebra::Point3::new(x, y, 0.0));
+                    camera_mm = Some([p.x, p.y, p.z]);
+                }
                 position::ray_to_robot(&k, &moved, origin, px, z).map(|p| (p, PositionPath::Ray))
             }
             None => position::to_robot(&self.scale, px, range, z).map(|p| (p, PositionPath::Scale)),
@@ -457,6 +462,8 @@ impl PositionGauge {
                     f_px_per_mm: self.scale.f_px_per_mm * l0 / range.unwrap_or(l0),
                     range_mm: range,
                     z_confirmed: header.and_then(|h| h.contact),
+                    camera_mm,
+                    base_mm: None,
                 }),
                 trace,
             )),

@@ -9,6 +9,7 @@
 
 pub mod calibration;
 mod draw;
+pub mod hand_eye;
 pub mod light_plane;
 pub mod stream;
 

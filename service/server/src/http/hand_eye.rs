@@ -3,6 +3,7 @@
 
 use axum::extract::{Multipart, State};
 use axum::http::StatusCode;
+use axum::response::IntoResponse;
 use axum::Json;
 use opencv::prelude::*;
 use serde::Deserialize;
@@ -61,6 +62,8 @@ pub struct HandEyeForm {
     pub pattern: Option<String>,
     /// JSON: `HandEyeFormOptions`.
     pub options: Option<String>,
+    /// `true` records the solve to Rerun in the base frame (header `Rerun-Recording`).
+    pub rerun: Option<bool>,
 }
 
 /// Calibrate the camera's transform on a robot (hand-eye) from images of a grid at several robot
@@ -87,7 +90,8 @@ pub struct HandEyeForm {
     params(("id" = String, Path, description = "Model id")),
     request_body(content = HandEyeForm, content_type = "multipart/form-data"),
     responses(
-        (status = 200, description = "The hand-eye result (stored as a new revision)", body = HandEye),
+        (status = 200, description = "The hand-eye result (stored as a new revision)", body = HandEye,
+            headers(("Rerun-Recording" = String, description = "With `rerun=true`: where the solve's `.rrd` is, `/v1/sessions/{id}/recording`"))),
         (status = 400, description = "`invalid_parameter`: a field missing or malformed, poses not matching the images, mixed notations, unknown units, a rotation that is not one", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "`model_not_found`", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "`revision_conflict`: another change came first; retry", body = Problem, content_type = "application/problem+json"),
@@ -100,37 +104,26 @@ pub async fn hand_eye(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
     mut form: Multipart,
-) -> Result<Json<HandEye>, ApiError> {
+) -> Result<axum::response::Response, ApiError> {
     let mut uploads = Vec::<(String, Vec<u8>)>::new();
     let (mut poses, mut units, mut setup, mut pattern, mut options) =
         (None, None, None, None, None);
+    let mut rerun = false;
     while let Some(field) = form.next_field().await? {
         match field.name().unwrap_or_default() {
             "images" => {
-                if uploads.len() >= state.limits.max_images {
-                    return Err(ApiError::new(
-                        StatusCode::PAYLOAD_TOO_LARGE,
-                        "too_many_images",
-                        format!(
-                            "at most {} images (max_images); send fewer",
-                            state.limits.max_images
-                        ),
-                    ));
-                }
-                let file = field
-                    .file_name()
-                    .map(str::to_string)
-                    .unwrap_or_else(|| format!("image{}", uploads.len()));
-                uploads.push((file, field.bytes().await?.to_vec()));
+                let n = uploads.len();
+                uploads.push(super::form::image(field, n, state.limits.max_images, "image").await?);
             }
             "poses" => poses = Some(field.text().await?),
             "units" => units = Some(field.text().await?),
             "setup" => setup = Some(field.text().await?),
             "pattern" => pattern = Some(field.text().await?),
             "options" => options = Some(field.text().await?),
+            "rerun" => rerun = super::form::rerun_flag(&field.text().await?)?,
             other => {
                 return Err(ApiError::invalid(format!(
-                    "unknown form field {other:?}; the fields are images (repeated), poses, units, setup, pattern and options"
+                    "unknown form field {other:?}; the fields are images (repeated), poses, units, setup, pattern, options and rerun"
                 )))
             }
         }
@@ -216,15 +209,22 @@ pub async fn hand_eye(
     };
     pattern.validate().map_err(ApiError::invalid)?;
     let limits = state.limits.decode;
-    let (result, uploads) = {
+    let recording = state.rerun.open(&crate::ids::new_id(), rerun)?;
+    let (result, uploads, recording) = {
         let model = model.clone();
         off_runtime("hand-eye", move || {
             let result = decode(&model, &uploads, &limits).and_then(|images| {
-                solve(&model, &pattern, &images, &poses, &opts)
-                    .map(|(he, _)| he)
-                    .map_err(ApiError::from)
+                let (he, seen) =
+                    solve(&model, &pattern, &images, &poses, &opts).map_err(ApiError::from)?;
+                if let Some(rec) = recording.as_ref() {
+                    rec.send(crate::debug::hand_eye::hand_eye_job(
+                        &model, &pattern, &he, &seen,
+                    ));
+                }
+                Ok(he)
             });
-            (result, uploads)
+            let saved = recording.map(|r| (r.id().to_string(), r.finish()));
+            (result, uploads, saved)
         })
         .await?
     };
@@ -237,7 +237,13 @@ pub async fn hand_eye(
     })
     .await?;
     tracing::info!(id = %next.id, revision = next.revision, rms_px = result.rms_px, "hand-eye set");
-    Ok(Json(result))
+    let mut response = Json(result).into_response();
+    let saved = match &recording {
+        Some((id, Ok(Some(_)))) => Some(id.as_str()),
+        _ => None,
+    };
+    super::form::recording_header(&mut response, saved);
+    Ok(response)
 }
 
 /// The images in grey, all of the model's size.

@@ -88,38 +88,19 @@ pub async fn laser_plane(
     while let Some(field) = form.next_field().await? {
         match field.name().unwrap_or_default() {
             name @ ("images" | "boards") => {
-                let is_board = name == "boards";
-                if uploads.len() + boards.len() >= state.limits.max_images {
-                    return Err(ApiError::new(
-                        StatusCode::PAYLOAD_TOO_LARGE,
-                        "too_many_images",
-                        format!(
-                            "at most {} images (max_images); send fewer",
-                            state.limits.max_images
-                        ),
-                    ));
+                let n = uploads.len() + boards.len();
+                let name = name.to_string();
+                let upload = super::form::image(field, n, state.limits.max_images, &name).await?;
+                if name == "boards" {
+                    boards.push(upload);
+                } else {
+                    uploads.push(upload);
                 }
-                let list = if is_board { &mut boards } else { &mut uploads };
-                let file = field
-                    .file_name()
-                    .map(str::to_string)
-                    .unwrap_or_else(|| format!("{name}{}", list.len()));
-                list.push((file, field.bytes().await?.to_vec()));
             }
             "offsets" => offsets = Some(field.text().await?),
             "method" => method = Some(field.text().await?),
             "pattern" => pattern = Some(field.text().await?),
-            "rerun" => {
-                rerun = match field.text().await?.trim() {
-                    "true" | "1" => true,
-                    "false" | "0" | "" => false,
-                    other => {
-                        return Err(ApiError::invalid(format!(
-                            "the rerun field is {other:?}; send rerun=true or rerun=false"
-                        )))
-                    }
-                }
-            }
+            "rerun" => rerun = super::form::rerun_flag(&field.text().await?)?,
             other => {
                 return Err(ApiError::invalid(format!(
                     "unknown form field {other:?}; the fields are images (repeated), offsets, method, boards (repeated, method=board), pattern and rerun"
@@ -223,11 +204,11 @@ async fn board(
     let uploads: Vec<(String, Vec<u8>)> = uploads.into_iter().chain(boards).collect();
     let stored = store_plane(&state, model, plane?, &uploads).await?;
     let mut response = stored.into_response();
-    if let Some((id, Ok(Some(_)))) = recording {
-        if let Ok(v) = axum::http::HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
-            response.headers_mut().insert("rerun-recording", v);
-        }
-    }
+    let saved = match &recording {
+        Some((id, Ok(Some(_)))) => Some(id.as_str()),
+        _ => None,
+    };
+    super::form::recording_header(&mut response, saved);
     Ok(response)
 }
 

@@ -3,7 +3,6 @@
 
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::{Multipart, State};
-use axum::http::HeaderValue;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -138,11 +137,7 @@ pub async fn measure_one(
     })
     .await?;
     let mut response = Json(result?).into_response();
-    if let Some(id) = recorded {
-        if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
-            response.headers_mut().insert("rerun-recording", v);
-        }
-    }
+    super::form::recording_header(&mut response, recorded.as_deref());
     Ok(response)
 }
 

@@ -4,6 +4,7 @@
 pub mod auth;
 pub mod error;
 pub mod export;
+pub mod form;
 pub mod hand_eye;
 pub mod images;
 pub mod laser;

@@ -87,17 +87,7 @@ pub async fn calibrate(
             "pattern" => pattern = Some(text_field(field, "pattern").await?),
             "options" => options = Some(text_field(field, "options").await?),
             "name" => name = Some(text_field(field, "name").await?),
-            "rerun" => {
-                rerun = match text_field(field, "rerun").await?.trim() {
-                    "true" | "1" => true,
-                    "false" | "0" | "" => false,
-                    other => {
-                        return Err(ApiError::invalid(format!(
-                            "the rerun field is {other:?}; send rerun=true or rerun=false"
-                        )))
-                    }
-                }
-            }
+            "rerun" => rerun = super::form::rerun_flag(&text_field(field, "rerun").await?)?,
             other => {
                 return Err(ApiError::invalid(format!(
                     "unknown form field {other:?}; the fields are images (repeated), pattern, options, name and rerun"
@@ -156,11 +146,11 @@ pub async fn calibrate(
     state.store.create(&model).await?;
     tracing::info!(id = %model.id, rms_px = ?model.rms_px, views = model.per_view.len(), "model calibrated");
     let mut response = created(model);
-    if let Some((id, Ok(Some(_)))) = recording {
-        if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{id}/recording")) {
-            response.headers_mut().insert("rerun-recording", v);
-        }
-    }
+    let saved = match &recording {
+        Some((id, Ok(Some(_)))) => Some(id.as_str()),
+        _ => None,
+    };
+    super::form::recording_header(&mut response, saved);
     Ok(response)
 }
 

@@ -1,4 +1,4 @@
-//! The dashboard: web/ (index.html, app.js, welds.js, plane.js, app.css) and its npm packages (uPlot), compiled into
+//! The dashboard: web/ (index.html, app.js, welds.js, plane.js, robot.js, app.css) and its npm packages (uPlot), compiled into
 //! the binary so it works on an offline plant network. Owns serving them; the page calls only the public API.
 
 use axum::http::header;
@@ -10,6 +10,7 @@ const INDEX: &str = include_str!("../../../../web/index.html");
 const APP_JS: &str = include_str!("../../../../web/app.js");
 const WELDS_JS: &str = include_str!("../../../../web/welds.js");
 const PLANE_JS: &str = include_str!("../../../../web/plane.js");
+const ROBOT_JS: &str = include_str!("../../../../web/robot.js");
 const APP_CSS: &str = include_str!("../../../../web/app.css");
 const UPLOT_JS: &str = include_str!("../../../../web/node_modules/uplot/dist/uPlot.iife.min.js");
 const UPLOT_CSS: &str = include_str!("../../../../web/node_modules/uplot/dist/uPlot.min.css");
@@ -44,6 +45,10 @@ pub fn assets<S: Clone + Send + Sync + 'static>() -> Router<S> {
         .route(
             "/plane.js",
             get(|| async { asset("text/javascript; charset=utf-8", PLANE_JS) }),
+        )
+        .route(
+            "/robot.js",
+            get(|| async { asset("text/javascript; charset=utf-8", ROBOT_JS) }),
         )
         .route(
             "/app.css",
