@@ -30,9 +30,10 @@ spec:
         app.kubernetes.io/name: weldvision
         app.kubernetes.io/component: server
     spec:
-      # What the binary does on SIGTERM (service/server/src/cli/serve.rs, `shutdown_signal`): while
-      # stream sessions are open it goes on serving (each stream ends as its client ends it,
-      # with its `summary` and its weld record judged), for at most --drain-seconds (840 below);
+      # What the binary does on SIGTERM (service/server/src/cli/serve.rs, `shutdown_signal`): it
+      # drains: /readyz answers 503 and new streams and writes are refused with 503 and
+      # Retry-After, while the open stream sessions go on (each ends as its client ends it, with
+      # its `summary` and its weld record judged), for at most --drain-seconds (840 below);
       # then, or once no stream is open, axum's graceful shutdown finishes the plain HTTP
       # requests in flight. The preStop hook below runs first: 10 s for the endpoints to drop
       # the pod, then until the pod's own `weldvision_stream_sessions` gauge (/metrics) reads 0,

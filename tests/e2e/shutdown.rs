@@ -1,6 +1,7 @@
-//! Stopping the service with streams open: SIGTERM keeps serving while a stream session is open
-//! (the stream goes on and ends with its summary), then the process exits 0; `--drain-seconds`
-//! bounds the wait and a second signal cuts it short. Owns only these tests.
+//! Stopping the service with streams open: from SIGTERM the service drains (`/readyz` 503, new
+//! streams and writes refused with 503 and `Retry-After`) while the open stream goes on and ends
+//! with its summary, then the process exits 0; `--drain-seconds` bounds the wait and a second
+//! signal cuts it short. Owns only these tests.
 
 use std::time::Duration;
 
@@ -55,11 +56,51 @@ async fn exited_within(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_waits_for_the_open_stream_then_exits() {
     let (server, mut ws) = streaming_then_terminated(&["--drain-seconds", "60"]).await;
-    let (server, status) = exited_within(server, Duration::from_secs(3)).await;
+    // Within a second: not ready, with Retry-After.
+    let signalled = std::time::Instant::now();
+    loop {
+        let ready = reqwest::get(server.at("/readyz")).await.unwrap();
+        if ready.status() == 503 {
+            assert!(ready.headers().contains_key("retry-after"));
+            let problem: Value = ready.json().await.unwrap();
+            assert_eq!(problem["code"], "draining");
+            break;
+        }
+        assert!(
+            signalled.elapsed() < Duration::from_secs(1),
+            "/readyz still 200 a second after SIGTERM"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // A new stream is refused at the upgrade, and so is a new write.
+    let url = server.url.replace("http://", "ws://") + "/v1/stream";
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => {
+            assert_eq!(res.status(), 503);
+            assert!(res.headers().contains_key("retry-after"));
+        }
+        other => panic!(
+            "a new stream while draining: {:?}",
+            other.map(|_| "accepted")
+        ),
+    }
+    let write = reqwest::Client::new()
+        .post(server.at("/v1/models"))
+        .json(&json!({"image_size": {"width": 640, "height": 480},
+                      "K": [[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]],
+                      "dist": [0.0, 0.0, 0.0, 0.0, 0.0]}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(write.status(), 503);
+    assert!(write.headers().contains_key("retry-after"));
+    let (server, status) = exited_within(server, Duration::from_secs(2)).await;
     assert_eq!(status, None, "the service stopped with a stream open");
-    // Still served: the stream's own messages and plain requests.
+    // Still served: the stream's own messages and plain reads.
     let health = reqwest::get(server.at("/healthz")).await.unwrap();
     assert_eq!(health.status(), 200);
+    let models = reqwest::get(server.at("/v1/models")).await.unwrap();
+    assert_eq!(models.status(), 200);
     send(&mut ws, json!({"type": "stop"})).await;
     let mut summary = None;
     while let Some(m) = recv(&mut ws).await {
@@ -70,8 +111,8 @@ async fn sigterm_waits_for_the_open_stream_then_exits() {
     }
     assert!(summary.is_some(), "the stream ended with its summary");
     drop(ws);
-    let (_server, status) = exited_within(server, Duration::from_secs(10)).await;
-    let status = status.expect("the service exits once its last stream has ended");
+    let (_server, status) = exited_within(server, Duration::from_secs(5)).await;
+    let status = status.expect("the service exits within 5 s of its last stream's stop");
     assert!(status.success(), "{status}");
 }
 

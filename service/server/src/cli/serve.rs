@@ -266,6 +266,8 @@ impl Signals {
 async fn shutdown_signal(slots: weldvision::http::limits::StreamSlots, drain: std::time::Duration) {
     let mut signals = Signals::new();
     signals.next().await;
+    // Draining from here: /readyz 503, no new streams or writes; open streams go on.
+    slots.drain();
     let open = slots.open();
     if open > 0 && !drain.is_zero() {
         tracing::info!(target: LOG, open, drain_seconds = drain.as_secs(), "stopping: waiting for open streams to end (a second signal stops at once)");

@@ -108,18 +108,24 @@ fn needed(method: &Method, path: &str) -> Option<Role> {
     if !path.starts_with("/v1/") {
         return None; // /healthz, /readyz, /metrics, /openapi.json, /docs, the dashboard
     }
-    if method == Method::GET || method == Method::HEAD {
-        return Some(Role::Read);
+    Some(if changes_store(method, path) {
+        Role::Admin
+    } else {
+        Role::Read
+    })
+}
+
+/// True for a `/v1/` request that changes stored data: every method but GET and HEAD, except
+/// the POSTs that only compute (measuring one frame, projecting pixels, the cross-hair).
+pub fn changes_store(method: &Method, path: &str) -> bool {
+    if !path.starts_with("/v1/") || method == Method::GET || method == Method::HEAD {
+        return false;
     }
     let stores_nothing = method == Method::POST
         && (path.ends_with("/measure")
             || path.ends_with("/project")
             || path.ends_with("/crosshair"));
-    Some(if stores_nothing {
-        Role::Read
-    } else {
-        Role::Admin
-    })
+    !stores_nothing
 }
 
 /// The token of a request: `Authorization: Bearer …`, or `?token=` on a WebSocket upgrade.

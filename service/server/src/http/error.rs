@@ -51,7 +51,8 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        if self.status.is_server_error() {
+        // A draining replica's refusal is the shutdown working, not a failure.
+        if self.status.is_server_error() && self.code != "draining" {
             tracing::error!(code = self.code, detail = %self.detail, "request failed");
         } else {
             tracing::info!(code = self.code, status = self.status.as_u16(), detail = %self.detail, "request refused");

@@ -92,11 +92,45 @@ pub async fn rate(State(limit): State<RateLimit>, req: Request, next: Next) -> R
     }
 }
 
+/// How long a client refused while this replica drains should wait before it tries again (a
+/// load balancer sends the retry to a live replica), seconds.
+pub const DRAIN_RETRY_AFTER_S: u64 = 2;
+
+/// The 503 a draining service answers, with `Retry-After`.
+pub fn draining_refusal(what: &str) -> Response {
+    let mut res = ApiError::new(
+        StatusCode::SERVICE_UNAVAILABLE,
+        "draining",
+        format!("this replica is shutting down and takes no {what}; retry in {DRAIN_RETRY_AFTER_S} s (a load balancer sends it to a live replica)"),
+    )
+    .into_response();
+    res.headers_mut()
+        .insert(header::RETRY_AFTER, HeaderValue::from(DRAIN_RETRY_AFTER_S));
+    res
+}
+
+/// While draining: new stream upgrades and requests that change stored data are refused with
+/// 503 and `Retry-After`; reads, open streams and one-frame measurements go on.
+pub async fn draining(State(slots): State<StreamSlots>, req: Request, next: Next) -> Response {
+    if slots.draining() {
+        let path = req.uri().path();
+        if path == "/v1/stream" {
+            return draining_refusal("new streams");
+        }
+        if super::auth::changes_store(req.method(), path) {
+            return draining_refusal("new writes");
+        }
+    }
+    next.run(req).await
+}
+
 /// Concurrent stream sessions: a slot is held from the upgrade to the session's end.
 #[derive(Clone)]
 pub struct StreamSlots {
     pub max: usize,
     used: Arc<AtomicUsize>,
+    /// Set from the first stop signal on: no new stream, no new write.
+    draining: Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// One held slot; frees it when dropped.
@@ -113,7 +147,19 @@ impl StreamSlots {
         Self {
             max,
             used: Arc::default(),
+            draining: Arc::default(),
         }
+    }
+
+    /// From now on the service is draining: `/readyz` answers 503, new streams and writes are
+    /// refused with 503 and `Retry-After`, open streams go on.
+    pub fn drain(&self) {
+        self.draining.store(true, Ordering::Release);
+    }
+
+    /// Whether the service is draining.
+    pub fn draining(&self) -> bool {
+        self.draining.load(Ordering::Acquire)
     }
 
     /// Stream sessions open now (upgraded and not yet ended).

@@ -28,6 +28,7 @@ use weldvision_measure::measurer::Measurer;
     (status = 101, description = "Switching to the WebSocket protocol"),
     (status = 400, description = "Not a WebSocket upgrade request", body = Problem, content_type = "application/problem+json"),
     (status = 429, description = "`too_many_streams`: the service runs as many sessions as it takes (`--max-streams`)", body = Problem, content_type = "application/problem+json"),
+    (status = 503, description = "`draining`: the service is shutting down and takes no new streams (with `Retry-After`)", body = Problem, content_type = "application/problem+json"),
 ))]
 pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
     let slot = match state.streams.acquire() {

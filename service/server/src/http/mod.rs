@@ -261,6 +261,10 @@ pub fn router(state: AppState) -> Router {
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
         .layer(axum::middleware::from_fn(error::problem_for_rejections))
         .layer(axum::middleware::from_fn_with_state(
+            state.streams.clone(),
+            limits::draining,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
             state.tokens.clone(),
             auth::require,
         ))

@@ -3,6 +3,7 @@
 
 use axum::extract::State;
 use axum::http::StatusCode;
+use axum::response::IntoResponse;
 use axum::Json;
 use serde::Serialize;
 use utoipa::ToSchema;
@@ -24,9 +25,18 @@ pub async fn healthz() -> Json<Status> {
 /// The model store answers.
 #[utoipa::path(get, path = "/readyz", tag = "operations", responses(
     (status = 200, body = Status),
-    (status = 503, description = "The store does not answer", body = weldvision_api::Problem, content_type = "application/problem+json"),
+    (status = 503, description = "`store_unavailable`: the store does not answer; `draining`: the service is shutting down (with `Retry-After`)", body = weldvision_api::Problem, content_type = "application/problem+json"),
 ))]
-pub async fn readyz(State(state): State<AppState>) -> Result<Json<Status>, ApiError> {
+pub async fn readyz(
+    State(state): State<AppState>,
+) -> Result<Json<Status>, axum::response::Response> {
+    if state.streams.draining() {
+        return Err(super::limits::draining_refusal("new work"));
+    }
+    readyz_store(&state).await.map_err(|e| e.into_response())
+}
+
+async fn readyz_store(state: &AppState) -> Result<Json<Status>, ApiError> {
     state.store.ping().await.map_err(|e| {
         ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
