@@ -117,9 +117,15 @@ pub fn refine(
     // robot rotations, robot positions) until they agree with them, so that a robot less
     // accurate than its specification (or a lens less exact than its calibration) shows in `u`
     // instead of being hidden by the prior.
-    let (mut robot, mut sigma_px) = (robot, sigma_px);
-    let mut fit = solve(lens, setup, views, start, robot, sigma_px, lens_cov)?;
-    for _ in 0..8 {
+    let (mut robot, mut sigma_px, mut from) = (robot, sigma_px, start);
+    let mut fit;
+    let mut rounds = 0;
+    loop {
+        fit = solve(lens, setup, views, from, robot, sigma_px, lens_cov)?;
+        rounds += 1;
+        if rounds > 8 {
+            break;
+        }
         let (px, rot, pos) = (fit.groups[0], fit.groups[1], fit.groups[2]);
         let scale = |g: (f64, f64)| (g.0 / g.1.max(1e-9)).sqrt();
         let (kp, kr, kt) = (scale(px), scale(rot), scale(pos));
@@ -132,15 +138,7 @@ pub fn refine(
             t_mm: (robot.t_mm * kt.clamp(0.2, 5.0)).max(1e-4),
             r_deg: (robot.r_deg * kr.clamp(0.2, 5.0)).max(1e-5),
         };
-        fit = solve(
-            lens,
-            setup,
-            views,
-            (fit.refined.camera, fit.refined.object),
-            robot,
-            sigma_px,
-            lens_cov,
-        )?;
+        from = (fit.refined.camera, fit.refined.object);
     }
     Some(fit.refined)
 }

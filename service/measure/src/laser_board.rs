@@ -11,7 +11,7 @@ use opencv::prelude::*;
 use weldvision_api::{LaserImageReport, LaserPlane, LaserPlaneMethod, Model, Pattern, PatternKind};
 
 use crate::convert::{camera_of, covariance_from_api};
-use crate::laser_plane::{camera_frame_plane, LaserError};
+use crate::laser_plane::{away_from_camera, camera_frame_plane, LaserError};
 use weldvision_geometry::covariance::{pose_covariance, pose_from, pose_vector, sigma_points};
 use weldvision_geometry::line_fit::{fit_robust as fit_line, LineFit};
 use weldvision_geometry::plane_fit::{fit_least_squares, fit_robust, PlaneFitError};
@@ -179,13 +179,7 @@ pub fn plane_from_boards(
         ));
         (plane, fit_cov, rms, inliers) = fit_all(&lines, &used, threshold)?;
     }
-    // Deterministic orientation: the normal points away from the camera (d > 0).
-    if plane.d < 0.0 {
-        plane = Plane {
-            n: -plane.n,
-            d: -plane.d,
-        };
-    }
+    let plane = away_from_camera(plane);
     let mut points_kept = Vec::with_capacity(lines.len());
     let mut all_kept = Vec::new();
     let mut k = 0;

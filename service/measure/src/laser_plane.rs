@@ -143,7 +143,7 @@ pub fn plane_from_offsets(
         )),
         e => LaserError::Degenerate(e.to_string()),
     })?;
-    let (plane, elevation_deg) = oriented(fit.plane, &n_s);
+    let (plane, _) = oriented(fit.plane, &n_s);
     per_image_residuals(&mut reports, &owner, &all, &fit.inliers, &plane);
     let used = fit.inliers.iter().filter(|&&f| f).count();
     let outliers = all.len() - used;
@@ -159,7 +159,6 @@ pub fn plane_from_offsets(
             "only two tool heights: the fit cannot show whether the points really lie on a plane; add a third",
         ));
     }
-    let _ = elevation_deg;
     // The same plane in the camera frame (it rides with the camera), then back into the nozzle
     // frame through the pose: one path for both methods.
     let to_camera = tool.nc.inverse();
@@ -281,15 +280,7 @@ pub(crate) fn camera_frame_plane(
     method: LaserPlaneMethod,
     per_image: Vec<LaserImageReport>,
 ) -> LaserPlane {
-    // Deterministic orientation: the normal points away from the camera (d > 0).
-    let plane = if plane.d < 0.0 {
-        Plane {
-            n: -plane.n,
-            d: -plane.d,
-        }
-    } else {
-        plane
-    };
+    let plane = away_from_camera(plane);
     LaserPlane {
         n: None,
         d: None,
@@ -306,6 +297,19 @@ pub(crate) fn camera_frame_plane(
         covariance_c: Some(plane_covariance_api(covariance)),
         per_image,
         warnings: Vec::new(),
+    }
+}
+
+/// A camera-frame plane turned so its normal points away from the camera (d ≥ 0): the one
+/// orientation both methods answer in.
+pub(crate) fn away_from_camera(plane: Plane) -> Plane {
+    if plane.d < 0.0 {
+        Plane {
+            n: -plane.n,
+            d: -plane.d,
+        }
+    } else {
+        plane
     }
 }
 

@@ -230,6 +230,27 @@ fn add_uncertainty(
 
 /// Pixels → 3-D points on the work surface (default) or a given nozzle-frame plane.
 pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectResponse, PoseError> {
+    let to_base = match crate::base_frame::BaseFrame::of(model) {
+        Some(b) => b
+            .nozzle_to_base(request.robot.as_ref())
+            .map_err(|e| PoseError::Invalid(format!("robot: {e}")))?,
+        None if request.robot.is_some() => {
+            return Err(PoseError::Invalid(
+                "robot was given but the model has no hand-eye result; calibrate one, or leave robot out".into(),
+            ))
+        }
+        None => None,
+    };
+    project_through(model, request, to_base.as_ref())
+}
+
+/// As [`project`], the points also moved into the base frame by `to_base` (nozzle → base) when
+/// given; the width's own projections (every frame) pass `None` and skip the hand-eye.
+pub fn project_through(
+    model: &Model,
+    request: &ProjectRequest,
+    to_base: Option<&weldvision_geometry::Rigid>,
+) -> Result<ProjectResponse, PoseError> {
     let pose = model
         .pose
         .as_ref()
@@ -253,17 +274,6 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
     }
     let camera = camera_of(model);
     let spread = Spread::of(model);
-    let to_base = match crate::base_frame::BaseFrame::of(model) {
-        Some(b) => b
-            .nozzle_to_base(request.robot.as_ref())
-            .map_err(|e| PoseError::Invalid(format!("robot: {e}")))?,
-        None if request.robot.is_some() => {
-            return Err(PoseError::Invalid(
-                "robot was given but the model has no hand-eye result; calibrate one, or leave robot out".into(),
-            ))
-        }
-        None => None,
-    };
     let points = request
         .pixels
         .iter()
@@ -284,7 +294,7 @@ pub fn project(model: &Model, request: &ProjectRequest) -> Result<ProjectRespons
                 pixel: [u, v],
                 nozzle_mm: arr(&p),
                 grid_mm: arr(&tool.wn.apply(&p)),
-                base_mm: to_base.as_ref().map(|b| arr(&b.apply(&p))),
+                base_mm: to_base.map(|b| arr(&b.apply(&p))),
                 u_mm: spread
                     .as_ref()
                     .filter(|s| s.pose_known)

@@ -259,13 +259,14 @@ pub fn profile(
         ),
         Some(_) => {
             let on_plane = |c: &[[f64; 2]]| {
-                tool_pose::project(
+                tool_pose::project_through(
                     model,
                     &ProjectRequest {
                         pixels: c.to_vec(),
                         plane: None,
                         robot: None,
                     },
+                    None,
                 )
             };
             let (a, b) = (on_plane(&curves[0])?, on_plane(&curves[1])?);
@@ -310,13 +311,14 @@ pub fn profile(
     let spx = stats(&widths_px).ok_or_else(none)?;
     let landmarks_nozzle_mm = if metric {
         let m = sections.len() / 2;
-        let on = tool_pose::project(
+        let on = tool_pose::project_through(
             model,
             &ProjectRequest {
                 pixels: sections[m].edges_px.to_vec(),
                 plane: None,
                 robot: None,
             },
+            None,
         )?;
         match on.points.as_slice() {
             [a, b] => Some([a.nozzle_mm, b.nozzle_mm]),

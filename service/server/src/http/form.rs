@@ -1,12 +1,51 @@
 //! What the multipart routes share: a repeated image field under the image-count limit, the
-//! `rerun` flag, and the `Rerun-Recording` header of an answer that was recorded. Owns these
-//! small parsers and their messages.
+//! uploads decoded to grey at the model's image size, the `rerun` flag, and the
+//! `Rerun-Recording` header of an answer that was recorded. Owns these small parsers and their
+//! messages.
 
 use axum::extract::multipart::Field;
 use axum::http::{HeaderValue, StatusCode};
 use axum::response::Response;
 
+use opencv::core::Mat;
+use opencv::prelude::*;
+use weldvision_api::ImageSize;
+use weldvision_vision::decode::{decode_grey, DecodeLimits};
+use weldvision_vision::VisionError;
+
 use super::error::ApiError;
+
+/// Every upload decoded to 8-bit grey, in order; refused with 422 `image_size_mismatch` naming
+/// each file not of the model's `size`.
+pub fn grey_images(
+    size: ImageSize,
+    uploads: &[(String, Vec<u8>)],
+    limits: &DecodeLimits,
+) -> Result<Vec<Mat>, ApiError> {
+    let mut out = Vec::with_capacity(uploads.len());
+    let mut odd = Vec::new();
+    for (file, bytes) in uploads {
+        let grey = decode_grey(file, bytes, limits)?;
+        let got = ImageSize {
+            width: grey.cols() as u32,
+            height: grey.rows() as u32,
+        };
+        if got != size {
+            odd.push((file.clone(), got));
+        }
+        out.push(grey);
+    }
+    same_size(size, odd)?;
+    Ok(out)
+}
+
+/// Refuses the request when any image (`odd`: file and size) is not of the model's size.
+pub fn same_size(expected: ImageSize, odd: Vec<(String, ImageSize)>) -> Result<(), ApiError> {
+    if odd.is_empty() {
+        return Ok(());
+    }
+    Err(VisionError::ImageSizeMismatch { expected, odd }.into())
+}
 
 /// One file of a repeated image field: its name (or `{default}{count}`) and bytes, refused with
 /// 413 `too_many_images` when `count` files already came and `max` is the limit.

@@ -5,7 +5,6 @@ use axum::extract::{Multipart, State};
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
 use axum::Json;
-use opencv::prelude::*;
 use serde::Deserialize;
 use weldvision_api::{HandEye, HandEyeSetup, ModelSource, Problem, RobotPose};
 
@@ -14,7 +13,6 @@ use super::revise::revise;
 use super::AppState;
 use weldvision_geometry::hand_eye::RobotError;
 use weldvision_measure::hand_eye::{hand_eye as solve, HandEyeError, HandEyeImage, HandEyeOptions};
-use weldvision_vision::decode::decode_grey;
 
 impl From<HandEyeError> for ApiError {
     fn from(e: HandEyeError) -> Self {
@@ -29,7 +27,7 @@ impl From<HandEyeError> for ApiError {
 }
 
 /// The `options` field: the closed-form start and the robot's pose error per reading.
-#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HandEyeFormOptions {
     /// `park` (default), `tsai`, `horaud`, `andreff` or `daniilidis` (OpenCV's closed forms).
@@ -151,11 +149,7 @@ pub async fn hand_eye(
         }
     };
     let form_options: HandEyeFormOptions = match options.as_deref().map(str::trim) {
-        None | Some("") => HandEyeFormOptions {
-            method: None,
-            robot_error_mm: None,
-            robot_error_deg: None,
-        },
+        None | Some("") => HandEyeFormOptions::default(),
         Some(text) => serde_json::from_str(text).map_err(|e| {
             ApiError::invalid(format!(
                 "the options field is not valid ({e}); send JSON like {{\"method\":\"park\",\"robot_error_mm\":0.1,\"robot_error_deg\":0.02}}"
@@ -252,23 +246,13 @@ fn decode(
     uploads: &[(String, Vec<u8>)],
     limits: &weldvision_vision::decode::DecodeLimits,
 ) -> Result<Vec<HandEyeImage>, ApiError> {
-    let size = model.image_size;
-    let mut out = Vec::with_capacity(uploads.len());
-    let mut odd = Vec::new();
-    for (file, bytes) in uploads {
-        let grey = decode_grey(file, bytes, limits)?;
-        let got = weldvision_api::ImageSize {
-            width: grey.cols() as u32,
-            height: grey.rows() as u32,
-        };
-        if got != size {
-            odd.push((file.clone(), got));
-        }
-        out.push(HandEyeImage {
+    let greys = super::form::grey_images(model.image_size, uploads, limits)?;
+    Ok(uploads
+        .iter()
+        .zip(greys)
+        .map(|((file, _), grey)| HandEyeImage {
             file: file.clone(),
             grey,
-        });
-    }
-    super::laser::same_size(size, odd)?;
-    Ok(out)
+        })
+        .collect())
 }

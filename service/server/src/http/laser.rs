@@ -246,19 +246,8 @@ fn decode_boards(
             board,
         });
     }
-    same_size(size, odd)?;
+    super::form::same_size(size, odd)?;
     Ok(photos)
-}
-
-/// Refuses the request when any image (`odd`: file and size) is not of the model's size.
-pub(super) fn same_size(
-    expected: weldvision_api::ImageSize,
-    odd: Vec<(String, weldvision_api::ImageSize)>,
-) -> Result<(), ApiError> {
-    if odd.is_empty() {
-        return Ok(());
-    }
-    Err(VisionError::ImageSizeMismatch { expected, odd }.into())
 }
 
 /// Keeps the images and stores the plane as the model's next revision.
@@ -284,28 +273,16 @@ fn decode_all(
     uploads: &[(String, Vec<u8>)],
     limits: &weldvision_vision::decode::DecodeLimits,
 ) -> Result<Vec<LaserImage>, ApiError> {
-    let size = model.image_size;
-    let mut out = Vec::with_capacity(uploads.len());
-    let mut odd = Vec::new();
-    for (file, bytes) in uploads {
-        use opencv::prelude::*;
-        let grey = decode_grey(file, bytes, limits)?;
-        let got = weldvision_api::ImageSize {
-            width: grey.cols() as u32,
-            height: grey.rows() as u32,
-        };
-        if got != size {
-            odd.push((file.clone(), got));
-            continue;
-        }
-        out.push(LaserImage {
+    let greys = super::form::grey_images(model.image_size, uploads, limits)?;
+    Ok(uploads
+        .iter()
+        .zip(greys)
+        .map(|((file, bytes), grey)| LaserImage {
             file: file.clone(),
             sha256: sha256_hex(bytes),
             grey,
-        });
-    }
-    same_size(size, odd)?;
-    Ok(out)
+        })
+        .collect())
 }
 
 /// Camera and laser geometry from the laser cross-hair (structured-light paper, eqs. 1–5 and the
