@@ -20,9 +20,19 @@ services:
       WELDVISION_TOKENS: admin:${WELDVISION_ADMIN_TOKEN:?set WELDVISION_ADMIN_TOKEN}
       WELDVISION_RERUN_URL: rerun+http://rerun:9876/proxy
       WELDVISION_LOG_FORMAT: json
-    # `docker compose stop` sends SIGTERM: the service waits for open streams up to its
-    # --drain-seconds (60 by default) before it exits; give it that long before SIGKILL.
+    # `docker compose stop` sends SIGTERM: the service drains (/readyz 503, new streams and
+    # writes refused with 503 and Retry-After) while open streams go on to their stop, for up to
+    # its --drain-seconds (60 by default), then exits; give it that long before SIGKILL.
     stop_grace_period: 75s
+    # Readiness, not liveness: a draining replica reads unhealthy, so a proxy that follows the
+    # health state (e.g. Traefik, or HAProxy with `option httpchk GET /readyz`) stops sending it
+    # new streams. curl is in the image.
+    healthcheck:
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8080/readyz"]
+      interval: 5s
+      timeout: 3s
+      retries: 2
+      start_period: 30s
     volumes:
       # Rerun recordings (.rrd) only; the models are in PostgreSQL.
       - weldvision-data:/var/lib/weldvision

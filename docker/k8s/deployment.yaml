@@ -35,11 +35,12 @@ spec:
       # Retry-After, while the open stream sessions go on (each ends as its client ends it, with
       # its `summary` and its weld record judged), for at most --drain-seconds (840 below);
       # then, or once no stream is open, axum's graceful shutdown finishes the plain HTTP
-      # requests in flight. The preStop hook below runs first: 10 s for the endpoints to drop
-      # the pod, then until the pod's own `weldvision_stream_sessions` gauge (/metrics) reads 0,
-      # so SIGTERM usually finds no stream open. This grace period bounds both: set it (and
-      # --drain-seconds below it) above your longest weld; a stream still open when it runs out
-      # is killed (its client sees a reset, its weld record reads `interrupted`).
+      # requests in flight. The preStop hook below only sleeps 10 s, for the endpoints and load
+      # balancers to drop the pod before SIGTERM; it does not wait for the streams (the binary
+      # drains them itself, refusing new ones from the first moment). This grace period bounds
+      # the sleep and the drain: set it (and --drain-seconds below it) above your longest weld;
+      # a stream still open when it runs out is killed (its client sees a reset, its weld record
+      # reads `interrupted` and can be continued on another pod with `append`).
       terminationGracePeriodSeconds: 900
       securityContext:
         # The Dockerfile's `weldvision` user.
@@ -80,7 +81,8 @@ spec:
                 secretKeyRef:
                   name: weldvision
                   key: database-url
-            # API tokens, `role:token[:name]` separated by commas (role read or admin).
+            # API tokens, `role:token[:name]` separated by commas (role read, write or admin:
+            # an MES that keeps weld records needs write, only deletes need admin).
             - name: WELDVISION_TOKENS
               valueFrom:
                 secretKeyRef:
@@ -116,16 +118,9 @@ spec:
           lifecycle:
             preStop:
               exec:
-                # Wait 10 s for the endpoints and load balancers to stop sending new streams,
-                # then until no stream session is open on this pod. curl, grep and sh are in the
-                # runtime image (the Dockerfile's healthcheck uses curl).
-                command:
-                  - sh
-                  - -c
-                  - >-
-                    sleep 10;
-                    while curl -fsS http://127.0.0.1:8080/metrics |
-                    grep -Eq '^weldvision_stream_sessions [1-9]'; do sleep 2; done
+                # 10 s for the endpoints and load balancers to stop sending to this pod; then
+                # SIGTERM, and the binary drains (open streams go on to their stop).
+                command: ["sleep", "10"]
           # sized in PERFORMANCE.md, "Sizing"
           # From the measured server CPU per frame (PERFORMANCE.md, "Sizing"): 1.5-1.7 ms per
           # 800x600 JPEG width frame, 2.5-2.7 ms with depth, 6.5-7.7 ms at 1528x1200.

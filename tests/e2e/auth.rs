@@ -1,5 +1,7 @@
 //! Bearer-token auth against the real binary, route class by route class: open operations,
-//! reads, changes, the WebSocket's `?token=`, and the refusal to serve open beyond loopback.
+//! reads, changes, the WebSocket's `?token=`, the role matrix (read / write / admin × every
+//! route of the served document, and a stream that keeps a record), and the refusal to serve
+//! open beyond loopback.
 
 use std::process::Command;
 
@@ -9,9 +11,216 @@ use crate::harness::{client, Call, Server};
 
 const READ: &str = "read-0123456789abcdef";
 const ADMIN: &str = "admin-fedcba9876543210";
+const WRITE: &str = "write-00112233445566778899";
 
 fn tokens() -> String {
-    format!("--tokens=read:{READ}:mes,admin:{ADMIN}:ops")
+    format!("--tokens=read:{READ}:mes,admin:{ADMIN}:ops,write:{WRITE}:cell")
+}
+
+/// The least role each route of the API needs (API.md "Conventions"): the test fails when the
+/// served document has a route this table does not name, or names one it lacks.
+const ROLE_MATRIX: &[(&str, &str, &str)] = &[
+    ("get", "/v1/images/{sha256}", "read"),
+    ("get", "/v1/models", "read"),
+    ("post", "/v1/models", "write"),
+    ("post", "/v1/models/calibrate", "write"),
+    ("get", "/v1/models/{id}", "read"),
+    ("delete", "/v1/models/{id}", "admin"),
+    ("post", "/v1/models/{id}/crosshair", "read"),
+    ("post", "/v1/models/{id}/extrinsics", "write"),
+    ("put", "/v1/models/{id}/extrinsics", "write"),
+    ("post", "/v1/models/{id}/hand-eye", "write"),
+    ("post", "/v1/models/{id}/laser-plane", "write"),
+    ("post", "/v1/models/{id}/measure", "read"),
+    ("get", "/v1/models/{id}/pose", "read"),
+    ("post", "/v1/models/{id}/project", "read"),
+    ("get", "/v1/models/{id}/revisions", "read"),
+    ("post", "/v1/models/{id}/scale", "write"),
+    ("get", "/v1/sessions", "read"),
+    ("get", "/v1/sessions/{id}/recording", "read"),
+    ("get", "/v1/sessions/{id}/watch", "read"),
+    ("get", "/v1/stream", "read"),
+    ("get", "/v1/welds", "read"),
+    ("get", "/v1/welds/{weld_id}", "read"),
+    ("delete", "/v1/welds/{weld_id}", "admin"),
+    ("get", "/v1/welds/{weld_id}/measurements", "read"),
+];
+
+#[test]
+fn the_role_matrix_holds_for_every_route() {
+    let arg = tokens();
+    let server = Server::start_with(&[&arg, "--rate-limit=0"]);
+    let http = client();
+    let doc = http.get(server.at("/openapi.json")).ok_json();
+    let mut served: Vec<(String, String)> = vec![];
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for method in ["get", "post", "put", "delete"] {
+            if path.starts_with("/v1/") && item.get(method).is_some() {
+                served.push((method.to_string(), path.clone()));
+            }
+        }
+    }
+    served.sort();
+    let mut table: Vec<(String, String)> = ROLE_MATRIX
+        .iter()
+        .map(|(m, p, _)| (m.to_string(), p.to_string()))
+        .collect();
+    table.sort();
+    assert_eq!(
+        served, table,
+        "the served /v1 routes and ROLE_MATRIX differ"
+    );
+
+    let rank = |r: &str| {
+        ["read", "write", "admin"]
+            .iter()
+            .position(|x| *x == r)
+            .unwrap()
+    };
+    let mut rows = vec![];
+    for (method, path, least) in ROLE_MATRIX {
+        // Ids that do not exist: an allowed call reaches its handler (4xx of its own), a
+        // refused one stops at auth; nothing is stored or deleted either way.
+        let url = server.at(&path
+            .replace("{id}", "no-such-model")
+            .replace("{sha256}", &"0".repeat(64))
+            .replace("{weld_id}", "no-such-weld"));
+        let mut row = format!("{method:6} {path:36} needs {least:5}:");
+        for (role, token) in [("read", READ), ("write", WRITE), ("admin", ADMIN)] {
+            let req = match *method {
+                "get" => http.get(&url),
+                "post" => http.post(&url),
+                "put" => http.put(&url),
+                _ => http.delete(&url),
+            };
+            let res = req.bearer_auth(token).answer();
+            let status = res.status.as_u16();
+            if rank(role) >= rank(least) {
+                assert!(
+                    ![401, 403].contains(&status),
+                    "{method} {path} with a {role} token: {status} {}",
+                    res.body
+                );
+            } else {
+                assert_eq!(status, 403, "{method} {path} with a {role} token");
+                assert_eq!(res.body["code"], "forbidden");
+                let detail = res.body["detail"].as_str().unwrap();
+                assert!(detail.contains(least), "{detail}");
+            }
+            // The document says so too.
+            let documented = doc["paths"][path][method]["responses"].get("403").is_some();
+            assert_eq!(
+                documented,
+                *least != "read",
+                "{method} {path}: 403 documented"
+            );
+            row.push_str(&format!(" {role} {status}"));
+        }
+        // Without a token: 401 everywhere.
+        let req = match *method {
+            "get" => http.get(&url),
+            "post" => http.post(&url),
+            "put" => http.put(&url),
+            _ => http.delete(&url),
+        };
+        assert_eq!(req.answer().status, 401, "{method} {path} without a token");
+        rows.push(row);
+    }
+    println!("role matrix (status per token role):\n{}", rows.join("\n"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_that_keeps_a_record_needs_a_write_token() {
+    use futures_util::SinkExt;
+    let arg = tokens();
+    let server = tokio::task::spawn_blocking(move || Server::start_with(&[&arg]))
+        .await
+        .unwrap();
+    let model = {
+        let url = server.at("/v1/models");
+        tokio::task::spawn_blocking(move || {
+            let body = json!({"image_size": {"width": 640, "height": 480},
+                "K": [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]],
+                "dist": [0.0, 0.0, 0.0, 0.0, 0.0]});
+            client().post(url).bearer_auth(WRITE).json(&body).answer()
+        })
+        .await
+        .unwrap()
+    };
+    assert_eq!(model.status, 201, "a write token imports a model");
+    let id = model.body["id"].as_str().unwrap().to_string();
+    let ws = server.url.replace("http://", "ws://") + "/v1/stream";
+    let start = |weld: &str| {
+        json!({"type": "start", "model_id": id, "measure": ["width"],
+               "record": {"weld_id": weld}})
+        .to_string()
+    };
+    // A read token: the upgrade is allowed (it may measure), the start with a record is not.
+    let (mut socket, _) = tokio_tungstenite::connect_async(format!("{ws}?token={READ}"))
+        .await
+        .unwrap();
+    socket
+        .send(tokio_tungstenite::tungstenite::Message::Text(
+            start("W-read").into(),
+        ))
+        .await
+        .unwrap();
+    let reason = crate::stream::refusal(&mut socket).await;
+    assert!(
+        reason.starts_with("forbidden") && reason.contains("write"),
+        "{reason}"
+    );
+    // A read token without a record measures.
+    let (mut socket, _) = tokio_tungstenite::connect_async(format!("{ws}?token={READ}"))
+        .await
+        .unwrap();
+    let plain = json!({"type": "start", "model_id": id, "measure": ["width"]}).to_string();
+    socket
+        .send(tokio_tungstenite::tungstenite::Message::Text(plain.into()))
+        .await
+        .unwrap();
+    assert_eq!(
+        crate::stream::recv(&mut socket).await.unwrap()["type"],
+        "started"
+    );
+    // Write and admin tokens keep records.
+    for (token, weld) in [(WRITE, "W-write"), (ADMIN, "W-admin")] {
+        let (mut socket, _) = tokio_tungstenite::connect_async(format!("{ws}?token={token}"))
+            .await
+            .unwrap();
+        socket
+            .send(tokio_tungstenite::tungstenite::Message::Text(
+                start(weld).into(),
+            ))
+            .await
+            .unwrap();
+        let started = crate::stream::recv(&mut socket).await.unwrap();
+        assert_eq!(started["type"], "started", "{started}");
+        socket
+            .send(tokio_tungstenite::tungstenite::Message::Text(
+                r#"{"type":"stop"}"#.into(),
+            ))
+            .await
+            .unwrap();
+        let summary = crate::stream::recv(&mut socket).await.unwrap();
+        assert_eq!(summary["record"]["weld_id"], weld, "{summary}");
+    }
+    // The refused start stored nothing; the two others are records.
+    let url = server.at("/v1/welds");
+    let list = tokio::task::spawn_blocking(move || client().get(url).bearer_auth(READ).ok_json())
+        .await
+        .unwrap();
+    let ids: Vec<&str> = list["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["weld_id"].as_str().unwrap())
+        .collect();
+    assert!(
+        ids.contains(&"W-write") && ids.contains(&"W-admin"),
+        "{ids:?}"
+    );
+    assert!(!ids.contains(&"W-read"), "{ids:?}");
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! Traffic limits against the real binary: requests per client IP and concurrent streams, each
-//! answered 429 problem+json naming the limit. Owns no product code.
+//! Traffic limits against the real binary: requests per client address (behind a trusted proxy
+//! the forwarded one; a forged header from anyone else ignored), per token, and concurrent
+//! streams, each answered 429 problem+json naming the limit. Owns no product code.
 
 use std::time::Duration;
 
@@ -36,6 +37,147 @@ fn a_client_over_the_request_rate_gets_429_and_monitoring_never_does() {
     // The bucket refills at the rate.
     std::thread::sleep(Duration::from_millis(600));
     assert_eq!(http.get(server.at("/v1/models")).answer().status, 200);
+}
+
+/// A client bound to one loopback source address (Linux routes all of 127/8 to lo).
+fn client_from(source: &str) -> reqwest::blocking::Client {
+    reqwest::blocking::Client::builder()
+        .local_address(Some(source.parse().unwrap()))
+        .timeout(Duration::from_secs(30))
+        .build()
+        .unwrap()
+}
+
+fn metric(text: &str, name: &str) -> f64 {
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.trim().parse().ok())
+        .unwrap_or(0.0)
+}
+
+#[test]
+fn behind_a_trusted_proxy_each_client_has_its_own_limit_and_forgeries_are_ignored() {
+    let server = Server::start_with(&[
+        "--rate-limit=2",
+        "--rate-burst=3",
+        "--trusted-proxies=127.0.0.1/32",
+        "--token-rate-limit=0",
+    ]);
+    std::thread::sleep(Duration::from_millis(1600));
+    // The proxy (127.0.0.1, trusted) forwards two clients: the busy one is throttled, the
+    // other is not.
+    let proxy = client_from("127.0.0.1");
+    let via = |client: &str| {
+        proxy
+            .get(server.at("/v1/models"))
+            .header("x-forwarded-for", client)
+            .answer()
+            .status
+            .as_u16()
+    };
+    let busy: Vec<u16> = (0..6).map(|_| via("192.0.2.10")).collect();
+    assert_eq!(&busy[..3], &[200, 200, 200], "{busy:?}");
+    assert!(busy[3..].iter().all(|&s| s == 429), "{busy:?}");
+    let quiet: Vec<u16> = (0..3).map(|_| via("192.0.2.20")).collect();
+    assert_eq!(quiet, [200, 200, 200], "the other client behind the proxy");
+    // A client that forges the header through the proxy: the proxy appends the address it
+    // saw, and that is the one counted.
+    let res = proxy
+        .get(server.at("/v1/models"))
+        .header("x-forwarded-for", "192.0.2.99, 192.0.2.10")
+        .answer();
+    assert_eq!(
+        res.status, 429,
+        "the forged left-hand address is not believed"
+    );
+    assert!(res.body["detail"].as_str().unwrap().contains("192.0.2.10"));
+
+    // A peer that is not a trusted proxy: its X-Forwarded-For is ignored, a new forged address
+    // each time does not give it a new bucket.
+    let direct = client_from("127.0.0.2");
+    let forged: Vec<u16> = (0..6)
+        .map(|i| {
+            direct
+                .get(server.at("/v1/models"))
+                .header("x-forwarded-for", format!("198.51.100.{i}"))
+                .answer()
+                .status
+                .as_u16()
+        })
+        .collect();
+    assert_eq!(&forged[..3], &[200, 200, 200], "{forged:?}");
+    assert!(forged[3..].iter().all(|&s| s == 429), "{forged:?}");
+    let res = direct.get(server.at("/v1/models")).answer();
+    assert!(res.body["detail"].as_str().unwrap().contains("127.0.0.2"));
+
+    let text = client()
+        .get(server.at("/metrics"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
+    assert!(
+        metric(&text, "weldvision_forwarded_ignored_total") >= 6.0,
+        "{text}"
+    );
+    assert!(
+        metric(&text, "weldvision_rate_limited_total{by=\"client\"}") >= 7.0,
+        "{text}"
+    );
+    assert!(metric(&text, "weldvision_rate_limit_clients") >= 3.0);
+}
+
+#[test]
+fn one_token_shares_its_limit_across_addresses_and_others_keep_theirs() {
+    let server = Server::start_with(&[
+        "--tokens=write:cell-token-0123456789:cell,write:other-token-0123456789:other",
+        "--rate-limit=0",
+        "--token-rate-limit=2",
+        "--token-rate-burst=3",
+    ]);
+    std::thread::sleep(Duration::from_millis(1600));
+    let (a, b) = (client_from("127.0.0.1"), client_from("127.0.0.3"));
+    let get = |c: &reqwest::blocking::Client, token: &str| {
+        c.get(server.at("/v1/models"))
+            .bearer_auth(token)
+            .answer()
+            .status
+            .as_u16()
+    };
+    let statuses: Vec<u16> = (0..6)
+        .map(|i| get(if i % 2 == 0 { &a } else { &b }, "cell-token-0123456789"))
+        .collect();
+    assert_eq!(&statuses[..3], &[200, 200, 200], "{statuses:?}");
+    assert!(statuses[3..].iter().all(|&s| s == 429), "{statuses:?}");
+    let res = b
+        .get(server.at("/v1/models"))
+        .bearer_auth("cell-token-0123456789")
+        .answer();
+    let detail = res.body["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("--token-rate-limit") && detail.contains("cell"),
+        "{detail}"
+    );
+    assert!(
+        !detail.contains("cell-token-0123456789"),
+        "the token itself is never shown"
+    );
+    assert_eq!(
+        get(&a, "other-token-0123456789"),
+        200,
+        "another token keeps its own"
+    );
+    let text = client()
+        .get(server.at("/metrics"))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
+    assert!(
+        metric(&text, "weldvision_token_requests_total{token=\"cell\"}") >= 7.0,
+        "{text}"
+    );
+    assert!(metric(&text, "weldvision_rate_limited_total{by=\"token\"}") >= 4.0);
+    assert!(!text.contains("cell-token-0123456789"));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

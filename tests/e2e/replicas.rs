@@ -1,5 +1,7 @@
 //! Several instances on one database, as replicas behind a load balancer: what one stores the
-//! other serves at once, and concurrent revision writes through both leave a gapless history.
+//! other serves at once, concurrent revision writes through both leave a gapless history, and
+//! (on PostgreSQL) a stream running on one is listed, watched and its recording served by the
+//! other.
 
 use serde_json::{json, Value};
 
@@ -120,4 +122,192 @@ fn fifty_concurrent_revision_writes_through_two_instances_leave_a_gapless_histor
     assert_eq!(stored, zs);
     let latest = http.get(a.at(&format!("/v1/models/{id}"))).ok_json();
     assert_eq!(latest["revision"], 51);
+}
+
+/// The cross-replica feed needs PostgreSQL's LISTEN/NOTIFY: this runs in the suite's PostgreSQL
+/// pass (scripts/test), and says so in the SQLite one.
+fn on_postgres(test: &str) -> bool {
+    let on = std::env::var_os("WELDVISION_TEST_POSTGRES").is_some();
+    if !on {
+        eprintln!("{test}: runs in the PostgreSQL pass of scripts/test (WELDVISION_TEST_POSTGRES)");
+    }
+    on
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_another() {
+    use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send};
+    use futures_util::{SinkExt, StreamExt};
+    use std::time::{Duration, Instant};
+    use tokio_tungstenite::tungstenite::Message;
+
+    if !on_postgres("cross-replica watch") {
+        return;
+    }
+    let a = tokio::task::spawn_blocking(|| Server::start_with(&["--images-in-db"]))
+        .await
+        .unwrap();
+    let a = std::sync::Arc::new(a);
+    let b = {
+        let a = a.clone();
+        tokio::task::spawn_blocking(move || Server::start_sharing(&a, &["--images-in-db"]))
+            .await
+            .unwrap()
+    };
+    let rig = weldvision_synth::torch::TorchRig::paw_like(18.0);
+    let id = calibrated_and_posed(&a, &rig).await;
+    let scene = beads(24, 11);
+    let frames: Vec<Vec<u8>> = scene.frames.iter().map(|f| png(&f.image)).collect();
+    let mut feeder = connect(&a).await;
+    send(
+        &mut feeder,
+        json!({"type":"start","model_id":id,"measure":["width"],"width":{"seeds":seeds(&scene)},"rerun":true}),
+    )
+    .await;
+    let started = recv(&mut feeder).await.unwrap();
+    assert_eq!(started["type"], "started", "{started}");
+    let session = started["session_id"].as_str().unwrap().to_string();
+
+    // Listed by the other replica (its row is written as the session starts).
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let listed = loop {
+        let running: Value = http
+            .get(b.at("/v1/sessions"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if let Some(s) = running
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["session_id"] == session.as_str())
+        {
+            break s.clone();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "B never listed A's session: {running}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(listed["model_id"], id.as_str());
+
+    // Watched through B while A measures, a frame every 150 ms (the bus carries up to 10 a
+    // second): the watcher's lease reaches A within its next heartbeat.
+    let url = b.url.replace("http://", "ws://") + &format!("/v1/sessions/{session}/watch");
+    let (mut watcher, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let hello = recv(&mut watcher).await.unwrap();
+    assert_eq!(hello["type"], "watching", "{hello}");
+    assert_eq!(hello["session"]["session_id"], session.as_str());
+    let watching = tokio::spawn(async move {
+        let (mut images, mut measurements, mut summary) = (Vec::new(), Vec::new(), None);
+        let mut announced = None;
+        let mut closed = None;
+        while let Ok(Some(msg)) =
+            tokio::time::timeout(Duration::from_secs(30), watcher.next()).await
+        {
+            match msg.unwrap() {
+                Message::Text(t) => {
+                    let v: Value = serde_json::from_str(&t).unwrap();
+                    match v["type"].as_str().unwrap() {
+                        "frame" => announced = v["seq"].as_u64(),
+                        "measurement" => measurements.push(v),
+                        "summary" => summary = Some(v),
+                        other => panic!("unexpected {other}: {v}"),
+                    }
+                }
+                Message::Binary(b) => {
+                    images.push((announced.take().expect("announced"), b.to_vec()))
+                }
+                Message::Close(c) => {
+                    closed = c.map(|c| u16::from(c.code));
+                    break;
+                }
+                _ => {}
+            }
+        }
+        (images, measurements, summary, closed)
+    });
+    for f in &frames {
+        feeder
+            .send(Message::Binary(f.clone().into()))
+            .await
+            .unwrap();
+        assert_eq!(recv(&mut feeder).await.unwrap()["type"], "measurement");
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+    send(&mut feeder, json!({"type":"stop"})).await;
+    let summary = recv(&mut feeder).await.unwrap();
+    assert_eq!(summary["type"], "summary");
+    let (images, measurements, seen_summary, closed) = watching.await.unwrap();
+    println!(
+        "watched through the other replica: {} of {} frames, {} measurements, summary {}",
+        images.len(),
+        frames.len(),
+        measurements.len(),
+        seen_summary.is_some()
+    );
+    // The first second may pass before A sees the lease; after it every frame is carried.
+    assert!(images.len() >= frames.len() / 2, "{} images", images.len());
+    for (seq, bytes) in &images {
+        assert_eq!(
+            bytes, &frames[*seq as usize],
+            "frame {seq} as the feeder sent it"
+        );
+    }
+    assert!(measurements.len() >= frames.len() / 2);
+    assert!(measurements
+        .iter()
+        .all(|m| m["width"]["mm"].as_f64().is_some()));
+    assert_eq!(seen_summary.expect("the summary")["measured"], frames.len());
+    assert_eq!(closed, Some(1000), "closed when the session ended");
+
+    // Ended: listed nowhere; its recording is served by B from the database.
+    let running: Value = http
+        .get(b.at("/v1/sessions"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        running
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["session_id"] != session.as_str()),
+        "{running}"
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let recording = loop {
+        let res = http
+            .get(b.at(&format!("/v1/sessions/{session}/recording")))
+            .send()
+            .await
+            .unwrap();
+        if res.status() == 200 {
+            break res.bytes().await.unwrap();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "B does not serve A's recording: {}",
+            res.status()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let on_a = http
+        .get(a.at(&format!("/v1/sessions/{session}/recording")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    assert!(!recording.is_empty());
+    assert_eq!(recording, on_a, "the same .rrd from either replica");
 }

@@ -12,6 +12,10 @@ pub struct Metrics {
     pub registry: Registry,
     pub http_requests: IntCounterVec,
     pub http_seconds: HistogramVec,
+    pub rate_limited: IntCounterVec,
+    pub rate_clients: IntGauge,
+    pub token_requests: IntCounterVec,
+    pub forwarded_ignored: IntCounter,
     pub frames: IntCounter,
     pub frame_errors: IntCounterVec,
     pub skipped_frames: IntCounter,
@@ -56,6 +60,28 @@ fn build() -> Result<Metrics, prometheus::Error> {
             )
             .buckets(vec![0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 30.0]),
             &["method", "route"],
+        )?,
+        rate_limited: IntCounterVec::new(
+            Opts::new(
+                "weldvision_rate_limited_total",
+                "Requests refused with 429 rate_limited, by the limit they hit: per client address (behind --trusted-proxies the forwarded one) or per token",
+            ),
+            &["by"],
+        )?,
+        rate_clients: IntGauge::new(
+            "weldvision_rate_limit_clients",
+            "Client addresses the per-client rate limit tracks now",
+        )?,
+        token_requests: IntCounterVec::new(
+            Opts::new(
+                "weldvision_token_requests_total",
+                "Authorised /v1 requests by token name (the name of the tokens file, never the token)",
+            ),
+            &["token"],
+        )?,
+        forwarded_ignored: IntCounter::new(
+            "weldvision_forwarded_ignored_total",
+            "Requests with Forwarded or X-Forwarded-For from a peer that is not one of --trusted-proxies (the header was ignored)",
         )?,
         frames: IntCounter::new(
             "weldvision_stream_frames_total",
@@ -165,6 +191,10 @@ fn build() -> Result<Metrics, prometheus::Error> {
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
     m.registry.register(Box::new(m.http_seconds.clone()))?;
+    m.registry.register(Box::new(m.rate_limited.clone()))?;
+    m.registry.register(Box::new(m.rate_clients.clone()))?;
+    m.registry.register(Box::new(m.token_requests.clone()))?;
+    m.registry.register(Box::new(m.forwarded_ignored.clone()))?;
     m.registry.register(Box::new(m.frames.clone()))?;
     m.registry.register(Box::new(m.frame_errors.clone()))?;
     m.registry.register(Box::new(m.skipped_frames.clone()))?;

@@ -1,11 +1,12 @@
-//! Storage for weldvision: camera models and their revisions, content-addressed images and weld
-//! records in SQLite or PostgreSQL.
+//! Storage for weldvision: camera models and their revisions, content-addressed images, weld
+//! records, running sessions' live feed and finished recordings in SQLite or PostgreSQL.
 //!
 //! Behind the [`ModelStore`] and [`WeldStore`] traits; knows nothing of HTTP or of how a model
 //! was computed.
 #![warn(missing_docs)]
 
 mod images;
+mod live;
 mod open;
 mod sql;
 mod welds;
@@ -16,6 +17,7 @@ use std::pin::Pin;
 use weldvision_api::{Model, ModelSummary, RevisionInfo};
 
 pub use images::ImageStore;
+pub use live::{LiveListener, LiveSession, CHANNEL as LIVE_CHANNEL, MAX_INLINE as LIVE_MAX_INLINE};
 pub use sql::{Backend, SqlStore};
 pub use welds::{WeldQuery, WeldStore};
 

@@ -52,10 +52,21 @@ impl Backend {
 
 /// Models, revisions and images in SQLite or PostgreSQL; the SQL is written once for both
 /// (`$n` placeholders, which SQLite accepts too).
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct SqlStore {
     pool: AnyPool,
     backend: Backend,
+    /// PostgreSQL's URL, for the live feed's listener connection (it holds the password: never
+    /// printed, see the Debug below).
+    postgres_url: Option<std::sync::Arc<str>>,
+}
+
+impl std::fmt::Debug for SqlStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SqlStore")
+            .field("backend", &self.backend)
+            .finish_non_exhaustive()
+    }
 }
 
 fn source_str(s: ModelSource) -> &'static str {
@@ -141,7 +152,17 @@ impl SqlStore {
             Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
             Backend::Postgres => POSTGRES_MIGRATIONS.run(&pool).await?,
         }
-        Ok(Self { pool, backend })
+        let postgres_url = (backend == Backend::Postgres).then(|| url.into());
+        Ok(Self {
+            pool,
+            backend,
+            postgres_url,
+        })
+    }
+
+    /// The PostgreSQL URL the store was opened with (`None` on SQLite).
+    pub(super) fn postgres_url(&self) -> Option<&str> {
+        self.postgres_url.as_deref()
     }
 
     /// The database this store talks to.

@@ -419,37 +419,64 @@ pub(crate) fn check_secret(m: &Manifests) -> Vec<String> {
     problems
 }
 
-/// The preStop hook asks this pod's own port, for metrics the binary has (checked running).
-pub(crate) fn check_prestop(m: &Manifests) -> Vec<String> {
+/// The preStop hook only lets the endpoints drop the pod, a sleep of 3-30 s: the binary drains
+/// itself from SIGTERM, so a hook that waits for open streams holds SIGTERM back while /readyz
+/// still answers 200 and new streams keep coming. The grace period covers the sleep and the drain.
+pub(crate) fn check_prestop(m: &Manifests, help: &Help) -> Vec<String> {
     let mut problems = vec![];
     let command = strings(&m.container()["lifecycle"]["preStop"]["exec"]["command"]);
     if command.is_empty() {
         return vec![
-            "no lifecycle.preStop.exec.command: nothing waits for open streams before SIGTERM"
+            "no lifecycle.preStop.exec.command: SIGTERM may come before the endpoints drop the pod, and new streams are refused meanwhile"
                 .into(),
         ];
     }
     let script = command.join(" ");
-    let local = format!("127.0.0.1:{}/", DOCKERFILE.expose);
-    if !script.contains(&local) {
-        problems.push(format!("the preStop hook does not ask {local}: {script:?}"));
-    }
-    if prestop_metrics(m).is_empty() {
+    if ["weldvision_", "while", "until", "curl"]
+        .iter()
+        .any(|w| script.contains(w))
+    {
         problems.push(format!(
-            "the preStop hook names no weldvision_ metric: {script:?}"
+            "the preStop hook waits on the service ({script:?}): the binary drains itself from SIGTERM, a hook that waits holds SIGTERM back while /readyz still says 200; sleep only"
+        ));
+    }
+    let Some(sleep) = prestop_sleep(m) else {
+        problems.push(format!(
+            "the preStop hook is not a sleep of N seconds: {script:?}"
+        ));
+        return problems;
+    };
+    if !(3..=30).contains(&sleep) {
+        problems.push(format!(
+            "the preStop hook sleeps {sleep} s: enough for the endpoints to drop the pod is 3-30 s"
+        ));
+    }
+    let drain = serve_options(&argv(m), help)
+        .ok()
+        .and_then(|o| option(&o, "--drain-seconds").and_then(|v| v.parse::<u64>().ok()))
+        .unwrap_or(60);
+    let grace = m.deployment()["spec"]["template"]["spec"]["terminationGracePeriodSeconds"]
+        .as_u64()
+        .unwrap_or(30);
+    if grace < sleep + drain + 10 {
+        problems.push(format!(
+            "terminationGracePeriodSeconds {grace} does not cover the preStop sleep ({sleep} s), --drain-seconds ({drain}) and 10 s to exit"
         ));
     }
     problems
 }
 
-/// The `weldvision_…` metric names the preStop hook reads.
-pub(crate) fn prestop_metrics(m: &Manifests) -> BTreeSet<String> {
-    let script = strings(&m.container()["lifecycle"]["preStop"]["exec"]["command"]).join(" ");
-    script
-        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-        .filter(|w| w.starts_with("weldvision_"))
-        .map(str::to_string)
-        .collect()
+/// The seconds the preStop hook sleeps: `sleep N`, alone or as the whole `sh -c` script.
+pub(crate) fn prestop_sleep(m: &Manifests) -> Option<u64> {
+    let command = strings(&m.container()["lifecycle"]["preStop"]["exec"]["command"]);
+    let words: Vec<&str> = match command.iter().map(String::as_str).collect::<Vec<_>>()[..] {
+        ["sh", "-c", script] => script.split_whitespace().collect(),
+        ref c => c.to_vec(),
+    };
+    match words[..] {
+        ["sleep", n] => n.parse().ok(),
+        _ => None,
+    }
 }
 
 pub(crate) type Check = fn(&Manifests) -> Vec<String>;
@@ -466,7 +493,7 @@ pub(crate) const CHECKS: &[(&str, Check)] = &[
     ("flags", |m| check_flags(m, &HELP)),
     ("env_names", |m| check_env_names(m, &HELP)),
     ("secret", check_secret),
-    ("prestop", check_prestop),
+    ("prestop", |m| check_prestop(m, &HELP)),
 ];
 
 pub(crate) fn assert_clean(name: &str, problems: Vec<String>) {

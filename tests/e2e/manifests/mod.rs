@@ -2,8 +2,8 @@
 //! every YAML document parses with the kind and apiVersion its file is for, labels and selectors
 //! agree across Deployment, Service, PodDisruptionBudget and HorizontalPodAutoscaler, probes and
 //! ports line up, every flag and env var the Deployment gives is one `weldvision serve --help`
-//! lists, the binary started with the Deployment's arguments answers /readyz and /healthz, and the
-//! preStop hook waits for an open stream. Owns these checks only: the manifests are docker/k8s's,
+//! lists, the binary started with the Deployment's arguments answers /readyz and /healthz, and
+//! drains on SIGTERM after its preStop sleep with a stream open. Owns these checks only: the manifests are docker/k8s's,
 //! what the service does is tests/e2e's.
 //!
 //! Each check is a function returning the problems it finds, so that one test can break a copy
@@ -86,5 +86,5 @@ fn every_flag_and_env_var_is_one_the_binary_has() {
     assert_clean("flags", check_flags(&MANIFESTS, &HELP));
     assert_clean("env_names", check_env_names(&MANIFESTS, &HELP));
     assert_clean("secret", check_secret(&MANIFESTS));
-    assert_clean("prestop", check_prestop(&MANIFESTS));
+    assert_clean("prestop", check_prestop(&MANIFESTS, &HELP));
 }

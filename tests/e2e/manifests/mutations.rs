@@ -245,12 +245,24 @@ fn every_check_catches_a_broken_manifest() {
         ("prestop", "no preStop", |m| {
             set(&mut m.container_mut()["lifecycle"], "{}")
         }),
-        ("prestop", "preStop on another port", |m| {
-            let c = m.container_mut()["lifecycle"]["preStop"]["exec"]["command"]
-                .as_sequence_mut()
-                .unwrap();
-            let last = c.last_mut().unwrap();
-            *last = Value::String(last.as_str().unwrap().replace(":8080/", ":9090/"));
+        ("prestop", "preStop waits for the open streams", |m| {
+            set(
+                &mut m.container_mut()["lifecycle"]["preStop"]["exec"]["command"],
+                "[sh, -c, \"sleep 10; while curl -fsS http://127.0.0.1:8080/metrics | grep -q '^weldvision_stream_sessions [1-9]'; do sleep 2; done\"]",
+            )
+        }),
+        ("prestop", "preStop sleeps ten minutes", |m| {
+            set(
+                &mut m.container_mut()["lifecycle"]["preStop"]["exec"]["command"],
+                "[sleep, \"600\"]",
+            )
+        }),
+        ("prestop", "the grace period shorter than the drain", |m| {
+            set(
+                &mut m.one_mut("Deployment")["spec"]["template"]["spec"]
+                    ["terminationGracePeriodSeconds"],
+                "600",
+            )
         }),
     ];
     for (name, run) in CHECKS {

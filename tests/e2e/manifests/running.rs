@@ -1,6 +1,6 @@
 //! The real binary started with the Deployment's command, arguments and env (a temporary SQLite,
-//! data dir and loopback port in place of PostgreSQL, the volume and 8080), its endpoints, and the
-//! preStop hook against it with a stream open.
+//! data dir and loopback port in place of PostgreSQL, the volume and 8080), its endpoints, and a
+//! pod's end in a rollout (the preStop sleep, then SIGTERM's drain) with a stream open.
 
 use super::*;
 
@@ -220,28 +220,15 @@ pub(crate) fn the_binary_serves_with_the_deployments_arguments() {
             );
         }
     }
-    // The metrics the preStop hook reads are the binary's.
-    let metrics = http
-        .get(server.at("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
-    for name in prestop_metrics(&MANIFESTS) {
-        assert!(
-            metrics.lines().any(|l| l
-                .strip_prefix(name.as_str())
-                .is_some_and(|r| r.starts_with([' ', '{']))),
-            "/metrics has no {name} (read by the preStop hook)"
-        );
-    }
 }
 
-/// The preStop hook, run against the binary started as deployed: it does not return while a
-/// stream session is open, and returns soon after it ends.
+/// A rollout's end of a pod, against the binary started as deployed with a stream open: the
+/// preStop hook returns after its sleep without waiting for the stream; SIGTERM then drains:
+/// /readyz 503 within 1 s, a new stream refused with 503 and Retry-After, the open stream's
+/// stop answered with its summary, and the process gone within 5 s of it.
 #[test]
-pub(crate) fn the_prestop_hook_waits_for_an_open_stream() {
-    let server = start_as_deployed(&MANIFESTS);
+pub(crate) fn the_pod_drains_after_the_prestop_sleep() {
+    let mut server = start_as_deployed(&MANIFESTS);
     let http = http();
     let model = serde_json::json!({"image_size": {"width": 640, "height": 480},
         "K": [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]],
@@ -264,7 +251,7 @@ pub(crate) fn the_prestop_hook_waits_for_an_open_stream() {
         server.port, server.admin_token
     );
     let mut ws = rt.block_on(async {
-        let (mut ws, _) = tokio_tungstenite::connect_async(url)
+        let (mut ws, _) = tokio_tungstenite::connect_async(url.clone())
             .await
             .expect("websocket");
         let start = serde_json::json!({"type": "start", "model_id": id, "measure": ["width"]});
@@ -276,39 +263,44 @@ pub(crate) fn the_prestop_hook_waits_for_an_open_stream() {
         ws
     });
 
-    let local = format!("127.0.0.1:{}/", DOCKERFILE.expose);
-    let command: Vec<String> =
-        strings(&MANIFESTS.container()["lifecycle"]["preStop"]["exec"]["command"])
-            .into_iter()
-            .map(|w| w.replace(&local, &format!("127.0.0.1:{}/", server.port)))
-            .collect();
-    assert!(
-        command
-            .iter()
-            .any(|w| w.contains(&format!(":{}/", server.port))),
-        "{command:?}"
-    );
+    let command = strings(&MANIFESTS.container()["lifecycle"]["preStop"]["exec"]["command"]);
+    let sleep = prestop_sleep(&MANIFESTS).expect("the preStop hook is a sleep");
     let began = Instant::now();
-    let mut hook = Killed(
-        Command::new(&command[0])
-            .args(&command[1..])
-            .stdin(Stdio::null())
-            .spawn()
-            .expect("run the preStop hook"),
-    );
-    // Well past its first wait and a few polls: a stream is open, so it must still be waiting.
-    let script = command.join(" ");
-    let first_sleep: u64 = script
-        .split("sleep ")
-        .nth(1)
-        .and_then(|s| s.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok())
-        .unwrap_or(0);
-    std::thread::sleep(Duration::from_secs(first_sleep + 5));
+    let status = Command::new(&command[0])
+        .args(&command[1..])
+        .stdin(Stdio::null())
+        .status()
+        .expect("run the preStop hook");
+    assert!(status.success(), "the preStop hook failed: {status}");
     assert!(
-        hook.0.try_wait().unwrap().is_none(),
-        "the preStop hook returned while a stream was open"
+        began.elapsed() < Duration::from_secs(sleep + 5),
+        "the preStop hook took {:?} with a stream open: it must not wait for streams",
+        began.elapsed()
     );
+
+    let pid = server.child.0.id().to_string();
+    let killed = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(killed.success());
+    let deadline = Instant::now() + Duration::from_secs(1);
+    loop {
+        let status = http.get(server.at("/readyz")).send().map(|r| r.status());
+        if status.as_ref().is_ok_and(|s| s.as_u16() == 503) {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "/readyz still {status:?} 1 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     rt.block_on(async {
+        match tokio_tungstenite::connect_async(url).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+                assert_eq!(r.status(), 503, "a new stream while draining");
+                assert!(r.headers().contains_key("retry-after"));
+            }
+            other => panic!("a new stream while draining: {other:?}"),
+        }
         ws.send(Message::Text(r#"{"type":"stop"}"#.into()))
             .await
             .unwrap();
@@ -316,19 +308,18 @@ pub(crate) fn the_prestop_hook_waits_for_an_open_stream() {
         assert_eq!(summary["type"], "summary", "{summary}");
     });
     drop(ws);
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(s) = hook.0.try_wait().unwrap() {
-            break s;
+    let stopped = Instant::now();
+    loop {
+        if let Some(s) = server.child.0.try_wait().unwrap() {
+            assert!(s.success(), "exit after draining: {s}");
+            break;
         }
         assert!(
-            Instant::now() < deadline,
-            "the preStop hook still waits 20 s after the stream ended"
+            stopped.elapsed() < Duration::from_secs(5),
+            "still running 5 s after the last stream's stop"
         );
-        std::thread::sleep(Duration::from_millis(200));
-    };
-    assert!(status.success(), "the preStop hook failed: {status}");
-    assert!(began.elapsed() >= Duration::from_secs(first_sleep + 5));
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 pub(crate) type Ws =

@@ -69,20 +69,43 @@ pub struct ServeArgs {
     /// Finished recordings kept under DATA/recordings; older ones are deleted.
     #[arg(long, env = "WELDVISION_RERUN_KEEP", default_value_t = 50)]
     rerun_keep: usize,
-    /// API tokens, `role:token[:name]` entries (role `read` or `admin`) separated by commas or
-    /// newlines. With tokens every /v1 route needs `Authorization: Bearer <token>`.
+    /// API tokens, `role:token[:name]` entries (role `read`, `write` or `admin`) separated by
+    /// commas or newlines. With tokens every /v1 route needs `Authorization: Bearer <token>`:
+    /// `read` GETs and measures, `write` also stores (calibrations, poses, planes, imports,
+    /// streams with a weld record), `admin` also deletes.
     #[arg(long, env = "WELDVISION_TOKENS", hide_env_values = true)]
     tokens: Option<String>,
     /// A file of tokens, one `role:token[:name]` per line (`#` comments).
     #[arg(long, env = "WELDVISION_TOKENS_FILE")]
     tokens_file: Option<PathBuf>,
-    /// Requests per second allowed from one client IP (0: no limit); the operations routes are
-    /// not limited. Over it: 429 `rate_limited` with Retry-After.
+    /// Requests per second allowed from one client address (0: no limit); the operations routes
+    /// are not limited. Over it: 429 `rate_limited` with Retry-After. Behind a reverse proxy
+    /// the address is the one it forwarded, when it is one of --trusted-proxies.
     #[arg(long, env = "WELDVISION_RATE_LIMIT", default_value_t = 50.0)]
     rate_limit: f64,
-    /// Requests one client IP may send at once above the rate.
+    /// Requests one client address may send at once above the rate.
     #[arg(long, env = "WELDVISION_RATE_BURST", default_value_t = 100.0)]
     rate_burst: f64,
+    /// Requests per second allowed with one token, from all its clients together (0: no limit).
+    /// Over it: 429 `rate_limited` with Retry-After.
+    #[arg(long, env = "WELDVISION_TOKEN_RATE_LIMIT", default_value_t = 200.0)]
+    token_rate_limit: f64,
+    /// Requests one token may send at once above its rate.
+    #[arg(long, env = "WELDVISION_TOKEN_RATE_BURST", default_value_t = 400.0)]
+    token_rate_burst: f64,
+    /// Reverse proxies (load balancers) whose forwarded client address is believed, addresses
+    /// or CIDRs separated by commas, e.g. 10.0.0.0/8,127.0.0.1. From any other peer the
+    /// forwarding header is ignored (a client could have written it).
+    #[arg(long, env = "WELDVISION_TRUSTED_PROXIES", default_value = "")]
+    trusted_proxies: String,
+    /// The header the trusted proxies write the client's address in; the other is ignored.
+    #[arg(
+        long,
+        env = "WELDVISION_FORWARDED_HEADER",
+        value_enum,
+        default_value = "x-forwarded-for"
+    )]
+    forwarded_header: weldvision::http::proxies::ForwardedHeader,
     /// Stream sessions running at once; more: 429 `too_many_streams` at the upgrade.
     #[arg(long, env = "WELDVISION_MAX_STREAMS", default_value_t = 16)]
     max_streams: usize,
@@ -135,6 +158,24 @@ fn tokens_for(args: &ServeArgs) -> anyhow::Result<weldvision::http::auth::Tokens
     Ok(tokens)
 }
 
+/// The per-client and per-token limits and the proxies believed.
+fn rate_limit(args: &ServeArgs) -> anyhow::Result<weldvision::http::limits::RateLimit> {
+    use weldvision::http::limits::{Buckets, RateLimit};
+    let proxies = weldvision::http::proxies::TrustedProxies::parse(
+        &args.trusted_proxies,
+        args.forwarded_header,
+    )
+    .map_err(|e| anyhow::anyhow!(e))?;
+    if !proxies.is_empty() {
+        tracing::info!(target: LOG, proxies = %args.trusted_proxies, header = ?args.forwarded_header, "client addresses from trusted proxies' forwarding header");
+    }
+    Ok(RateLimit {
+        per_client: Buckets::new(args.rate_limit, args.rate_burst),
+        per_token: Buckets::new(args.token_rate_limit, args.token_rate_burst),
+        proxies,
+    })
+}
+
 async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
     let store = match &args.database_url {
         Some(url) => SqlStore::open_url(url).await?,
@@ -167,7 +208,7 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         tracing::warn!(target: LOG, records = settled, "weld records left running by an earlier run are now interrupted");
     }
     let records = weldvision::weld::Records {
-        store: sql,
+        store: sql.clone(),
         mqtt: mqtt.as_ref().map(weldvision::weld::mqtt::Mqtt::start),
     };
     if let Some(m) = &mqtt {
@@ -191,22 +232,33 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
         max_frame_bytes: args.max_frame_mb * 1024 * 1024,
         max_stream_fps: args.max_stream_fps,
     };
-    let rerun = Rerun::new(RerunConfig {
+    let mut rerun = Rerun::new(RerunConfig {
         dir: args.data.join("recordings"),
         url: args.rerun_url.clone(),
         record_all: args.rerun_record_all,
         keep: args.rerun_keep,
     })
     .context("setting up the Rerun sink")?;
+    // Recordings go where the images go: with them in the database, any replica serves both.
+    if args.images_in_db {
+        rerun = rerun.with_archive(weldvision::debug::Archive::start(
+            sql.clone(),
+            args.rerun_keep,
+        ));
+    }
+    // Every replica's sessions listed and watchable from any, over the shared PostgreSQL.
+    let watchers = weldvision::stream::watch::Watchers::with_bus(
+        weldvision::stream::Bus::start(sql.clone()).await,
+    );
     let slots = weldvision::http::limits::StreamSlots::new(args.max_streams);
     let state = AppState {
         store,
         images,
         limits,
         rerun,
-        watchers: Default::default(),
+        watchers,
         tokens,
-        rate: weldvision::http::limits::RateLimit::new(args.rate_limit, args.rate_burst),
+        rate: rate_limit(&args)?,
         streams: slots.clone(),
         records,
     };

@@ -7,6 +7,7 @@
 //! (live streams: a slow disk or viewer never stalls them). `finish` drains the queue, closes the
 //! file and renames `<id>.rrd.part` to `<id>.rrd`, which `GET /v1/sessions/{id}/recording` serves.
 
+mod archive;
 pub mod calibration;
 mod draw;
 pub mod hand_eye;
@@ -24,6 +25,7 @@ use rerun::sink::{FileSink, GrpcSink, LogSink};
 use rerun::{RecordingStream, RecordingStreamBuilder, RecordingStreamError};
 
 use crate::telemetry::METRICS;
+pub use archive::Archive;
 
 /// Logging jobs waiting for the recording thread; beyond this, frames are dropped.
 const QUEUED_JOBS: usize = 16;
@@ -60,6 +62,8 @@ pub struct RerunConfig {
 #[derive(Debug, Clone)]
 pub struct Rerun {
     cfg: Arc<RerunConfig>,
+    /// Where finished recordings are copied for the other replicas.
+    archive: Option<Archive>,
 }
 
 /// A recording id is a session id: letters, digits, `-` and `_` only (it names a file).
@@ -85,7 +89,21 @@ impl Rerun {
             }
         }
         std::fs::create_dir_all(&cfg.dir)?;
-        Ok(Self { cfg: Arc::new(cfg) })
+        Ok(Self {
+            cfg: Arc::new(cfg),
+            archive: None,
+        })
+    }
+
+    /// Copies every finished recording to `archive` too, for the other replicas.
+    pub fn with_archive(mut self, archive: Archive) -> Self {
+        self.archive = Some(archive);
+        self
+    }
+
+    /// The copies of finished recordings in the shared database, when there are any.
+    pub fn archive(&self) -> Option<&Archive> {
+        self.archive.as_ref()
     }
 
     /// A recording for session `id` when one is wanted: to a file when `asked` (or every session
@@ -120,6 +138,7 @@ impl Rerun {
             id.to_string(),
             part,
             self.cfg.clone(),
+            self.archive.clone(),
         )?))
     }
 
@@ -149,6 +168,7 @@ pub struct Recording {
     worker: Option<JoinHandle<()>>,
     part: Option<PathBuf>,
     cfg: Arc<RerunConfig>,
+    archive: Option<Archive>,
     dropped: Arc<AtomicU64>,
 }
 
@@ -158,6 +178,7 @@ impl Recording {
         id: String,
         part: Option<PathBuf>,
         cfg: Arc<RerunConfig>,
+        archive: Option<Archive>,
     ) -> Result<Self, DebugError> {
         let (tx, rx) = sync_channel::<Job>(QUEUED_JOBS);
         let name = format!("rerun-{}", &id[..id.len().min(8)]);
@@ -189,6 +210,7 @@ impl Recording {
             worker: Some(worker),
             part,
             cfg,
+            archive,
             dropped: Arc::new(AtomicU64::new(0)),
         })
     }
@@ -244,6 +266,9 @@ impl Recording {
         let done = part.with_extension("");
         std::fs::rename(&part, &done)?;
         prune(&self.cfg.dir, self.cfg.keep);
+        if let Some(a) = &self.archive {
+            a.offer(&self.id, done.clone());
+        }
         Ok(Some(done))
     }
 }

@@ -1,4 +1,4 @@
-//! Bearer-token auth of API.md "Conventions": tokens with a role (`read`, `admin`) from
+//! Bearer-token auth of API.md "Conventions": tokens with a role (`read`, `write`, `admin`) from
 //! `WELDVISION_TOKENS` or a file, checked in constant time on every `/v1` route. Owns who may
 //! call what; never logs a token, never touches the store.
 
@@ -12,17 +12,42 @@ use sha2::{Digest, Sha256};
 
 use super::error::ApiError;
 
-/// What a token may do: `read` GETs and streams (and POSTs that store nothing: measuring one
-/// frame, projecting pixels, the cross-hair geometry); `admin` also creates, changes and deletes.
+/// What a token may do: `read` GETs and streams that keep no record (and POSTs that store
+/// nothing: measuring one frame, projecting pixels, the cross-hair geometry); `write` also
+/// calibrates, imports, sets poses, planes, hand-eye and scales, and streams that keep a weld
+/// record (what an MES or a cell's PC needs); `admin` also deletes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Role {
     Read,
+    Write,
     Admin,
+}
+
+impl Role {
+    /// The role's name in token files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Read => "read",
+            Role::Write => "write",
+            Role::Admin => "admin",
+        }
+    }
+}
+
+/// Who sent a request, put in its extensions by [`require`]: the token's role and name. With
+/// auth off every caller is `admin` and has no token name.
+#[derive(Debug, Clone)]
+pub struct Caller {
+    pub role: Role,
+    pub token: Option<Arc<str>>,
 }
 
 /// The configured tokens, kept only as SHA-256 digests. Empty: auth is off.
 #[derive(Clone, Default)]
-pub struct Tokens(Arc<Vec<([u8; 32], Role, String)>>);
+pub struct Tokens(Arc<Vec<Known>>);
+
+/// One configured token: its SHA-256, role and name.
+type Known = ([u8; 32], Role, Arc<str>);
 
 /// Names and roles only: a token (or its digest) is never printed.
 impl std::fmt::Debug for Tokens {
@@ -49,10 +74,11 @@ impl Tokens {
             let mut parts = entry.splitn(3, ':');
             let role = match parts.next() {
                 Some("read") => Role::Read,
+                Some("write") => Role::Write,
                 Some("admin") => Role::Admin,
                 _ => {
                     return Err(format!(
-                        "token entry {} does not start with read: or admin: (entries are role:token[:name])",
+                        "token entry {} does not start with read:, write: or admin: (entries are role:token[:name])",
                         i + 1
                     ))
                 }
@@ -66,8 +92,8 @@ impl Tokens {
             }
             let name = parts
                 .next()
-                .map(str::to_string)
-                .unwrap_or_else(|| format!("token {}", i + 1));
+                .map(Arc::<str>::from)
+                .unwrap_or_else(|| format!("token {}", i + 1).into());
             out.push((digest(token), role, name));
         }
         Ok(Self(Arc::new(out)))
@@ -83,7 +109,7 @@ impl Tokens {
 
     /// The role and name of a presented token. Every configured digest is compared, each in
     /// constant time, so neither the match nor its position shows in the timing.
-    fn check(&self, presented: &str) -> Option<(Role, &str)> {
+    fn check(&self, presented: &str) -> Option<(Role, &Arc<str>)> {
         let d = digest(presented);
         let mut found = None;
         for (want, role, name) in self.0.iter() {
@@ -92,7 +118,7 @@ impl Tokens {
                 .zip(d.iter())
                 .fold(0u8, |acc, (a, b)| acc | (a ^ b));
             if diff == 0 {
-                found = Some((*role, name.as_str()));
+                found = Some((*role, name));
             }
         }
         found
@@ -103,13 +129,16 @@ fn digest(token: &str) -> [u8; 32] {
     Sha256::digest(token.as_bytes()).into()
 }
 
-/// The role a request needs: `None` for open routes.
-fn needed(method: &Method, path: &str) -> Option<Role> {
+/// The role a request needs: `None` for open routes. A stream upgrade needs `read`; a stream
+/// whose `start` keeps a weld record needs `write`, checked at the start (stream/mod.rs).
+pub fn needed(method: &Method, path: &str) -> Option<Role> {
     if !path.starts_with("/v1/") {
         return None; // /healthz, /readyz, /metrics, /openapi.json, /docs, the dashboard
     }
-    Some(if changes_store(method, path) {
+    Some(if method == Method::DELETE {
         Role::Admin
+    } else if changes_store(method, path) {
+        Role::Write
     } else {
         Role::Read
     })
@@ -173,9 +202,14 @@ fn percent_decode(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-/// The middleware: open routes pass, the others need a token of the role they need.
-pub async fn require(State(tokens): State<Tokens>, req: Request, next: Next) -> Response {
+/// The middleware: open routes pass, the others need a token of the role they need; the
+/// caller goes into the request's extensions for the routes (and the per-token rate limit).
+pub async fn require(State(tokens): State<Tokens>, mut req: Request, next: Next) -> Response {
     if tokens.is_empty() {
+        req.extensions_mut().insert(Caller {
+            role: Role::Admin,
+            token: None,
+        });
         return next.run(req).await;
     }
     let Some(need) = needed(req.method(), req.uri().path()) else {
@@ -195,20 +229,35 @@ pub async fn require(State(tokens): State<Tokens>, req: Request, next: Next) -> 
             "the token is not one this service knows; check it against WELDVISION_TOKENS or the tokens file",
         )),
         Some((role, name)) if role < need => {
-            tracing::info!(token = name, path = req.uri().path(), "refused: read token on an admin route");
-            ApiError::new(
-                StatusCode::FORBIDDEN,
-                "forbidden",
-                format!(
-                    "{} {} changes stored data and needs an admin token; this one may only read",
-                    req.method(),
-                    req.uri().path()
-                ),
-            )
-            .into_response()
+            tracing::info!(token = %name, role = role.name(), needs = need.name(), path = req.uri().path(), "refused: the token's role is too low for the route");
+            forbidden(req.method(), req.uri().path(), role, need)
         }
-        Some(_) => next.run(req).await,
+        Some((role, name)) => {
+            req.extensions_mut().insert(Caller {
+                role,
+                token: Some(name.clone()),
+            });
+            next.run(req).await
+        }
     }
+}
+
+/// The 403 of a token whose role is below the route's, saying which role it needs.
+fn forbidden(method: &Method, path: &str, role: Role, need: Role) -> Response {
+    let what = if need == Role::Admin {
+        "deletes stored data and needs an admin token"
+    } else {
+        "stores data and needs a write (or admin) token"
+    };
+    ApiError::new(
+        StatusCode::FORBIDDEN,
+        "forbidden",
+        format!(
+            "{method} {path} {what}; this one is a {} token",
+            role.name()
+        ),
+    )
+    .into_response()
 }
 
 fn challenge(e: ApiError) -> Response {
@@ -226,11 +275,16 @@ mod tests {
 
     #[test]
     fn tokens_parse_with_roles_and_refuse_short_or_roleless_entries() {
-        let t =
-            Tokens::parse("# cell tokens\nread:0123456789abcdef:mes, admin:fedcba9876543210fedc\n")
-                .unwrap();
-        assert_eq!(t.len(), 2);
-        assert_eq!(t.check("0123456789abcdef"), Some((Role::Read, "mes")));
+        let t = Tokens::parse(
+            "# cell tokens\nread:0123456789abcdef:mes, admin:fedcba9876543210fedc\nwrite:0000111122223333:cell\n",
+        )
+        .unwrap();
+        assert_eq!(t.len(), 3);
+        assert_eq!(
+            t.check("0123456789abcdef").map(|(r, n)| (r, n.to_string())),
+            Some((Role::Read, "mes".to_string()))
+        );
+        assert_eq!(t.check("0000111122223333").map(|r| r.0), Some(Role::Write));
         assert_eq!(
             t.check("fedcba9876543210fedc").map(|r| r.0),
             Some(Role::Admin)
@@ -240,7 +294,7 @@ mod tests {
         assert!(Tokens::parse("read:short").unwrap_err().contains("16"));
         assert!(Tokens::parse("writer:0123456789abcdef")
             .unwrap_err()
-            .contains("read: or admin:"));
+            .contains("read:, write: or admin:"));
         assert!(Tokens::parse("").unwrap().is_empty());
     }
 
@@ -258,12 +312,17 @@ mod tests {
         );
         assert_eq!(
             needed(&Method::POST, "/v1/models/calibrate"),
-            Some(Role::Admin)
+            Some(Role::Write)
         );
         assert_eq!(needed(&Method::DELETE, "/v1/models/x"), Some(Role::Admin));
+        assert_eq!(needed(&Method::DELETE, "/v1/welds/w"), Some(Role::Admin));
         assert_eq!(
             needed(&Method::PUT, "/v1/models/x/extrinsics"),
-            Some(Role::Admin)
+            Some(Role::Write)
+        );
+        assert_eq!(
+            needed(&Method::POST, "/v1/models/x/hand-eye"),
+            Some(Role::Write)
         );
     }
 

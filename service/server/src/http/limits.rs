@@ -1,7 +1,9 @@
-//! Traffic limits of the service: requests per client IP (a token bucket, 429 with
-//! `Retry-After`) and concurrent stream sessions. Owns the counters; never looks into bodies.
+//! Traffic limits of the service: requests per client address and per token (token buckets,
+//! 429 with `Retry-After`), concurrent stream sessions, and the refusals while draining. Owns the
+//! counters; never looks into bodies.
 
 use std::collections::HashMap;
+use std::hash::Hash;
 use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -12,20 +14,23 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
+use super::auth::Caller;
 use super::error::ApiError;
+use super::proxies::TrustedProxies;
+use crate::telemetry::METRICS;
 
-/// Requests per second and burst allowed per client IP; `per_second == 0` turns it off.
+/// Token buckets by key (a client address, a token's name); `per_second == 0` turns it off.
 #[derive(Clone)]
-pub struct RateLimit {
+pub struct Buckets<K> {
     pub per_second: f64,
     pub burst: f64,
-    buckets: Arc<Mutex<HashMap<IpAddr, (f64, Instant)>>>,
+    buckets: Arc<Mutex<HashMap<K, (f64, Instant)>>>,
 }
 
 /// Buckets kept before idle ones are swept (a scan for an address flood).
 const MAX_BUCKETS: usize = 10_000;
 
-impl RateLimit {
+impl<K: Hash + Eq> Buckets<K> {
     pub fn new(per_second: f64, burst: f64) -> Self {
         Self {
             per_second,
@@ -34,10 +39,15 @@ impl RateLimit {
         }
     }
 
-    /// Takes one request from `ip`'s bucket; `Err(seconds)` until the next one is allowed.
-    fn take(&self, ip: IpAddr, now: Instant) -> Result<(), f64> {
+    fn on(&self) -> bool {
+        self.per_second > 0.0
+    }
+
+    /// Takes one request from `key`'s bucket; `Err(seconds)` until the next one is allowed.
+    /// Returns the buckets held too.
+    fn take(&self, key: K, now: Instant) -> (Result<(), f64>, usize) {
         let Ok(mut map) = self.buckets.lock() else {
-            return Ok(());
+            return (Ok(()), 0);
         };
         if map.len() >= MAX_BUCKETS {
             let (rate, burst) = (self.per_second, self.burst);
@@ -45,49 +55,121 @@ impl RateLimit {
                 *tokens + now.duration_since(*at).as_secs_f64() * rate < burst
             });
         }
-        let (tokens, at) = map.entry(ip).or_insert((self.burst, now));
+        let (tokens, at) = map.entry(key).or_insert((self.burst, now));
         *tokens =
             (*tokens + now.duration_since(*at).as_secs_f64() * self.per_second).min(self.burst);
         *at = now;
-        if *tokens >= 1.0 {
+        let taken = if *tokens >= 1.0 {
             *tokens -= 1.0;
             Ok(())
         } else {
             Err((1.0 - *tokens) / self.per_second)
+        };
+        (taken, map.len())
+    }
+}
+
+/// The rate limits: per client address (behind `--trusted-proxies` the forwarded one) and per
+/// token.
+#[derive(Clone)]
+pub struct RateLimit {
+    pub per_client: Buckets<IpAddr>,
+    pub per_token: Buckets<Arc<str>>,
+    pub proxies: TrustedProxies,
+}
+
+impl RateLimit {
+    /// Per-client limit only, no trusted proxies (the in-process tests' and tools' limit).
+    pub fn new(per_second: f64, burst: f64) -> Self {
+        Self {
+            per_client: Buckets::new(per_second, burst),
+            per_token: Buckets::new(0.0, 1.0),
+            proxies: TrustedProxies::default(),
         }
     }
 }
 
-/// The per-IP limit on every route but the operations ones (monitoring is never throttled).
-pub async fn rate(State(limit): State<RateLimit>, req: Request, next: Next) -> Response {
-    let path = req.uri().path();
-    let open = matches!(path, "/healthz" | "/readyz" | "/metrics");
-    let ip = req
+/// The client's address, as [`rate`] found it (the TCP peer, or the one trusted proxies
+/// forwarded), in each request's extensions.
+#[derive(Debug, Clone, Copy)]
+pub struct ClientAddr(pub IpAddr);
+
+/// The 429 of a limit, saying which and when to retry.
+fn limited(what: String, wait: f64) -> Response {
+    let mut res = ApiError::new(
+        StatusCode::TOO_MANY_REQUESTS,
+        "rate_limited",
+        format!("{what}; retry after {wait:.1} s"),
+    )
+    .into_response();
+    if let Ok(v) = HeaderValue::from_str(&format!("{}", wait.ceil().max(1.0) as u64)) {
+        res.headers_mut().insert(header::RETRY_AFTER, v);
+    }
+    res
+}
+
+/// Finds the client's address, then applies the per-client limit on every route but the
+/// operations ones (monitoring is never throttled).
+pub async fn rate(State(limit): State<RateLimit>, mut req: Request, next: Next) -> Response {
+    let peer = req
         .extensions()
         .get::<ConnectInfo<SocketAddr>>()
         .map(|c| c.0.ip());
-    if limit.per_second <= 0.0 || open {
-        return next.run(req).await;
-    }
-    let Some(ip) = ip else {
+    let Some(peer) = peer else {
         return next.run(req).await;
     };
-    match limit.take(ip, Instant::now()) {
+    let client = limit.proxies.client(peer, req.headers());
+    req.extensions_mut().insert(ClientAddr(client));
+    let path = req.uri().path();
+    let open = matches!(path, "/healthz" | "/readyz" | "/metrics");
+    if !limit.per_client.on() || open {
+        return next.run(req).await;
+    }
+    let (taken, held) = limit.per_client.take(client, Instant::now());
+    METRICS.rate_clients.set(held as i64);
+    match taken {
         Ok(()) => next.run(req).await,
         Err(wait) => {
-            let mut res = ApiError::new(
-                StatusCode::TOO_MANY_REQUESTS,
-                "rate_limited",
+            METRICS.rate_limited.with_label_values(&["client"]).inc();
+            let l = &limit.per_client;
+            limited(
                 format!(
-                    "more than {} requests/s (burst {}) from {ip} (the service's --rate-limit); retry after {:.1} s",
-                    limit.per_second, limit.burst, wait
+                    "more than {} requests/s (burst {}) from {client} (the service's --rate-limit per client address)",
+                    l.per_second, l.burst
                 ),
+                wait,
             )
-            .into_response();
-            if let Ok(v) = HeaderValue::from_str(&format!("{}", wait.ceil().max(1.0) as u64)) {
-                res.headers_mut().insert(header::RETRY_AFTER, v);
-            }
-            res
+        }
+    }
+}
+
+/// Inside auth: counts each token's requests and applies the per-token limit, whichever
+/// address they come from (many cells behind one token share it).
+pub async fn rate_per_token(State(limit): State<RateLimit>, req: Request, next: Next) -> Response {
+    let Some(name) = req
+        .extensions()
+        .get::<Caller>()
+        .and_then(|c| c.token.clone())
+    else {
+        return next.run(req).await;
+    };
+    METRICS.token_requests.with_label_values(&[&name]).inc();
+    if !limit.per_token.on() {
+        return next.run(req).await;
+    }
+    let (taken, _) = limit.per_token.take(name.clone(), Instant::now());
+    match taken {
+        Ok(()) => next.run(req).await,
+        Err(wait) => {
+            METRICS.rate_limited.with_label_values(&["token"]).inc();
+            let l = &limit.per_token;
+            limited(
+                format!(
+                    "more than {} requests/s (burst {}) with the token {name:?} (the service's --token-rate-limit)",
+                    l.per_second, l.burst
+                ),
+                wait,
+            )
         }
     }
 }
@@ -195,17 +277,19 @@ mod tests {
 
     #[test]
     fn a_bucket_allows_its_burst_then_the_rate() {
-        let l = RateLimit::new(2.0, 3.0);
+        let l = Buckets::<IpAddr>::new(2.0, 3.0);
         let ip: IpAddr = "10.0.0.7".parse().unwrap();
         let t0 = Instant::now();
         for _ in 0..3 {
-            assert!(l.take(ip, t0).is_ok());
+            assert!(l.take(ip, t0).0.is_ok());
         }
-        let wait = l.take(ip, t0).unwrap_err();
+        let wait = l.take(ip, t0).0.unwrap_err();
         assert!((wait - 0.5).abs() < 1e-9, "{wait}");
-        assert!(l.take(ip, t0 + Duration::from_millis(600)).is_ok());
+        assert!(l.take(ip, t0 + Duration::from_millis(600)).0.is_ok());
         // Another client has its own bucket.
-        assert!(l.take("10.0.0.8".parse().unwrap(), t0).is_ok());
+        let (other, held) = l.take("10.0.0.8".parse().unwrap(), t0);
+        assert!(other.is_ok());
+        assert_eq!(held, 2);
     }
 
     #[test]

@@ -22,7 +22,8 @@ use weldvision_measure::measurer::Measurer;
 /// 4 magic bytes, a little-endian u32 header length, a JSON `FrameHeader`, the image or raw
 /// gray8 pixels); every frame is answered by a `measurement` or an `error` text message.
 /// `{"type":"stop"}` ends it with a `summary`. A bad `start` closes with 1008 and a reason.
-/// The model revision is pinned at `start`. `lossless` slows a fast client by backpressure
+/// A `start` with a `record` needs a `write` or `admin` token (a `read` token's is closed with
+/// 1008 `forbidden: …`). The model revision is pinned at `start`. `lossless` slows a fast client by backpressure
 /// (two frames are queued at most); `live` measures the newest frame and counts the skipped.
 #[utoipa::path(get, path = "/v1/stream", tag = "measure", responses(
     (status = 101, description = "Switching to the WebSocket protocol"),
@@ -30,7 +31,11 @@ use weldvision_measure::measurer::Measurer;
     (status = 429, description = "`too_many_streams`: the service runs as many sessions as it takes (`--max-streams`)", body = Problem, content_type = "application/problem+json"),
     (status = 503, description = "`draining`: the service is shutting down and takes no new streams (with `Retry-After`)", body = Problem, content_type = "application/problem+json"),
 ))]
-pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
+pub async fn stream_route(
+    State(state): State<AppState>,
+    caller: Option<axum::Extension<super::auth::Caller>>,
+    ws: WebSocketUpgrade,
+) -> Response {
     let slot = match state.streams.acquire() {
         Ok(s) => s,
         Err(e) => return e.into_response(),
@@ -42,6 +47,8 @@ pub async fn stream_route(State(state): State<AppState>, ws: WebSocketUpgrade) -
         watchers: state.watchers.clone(),
         max_fps: state.limits.max_stream_fps,
         records: state.records.clone(),
+        // Auth off: no caller is put in, and everyone may keep records.
+        may_record: caller.is_none_or(|c| c.role >= super::auth::Role::Write),
     };
     ws.max_message_size(state.limits.max_frame_bytes)
         .max_frame_size(state.limits.max_frame_bytes)

@@ -13,6 +13,7 @@ pub mod measure;
 pub mod models;
 pub mod ops;
 pub mod pose;
+pub mod proxies;
 pub mod revise;
 pub mod scale;
 pub mod sessions;
@@ -70,7 +71,7 @@ pub struct AppState {
     pub watchers: crate::stream::watch::Watchers,
     /// API tokens; empty: auth is off (the service then binds to loopback only).
     pub tokens: auth::Tokens,
-    /// Requests per client IP.
+    /// Requests per client address (behind trusted proxies, the forwarded one) and per token.
     pub rate: limits::RateLimit,
     /// Concurrent stream sessions.
     pub streams: limits::StreamSlots,
@@ -83,12 +84,14 @@ Units: millimetres for lengths, pixels for image coordinates (OpenCV's: origin a
 top-left pixel, u right, v down). Matrices are row-major arrays of rows. Ids are opaque strings; \
 timestamps RFC 3339 UTC.\n\n\
 Auth: when the service is started with API tokens (`WELDVISION_TOKENS` or `--tokens-file`, each \
-`read` or `admin`), every `/v1` route needs `Authorization: Bearer <token>` (WebSockets may send \
-`?token=<token>` instead); `read` may GET, stream and POST the routes that store nothing (`/measure`, \
-`/project`, `/crosshair`), `admin` may also create, change and delete. Missing or unknown token: 401 \
-`unauthorized`; a read token on an admin route: 403 `forbidden`. `/healthz`, `/readyz`, `/metrics`, \
-`/openapi.json`, `/docs` and the dashboard stay open. Without tokens the service listens on loopback \
-only unless started with `--insecure-no-auth`.\n\n\
+`read`, `write` or `admin`), every `/v1` route needs `Authorization: Bearer <token>` (WebSockets may \
+send `?token=<token>` instead). `read` may GET, stream without a weld record and POST the routes that \
+store nothing (`/measure`, `/project`, `/crosshair`); `write` may also calibrate, import, set poses, \
+light planes, hand-eye and scales, and stream with a `record` (what an MES or a cell's PC needs); \
+`admin` may also delete. Missing or unknown token: 401 `unauthorized`; a token whose role is too low: \
+403 `forbidden` (a `start` with a `record` on a read token: close 1008 `forbidden: …`). `/healthz`, \
+`/readyz`, `/metrics`, `/openapi.json`, `/docs` and the dashboard stay open. Without tokens the \
+service listens on loopback only unless started with `--insecure-no-auth`.\n\n\
 Errors are `application/problem+json` (RFC 9457) with a stable `code`. Every model change makes a new \
 immutable revision; `GET` returns the latest unless `?revision=N`.\n\n\
 Limits (configurable at start, see `weldvision serve --help`): request body 256 MiB, 200 images per \
@@ -116,7 +119,8 @@ impl utoipa::Modify for BearerScheme {
 }
 
 /// What the layers add to every route, written once rather than on each handler: the bearer
-/// requirement and 401/403 on /v1 (403 on the admin routes: those that change the store), and
+/// requirement and 401/403 on /v1 (403 on the routes a `read` token may not call: `write` for those
+/// that store, `admin` for deletes), and
 /// 415 for the routes that take a JSON body.
 fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
     use utoipa::openapi::security::SecurityRequirement;
@@ -137,12 +141,12 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
     for (path, item) in api.paths.paths.iter_mut() {
         let v1 = path.starts_with("/v1/");
         let ops = [
-            (&mut item.get, false),
-            (&mut item.post, true),
-            (&mut item.put, true),
-            (&mut item.delete, true),
+            (axum::http::Method::GET, &mut item.get, false),
+            (axum::http::Method::POST, &mut item.post, true),
+            (axum::http::Method::PUT, &mut item.put, true),
+            (axum::http::Method::DELETE, &mut item.delete, true),
         ];
-        for (op, admin) in ops {
+        for (method, op, writes) in ops {
             let Some(op) = op.as_mut() else { continue };
             let responses = &mut op.responses.responses;
             if v1 {
@@ -153,13 +157,21 @@ fn document_what_every_route_shares(api: &mut utoipa::openapi::OpenApi) {
                 responses.entry("401".into()).or_insert_with(|| {
                     problem("`unauthorized`: the service requires a token (`Authorization: Bearer …`, or `?token=` on a WebSocket) and none or an unknown one came")
                 });
-                if admin {
-                    responses.entry("403".into()).or_insert_with(|| {
-                        problem("`forbidden`: a `read` token on a route that changes the store; it needs an `admin` token")
-                    });
+                match auth::needed(&method, path) {
+                    Some(auth::Role::Admin) => {
+                        responses.entry("403".into()).or_insert_with(|| {
+                            problem("`forbidden`: the route deletes; it needs an `admin` token")
+                        });
+                    }
+                    Some(auth::Role::Write) => {
+                        responses.entry("403".into()).or_insert_with(|| {
+                            problem("`forbidden`: the route stores; it needs a `write` or `admin` token, not a `read` one")
+                        });
+                    }
+                    _ => {}
                 }
             }
-            let stores = admin
+            let stores = writes
                 && (path == "/v1/models"
                     || path == "/v1/models/calibrate"
                     || ["/extrinsics", "/laser-plane", "/scale", "/hand-eye"]
@@ -263,6 +275,10 @@ pub fn router(state: AppState) -> Router {
         .layer(axum::middleware::from_fn_with_state(
             state.streams.clone(),
             limits::draining,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            state.rate.clone(),
+            limits::rate_per_token,
         ))
         .layer(axum::middleware::from_fn_with_state(
             state.tokens.clone(),

@@ -12,6 +12,7 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio_util::io::ReaderStream;
 use weldvision_api::{Problem, ServerMessage, SessionInfo};
 
+use crate::debug::DebugError;
 use crate::stream::watch::WatchEvent;
 
 use super::error::{ApiError, ApiPath};
@@ -23,7 +24,8 @@ use super::AppState;
 /// session) is recorded under its `session_id` from `started`; a calibration sent with
 /// `rerun=true` names its recording in the `Rerun-Recording` response header. The file is
 /// served once the session has ended; the oldest recordings are deleted beyond the number the
-/// service keeps (`--rerun-keep`).
+/// service keeps (`--rerun-keep`). With `--images-in-db` a finished recording is kept in the
+/// database too, so any replica serves it.
 #[utoipa::path(
     get, path = "/v1/sessions/{id}/recording", tag = "measure",
     params(("id" = String, Path, description = "Session id (from `started`, or the calibration's `Rerun-Recording` header)")),
@@ -37,12 +39,35 @@ pub async fn recording(
     State(state): State<AppState>,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Response, ApiError> {
-    let path = state.rerun.finished(&id)?;
-    let file = tokio::fs::File::open(&path)
-        .await
-        .map_err(|_| ApiError::from(crate::debug::DebugError::NotFound(id.clone(), 0)))?;
-    let len = file.metadata().await.map(|m| m.len()).ok();
-    let mut response = Body::from_stream(ReaderStream::new(file)).into_response();
+    let (body, len) = match state.rerun.finished(&id) {
+        Ok(path) => {
+            let file = tokio::fs::File::open(&path)
+                .await
+                .map_err(|_| ApiError::from(DebugError::NotFound(id.clone(), 0)))?;
+            let len = file.metadata().await.map(|m| m.len()).ok();
+            (Body::from_stream(ReaderStream::new(file)), len)
+        }
+        // Not on this replica's disk: another replica's, from the database, or still running
+        // there.
+        Err(e @ DebugError::NotFound(..)) => {
+            let stored = match state.rerun.archive() {
+                Some(a) => a.get(&id).await?,
+                None => None,
+            };
+            match stored {
+                Some(bytes) => {
+                    let len = bytes.len() as u64;
+                    (Body::from(bytes), Some(len))
+                }
+                None if state.rerun.archive().is_some() && state.watchers.is_running(&id).await => {
+                    return Err(DebugError::InProgress(id).into())
+                }
+                None => return Err(e.into()),
+            }
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let mut response = body.into_response();
     let headers = response.headers_mut();
     headers.insert(
         header::CONTENT_TYPE,
@@ -57,13 +82,15 @@ pub async fn recording(
     Ok(response)
 }
 
-/// The stream sessions running now (for choosing one to watch).
+/// The stream sessions running now (for choosing one to watch): on every replica that shares
+/// this one's PostgreSQL, each with its frame count as of its last heartbeat (at most 1 s old);
+/// with SQLite, this process's.
 #[utoipa::path(
     get, path = "/v1/sessions", tag = "measure", operation_id = "list_sessions",
     responses((status = 200, description = "Running sessions, oldest first", body = Vec<SessionInfo>))
 )]
 pub async fn list(State(state): State<AppState>) -> Json<Vec<SessionInfo>> {
-    Json(state.watchers.list())
+    Json(state.watchers.list().await)
 }
 
 /// Watch a running stream session, read-only (WebSocket), e.g. from a dashboard while another
@@ -76,6 +103,12 @@ pub async fn list(State(state): State<AppState>) -> Json<Vec<SessionInfo>> {
 /// forwarded. A watcher never slows the session: one that falls more than 64 messages behind
 /// is told `{"type":"lagged","missed":N}` and goes on from the newest. Anything the watcher
 /// sends is ignored; the socket closes (1000) when the session ends.
+///
+/// Any replica serves the watch of a session another replica runs (they share PostgreSQL):
+/// its feed then comes over the database's LISTEN/NOTIFY, thinned to at most 10 frame images
+/// and 50 measurements a second (errors and the summary always), and starts within about a
+/// second; if that replica stops answering, the watcher gets an `error` `session_lost` and the
+/// socket closes.
 #[utoipa::path(
     get, path = "/v1/sessions/{id}/watch", tag = "measure",
     params(("id" = String, Path, description = "Session id (from `started`, or GET /v1/sessions)")),
@@ -90,7 +123,7 @@ pub async fn watch(
     ApiPath(id): ApiPath<String>,
     ws: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
-    let Some((info, rx)) = state.watchers.subscribe(&id) else {
+    let Some((info, rx)) = state.watchers.subscribe(&id).await else {
         return Err(ApiError::new(
             StatusCode::NOT_FOUND,
             "session_not_found",

@@ -1,10 +1,13 @@
 //! The measuring stream (`GET /v1/stream`, API.md "Stream"): one task per connection, start /
 //! started, frames in, measurements out, stop / summary. Owns the session protocol and pacing.
 
+mod bus;
 pub mod frame;
 mod pace;
 mod pipeline;
 pub mod watch;
+
+pub use bus::Bus;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -37,6 +40,8 @@ pub struct StreamContext {
     pub max_fps: f64,
     /// Where a `start` with a `record` keeps it.
     pub records: crate::weld::Records,
+    /// Whether the caller's token may keep a weld record (`write` or `admin`, or auth off).
+    pub may_record: bool,
 }
 
 /// Counts a session reports in its summary.
@@ -113,6 +118,9 @@ async fn start(
     let asked = request.rerun;
     let record = request.record.clone();
     if let Some(r) = &record {
+        if !ctx.may_record {
+            return Err("forbidden: keeping a weld record needs a write or admin token; start without \"record\" to measure only".into());
+        }
         r.validate()?;
     }
     let measurer = Measurer::new(model, request).map_err(|e| crate::remedy::start_refusal(&e))?;
