@@ -282,7 +282,7 @@ impl Worker {
             ServerMessage::Error { code, message, .. } => Some((code.clone(), message.clone())),
             _ => None,
         };
-        let sent = self.out.blocking_send(msg).is_ok();
+        let sent = self.send(msg);
         if let (Some(rec), Some(record)) = (&self.recording, record) {
             match (record, failure) {
                 (Some(measurement), _) => {
@@ -364,8 +364,25 @@ impl Worker {
         })
     }
 
+    /// Sends an answer: with a weld record through its writer, which lets it go once the
+    /// frames before it are stored (an answered frame is a stored frame, also when the process
+    /// is killed next); otherwise at once. False when the client is gone.
+    fn send(&mut self, msg: ServerMessage) -> bool {
+        let Some(sink) = self.weld.as_mut() else {
+            return self.out.blocking_send(msg).is_ok();
+        };
+        match sink.answer_blocking(msg) {
+            Ok(()) => true,
+            // The writer ended (its task failed): the stream goes on without the record.
+            Err(msg) => {
+                self.weld = None;
+                msg.is_none_or(|m| self.out.blocking_send(m).is_ok())
+            }
+        }
+    }
+
     /// Answers a frame whose decode ended without a result; false when the client is gone.
-    fn decode_lost(&self, seq: u64) -> bool {
+    fn decode_lost(&mut self, seq: u64) -> bool {
         self.counts.errors.fetch_add(1, Ordering::Relaxed);
         METRICS.frame_errors.with_label_values(&["internal"]).inc();
         let msg = error(
@@ -373,7 +390,7 @@ impl Worker {
             "internal",
             "the frame's decode failed inside the service; the stream goes on".into(),
         );
-        self.out.blocking_send(msg).is_ok()
+        self.send(msg)
     }
 
     fn record(&self, rec: &Recording, job: crate::debug::Job) {
@@ -474,6 +491,9 @@ pub fn start(
     weld: Option<FrameSink>,
 ) -> Input {
     let size = measurer.model.image_size;
+    if let Some(sink) = &weld {
+        sink.answers_to(out.clone());
+    }
     if let Some(rec) = &recording {
         measurer.trace_images(true);
         rec.send(model_job(measurer.model.clone()));

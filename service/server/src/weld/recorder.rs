@@ -1,15 +1,17 @@
 //! A stream's weld-record writer: the measuring worker's end (frames judged live as they are
-//! measured) and the writer task (frames into the store in batches, one transaction each: at
-//! most `BATCH` frames or `FLUSH` old, so the record is never more than a second behind; events
-//! and a decimated feed to MQTT), the judged record at the end. Owns the batching and the hand-
-//! over; the rule is judge.rs'.
+//! measured, and the stream's answers) and the writer task (frames into the store by group
+//! commit: whatever is queued, up to `BATCH`, in one transaction at once; each answer sent to
+//! the client only after the frames before it are committed, so an answered frame is a stored
+//! one even if the process is killed; events and a decimated feed to MQTT), the judged record
+//! at the end. Owns the batching and the hand-over; the rule is judge.rs'.
 
 use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use weldvision_api::{
-    FrameHeader, Measurement, Model, RecordRequest, RecordSummary, Weld, WeldFrame, WeldStatus,
+    FrameHeader, Measurement, Model, RecordRequest, RecordSummary, ServerMessage, Weld, WeldFrame,
+    WeldStatus,
 };
 
 use super::{judge_stored, now_ms, timestamp, Records};
@@ -19,7 +21,8 @@ use weldvision_store::StoreError;
 
 /// Frames stored in one transaction at most.
 const BATCH: usize = 500;
-/// The oldest a frame waits before its batch is written.
+/// How often frames the store refused are tried again (their answers have gone meanwhile: a
+/// store outage does not stop the weld).
 const FLUSH: Duration = Duration::from_millis(250);
 /// How often a record without new frames says it is still being written.
 const BEAT: Duration = Duration::from_secs(1);
@@ -33,8 +36,12 @@ const LIVE_EVERY: Duration = Duration::from_millis(100);
 // Nearly every item is a frame: the rare end marker's unused bytes cost nothing.
 #[allow(clippy::large_enum_variant)]
 enum Item {
+    /// Where the stream's answers go (the first item).
+    Answers(mpsc::Sender<ServerMessage>),
     /// A stored frame and the events it opened or closed.
     Frame(WeldFrame, Vec<Change>),
+    /// An answer to the client, sent once every frame before it is stored.
+    Answer(ServerMessage),
     /// The stream's last frame was measured: the events still open, closed.
     End(Vec<Change>),
 }
@@ -72,6 +79,22 @@ impl FrameSink {
             return None;
         }
         Some(changes)
+    }
+
+    /// From now on the stream's answers go through the writer, to `out` (call before the first
+    /// frame).
+    pub fn answers_to(&self, out: mpsc::Sender<ServerMessage>) {
+        let _ = self.tx.try_send(Item::Answers(out));
+    }
+
+    /// Hands the writer an answer, which it sends once the frames before it are stored
+    /// (blocking while the writer is `QUEUE` behind); the answer back when the writer has ended.
+    pub fn answer_blocking(&mut self, msg: ServerMessage) -> Result<(), Option<ServerMessage>> {
+        match self.tx.blocking_send(Item::Answer(msg)) {
+            Ok(()) => Ok(()),
+            Err(mpsc::error::SendError(Item::Answer(m))) => Err(Some(m)),
+            Err(_) => Err(None),
+        }
     }
 
     /// After the last frame: closes the events still open (returned, and sent to the writer).
@@ -129,6 +152,9 @@ impl Recorder {
             batch: Vec::with_capacity(BATCH),
             last_live: None,
             gone: false,
+            out: None,
+            pending: Vec::new(),
+            failing: false,
         };
         let task = tokio::spawn(writer.run(rx));
         Ok((
@@ -191,6 +217,12 @@ struct Writer {
     last_live: Option<Instant>,
     /// The record was deleted while it was written: frames are no longer kept.
     gone: bool,
+    /// Where the stream's answers go.
+    out: Option<mpsc::Sender<ServerMessage>>,
+    /// Answers waiting for the frames before them to be stored.
+    pending: Vec<ServerMessage>,
+    /// The last write failed: frames wait for the next tick, answers go at once.
+    failing: bool,
 }
 
 /// Frames held while the store refuses them before the writer stops taking more (and the
@@ -204,25 +236,32 @@ impl Writer {
         let mut beat = Instant::now();
         loop {
             tokio::select! {
-                item = rx.recv() => match item {
-                    Some(Item::End(closing)) => self.publish(&closing),
-                    Some(Item::Frame(f, changes)) => {
-                        METRICS.weld_lag_frames.dec();
-                        self.publish(&changes);
-                        self.take(f);
-                        if self.batch.len() >= BATCH {
-                            if !self.flush().await && self.batch.len() >= HOLD {
-                                tokio::time::sleep(FLUSH).await;
-                            }
-                            beat = Instant::now();
+                item = rx.recv() => {
+                    let Some(item) = item else { break };
+                    self.take_item(item);
+                    // Group commit: what else is queued joins this batch.
+                    while self.batch.len() < BATCH {
+                        match rx.try_recv() {
+                            Ok(item) => self.take_item(item),
+                            Err(_) => break,
                         }
                     }
-                    None => break,
-                },
+                    if !self.batch.is_empty() && !self.failing {
+                        self.failing = !self.flush().await;
+                        beat = Instant::now();
+                    }
+                    if self.batch.is_empty() || self.failing {
+                        self.release().await;
+                    }
+                    if self.failing && self.batch.len() >= HOLD {
+                        tokio::time::sleep(FLUSH).await;
+                    }
+                }
                 _ = tick.tick() => {
                     if !self.batch.is_empty() {
-                        self.flush().await;
+                        self.failing = !self.flush().await;
                         beat = Instant::now();
+                        self.release().await;
                     } else if beat.elapsed() >= BEAT {
                         if let Err(e) = self.records.store.heartbeat(&self.weld_id, now_ms()).await {
                             tracing::warn!(weld_id = %self.weld_id, error = %e, "weld heartbeat not stored");
@@ -241,6 +280,7 @@ impl Writer {
                 tokio::time::sleep(Duration::from_millis(100 * (attempt + 1))).await;
             }
         }
+        self.release().await;
         if self.batch.is_empty() {
             Ok(())
         } else {
@@ -249,6 +289,31 @@ impl Writer {
                 self.batch.len(),
                 self.weld_id
             )))
+        }
+    }
+
+    /// One item from the worker: a frame into the batch, an answer in line behind it.
+    fn take_item(&mut self, item: Item) {
+        match item {
+            Item::Answers(out) => self.out = Some(out),
+            Item::Frame(f, changes) => {
+                METRICS.weld_lag_frames.dec();
+                self.publish(&changes);
+                self.take(f);
+            }
+            Item::Answer(msg) => self.pending.push(msg),
+            Item::End(closing) => self.publish(&closing),
+        }
+    }
+
+    /// Sends the answers waiting (their frames are stored, or the store is failing).
+    async fn release(&mut self) {
+        for msg in self.pending.drain(..) {
+            if let Some(out) = &self.out {
+                if out.send(msg).await.is_err() {
+                    self.out = None;
+                }
+            }
         }
     }
 
