@@ -34,6 +34,8 @@ pub struct Metrics {
     pub mqtt_queued: IntGauge,
     pub mqtt_sent: IntCounterVec,
     pub mqtt_dropped: IntCounterVec,
+    pub mqtt_connected: IntGauge,
+    pub mqtt_connect_errors: IntCounterVec,
 }
 
 fn build() -> Result<Metrics, prometheus::Error> {
@@ -161,6 +163,17 @@ fn build() -> Result<Metrics, prometheus::Error> {
             ),
             &["kind"],
         )?,
+        mqtt_connected: IntGauge::new(
+            "weldvision_mqtt_connected",
+            "1 while the MQTT broker has accepted the connection, 0 otherwise (and without --mqtt-url)",
+        )?,
+        mqtt_connect_errors: IntCounterVec::new(
+            Opts::new(
+                "weldvision_mqtt_connect_errors_total",
+                "MQTT connections that failed or were lost, by reason: auth (the broker refused the credentials), tls (the handshake or a certificate), network (unreachable, lost), protocol",
+            ),
+            &["reason"],
+        )?,
         registry,
     };
     m.registry.register(Box::new(m.http_requests.clone()))?;
@@ -188,6 +201,9 @@ fn build() -> Result<Metrics, prometheus::Error> {
     m.registry.register(Box::new(m.mqtt_queued.clone()))?;
     m.registry.register(Box::new(m.mqtt_sent.clone()))?;
     m.registry.register(Box::new(m.mqtt_dropped.clone()))?;
+    m.registry.register(Box::new(m.mqtt_connected.clone()))?;
+    m.registry
+        .register(Box::new(m.mqtt_connect_errors.clone()))?;
     Ok(m)
 }
 

@@ -95,13 +95,68 @@ pub struct ServeArgs {
     /// change and delete models).
     #[arg(long, env = "WELDVISION_INSECURE_NO_AUTH")]
     insecure_no_auth: bool,
-    /// MQTT broker for weld records' events, verdicts and live feed: mqtt://HOST[:PORT]
-    /// (absent: records are stored and served over REST only).
+    /// MQTT broker for weld records' events, verdicts and live feed: mqtt://HOST[:PORT] (port
+    /// 1883) or mqtts://HOST[:PORT] (TLS, port 8883); no user or password in it (absent:
+    /// records are stored and served over REST only).
     #[arg(long, env = "WELDVISION_MQTT_URL")]
     mqtt_url: Option<String>,
     /// Topic prefix: PREFIX/welds/{weld_id}/event, …/verdict, …/live.
     #[arg(long, env = "WELDVISION_MQTT_PREFIX", default_value = "weldvision")]
     mqtt_prefix: String,
+    /// With mqtts://: the CA bundle (PEM) the broker's certificate must be signed by; absent:
+    /// the system's roots, /etc/ssl/certs/ca-certificates.crt (or the file SSL_CERT_FILE names).
+    #[arg(long, env = "WELDVISION_MQTT_CA")]
+    mqtt_ca: Option<PathBuf>,
+    /// With mqtts://: a client certificate (PEM, its chain after it) for brokers that require
+    /// one; needs --mqtt-client-key.
+    #[arg(long, env = "WELDVISION_MQTT_CLIENT_CERT")]
+    mqtt_client_cert: Option<PathBuf>,
+    /// The client certificate's private key (PEM: PKCS#8, RSA or EC).
+    #[arg(long, env = "WELDVISION_MQTT_CLIENT_KEY")]
+    mqtt_client_key: Option<PathBuf>,
+    /// User name for the broker. Its password comes from the environment variable
+    /// WELDVISION_MQTT_PASSWORD or from --mqtt-password-file, never from the command line.
+    #[arg(long, env = "WELDVISION_MQTT_USERNAME")]
+    mqtt_username: Option<String>,
+    /// A file holding the broker password (a trailing newline is dropped), e.g. a mounted
+    /// Kubernetes Secret; instead of WELDVISION_MQTT_PASSWORD.
+    #[arg(long, env = "WELDVISION_MQTT_PASSWORD_FILE")]
+    mqtt_password_file: Option<PathBuf>,
+}
+
+/// The MQTT settings, their files read and checked (`None` without --mqtt-url).
+fn mqtt_for(args: &ServeArgs) -> anyhow::Result<Option<weldvision::weld::mqtt::MqttConfig>> {
+    use weldvision::weld::mqtt::{MqttConfig, MqttFlags};
+    let Some(url) = &args.mqtt_url else {
+        for (flag, given) in [
+            ("--mqtt-ca", args.mqtt_ca.is_some()),
+            ("--mqtt-client-cert", args.mqtt_client_cert.is_some()),
+            ("--mqtt-client-key", args.mqtt_client_key.is_some()),
+            ("--mqtt-username", args.mqtt_username.is_some()),
+            ("--mqtt-password-file", args.mqtt_password_file.is_some()),
+        ] {
+            if given {
+                bail!("{flag} is given without --mqtt-url: add the broker, mqtts://HOST[:PORT]");
+            }
+        }
+        return Ok(None);
+    };
+    let flags = MqttFlags {
+        url: url.clone(),
+        prefix: args.mqtt_prefix.clone(),
+        ca: args.mqtt_ca.clone(),
+        client_cert: args.mqtt_client_cert.clone(),
+        client_key: args.mqtt_client_key.clone(),
+        username: args.mqtt_username.clone(),
+        password: std::env::var("WELDVISION_MQTT_PASSWORD").ok(),
+        password_file: args.mqtt_password_file.clone(),
+        system_roots: std::env::var_os("SSL_CERT_FILE").map(PathBuf::from),
+    };
+    let config = MqttConfig::from_flags(&flags).map_err(|e| anyhow::anyhow!(e))?;
+    if config.username.is_some() && config.tls.is_none() {
+        tracing::warn!(target: LOG, broker = %config, "MQTT credentials go to the broker unencrypted over mqtt://; use mqtts:// where the broker offers TLS");
+    }
+    Ok(Some(config))
 }
 
 /// The configured tokens; refuses to expose an unauthenticated service beyond loopback.
@@ -153,12 +208,7 @@ async fn open_store(args: &ServeArgs) -> anyhow::Result<SqlStore> {
 /// store has no models yet.
 pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     let tokens = tokens_for(&args)?;
-    let mqtt = args
-        .mqtt_url
-        .as_deref()
-        .map(|url| weldvision::weld::mqtt::MqttConfig::parse(url, &args.mqtt_prefix))
-        .transpose()
-        .map_err(|e| anyhow::anyhow!(e))?;
+    let mqtt = mqtt_for(&args)?;
     let sql = Arc::new(open_store(&args).await.context("opening the model store")?);
     let store: Arc<dyn ModelStore> = sql.clone();
     // Records whose writer died with an earlier run are judged interrupted before anything else.
@@ -166,13 +216,13 @@ pub async fn serve(args: ServeArgs, demo: bool) -> anyhow::Result<()> {
     if settled > 0 {
         tracing::warn!(target: LOG, records = settled, "weld records left running by an earlier run are now interrupted");
     }
+    if let Some(m) = &mqtt {
+        tracing::info!(target: LOG, broker = %m, prefix = %m.prefix, login = %m.describe(), "weld records published over MQTT");
+    }
     let records = weldvision::weld::Records {
         store: sql,
         mqtt: mqtt.as_ref().map(weldvision::weld::mqtt::Mqtt::start),
     };
-    if let Some(m) = &mqtt {
-        tracing::info!(target: LOG, broker = %format!("{}:{}", m.host, m.port), prefix = %m.prefix, "weld records published over MQTT");
-    }
     let images = if args.images_in_db {
         ImageStore::in_database(store.clone())
     } else {

@@ -1,8 +1,10 @@
 //! Weld records (API.md "Weld records"): what a stream with a `record` keeps, how it is judged,
 //! what reaches the MES over MQTT. Owns the record's life (open, frames, judged or interrupted);
-//! the SQL is store/welds.rs, the rule judge.rs, the writer recorder.rs, the broker mqtt.rs.
+//! the SQL is store/welds.rs, the rule judge.rs, the writer recorder.rs, the broker mqtt.rs (its
+//! flags, TLS files and credentials mqtt_config.rs).
 
 pub mod mqtt;
+pub mod mqtt_config;
 pub mod recorder;
 
 use std::sync::Arc;
