@@ -16,6 +16,8 @@ pub struct Server {
     child: Child,
     pub url: String,
     data: PathBuf,
+    /// Where stderr goes when the test reads the log (`start_logged`).
+    log: Option<PathBuf>,
     _temp: Option<tempfile::TempDir>,
 }
 
@@ -30,6 +32,30 @@ impl Server {
         let mut server = Self::start_in(temp.path(), args);
         server._temp = Some(temp);
         server
+    }
+
+    /// Starts like `start_with`, with `env` set, its stderr (the log) kept for `log()`.
+    pub fn start_logged(args: &[&str], env: &[(&str, &str)]) -> Self {
+        let temp = tempfile::tempdir().expect("temp dir");
+        let data = temp.path().join("data");
+        let log = temp.path().join("stderr.log");
+        let file = std::fs::File::create(&log).expect("log file");
+        let database = database_for(&data);
+        let mut server = Self::launch_with(&data, |cmd| {
+            cmd.args(database.map(|url| format!("--database-url={url}")))
+                .args(args)
+                .envs(env.iter().copied())
+                .stderr(file);
+        });
+        server.log = Some(log);
+        server._temp = Some(temp);
+        server
+    }
+
+    /// What the service has logged so far (started with `start_logged`).
+    pub fn log(&self) -> String {
+        let path = self.log.as_ref().expect("started with start_logged");
+        std::fs::read_to_string(path).expect("the log file")
     }
 
     /// Starts on a data dir the caller keeps (to restart on the same store).
@@ -84,6 +110,7 @@ impl Server {
             child,
             url,
             data: data.to_path_buf(),
+            log: None,
             _temp: None,
         };
         let deadline = Instant::now() + Duration::from_secs(30);

@@ -12,6 +12,7 @@ mod limits;
 mod manifests;
 mod models;
 mod mqtt;
+mod mqtt_tls;
 mod offline;
 mod packaging;
 mod pose;

@@ -21,15 +21,15 @@ use crate::stream::{beads, calibrated_and_posed, seeds, started};
 use crate::welds::{band_and_events, envelope, weld_path, MIN_FRAMES};
 
 /// A mosquitto of our own: config, persistence and port in a temporary folder.
-struct Broker {
+pub(crate) struct Broker {
     child: Option<Child>,
     conf: PathBuf,
-    port: u16,
-    _dir: tempfile::TempDir,
+    pub(crate) port: u16,
+    dir: tempfile::TempDir,
 }
 
 /// Debian's mosquitto, or why the test cannot run (a failure under CI, which installs it).
-fn mosquitto() -> Option<PathBuf> {
+pub(crate) fn mosquitto() -> Option<PathBuf> {
     let found = ["/usr/sbin/mosquitto", "/usr/bin/mosquitto"]
         .iter()
         .map(PathBuf::from)
@@ -37,7 +37,7 @@ fn mosquitto() -> Option<PathBuf> {
     if found.is_none() {
         assert!(
             std::env::var_os("CI").is_none(),
-            "mosquitto is not installed and CI is set: scripts/install-deps installs it"
+            "mosquitto is not installed and CI is set: scripts/test installs it"
         );
         eprintln!("SKIPPED mqtt e2e: mosquitto is not installed (apt-get install mosquitto)");
     }
@@ -46,43 +46,66 @@ fn mosquitto() -> Option<PathBuf> {
 
 impl Broker {
     fn start(bin: &Path) -> Self {
+        Self::start_with(bin, |dir, port| {
+            format!(
+                "listener {port} 127.0.0.1\nallow_anonymous true\npersistence true\npersistence_location {}/\nautosave_interval 1\n",
+                dir.display()
+            )
+        })
+    }
+
+    /// A broker on a free port with the config `conf(dir, port)` writes (`dir` is its own
+    /// temporary folder, where other files it names may go first).
+    pub(crate) fn start_with(bin: &Path, conf: impl FnOnce(&Path, u16) -> String) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let port = TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
             .unwrap()
             .port();
-        let conf = dir.path().join("mosquitto.conf");
-        std::fs::write(
-            &conf,
-            format!(
-                "listener {port} 127.0.0.1\nallow_anonymous true\npersistence true\npersistence_location {}/\nautosave_interval 1\n",
-                dir.path().display()
-            ),
-        )
-        .unwrap();
+        let path = dir.path().join("mosquitto.conf");
+        std::fs::write(&path, conf(dir.path(), port)).unwrap();
         let mut b = Self {
             child: None,
-            conf,
+            conf: path,
             port,
-            _dir: dir,
+            dir,
         };
         b.up(bin);
         b
     }
 
+    /// What mosquitto has written to its stderr (its log).
+    pub(crate) fn log(&self) -> String {
+        std::fs::read_to_string(self.dir.path().join("mosquitto.log")).unwrap_or_default()
+    }
+
     fn up(&mut self, bin: &Path) {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.dir.path().join("mosquitto.log"))
+            .expect("mosquitto's log file");
         let child = Command::new(bin)
             .arg("-c")
             .arg(&self.conf)
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(log)
             .spawn()
             .expect("start mosquitto");
         self.child = Some(child);
         let deadline = Instant::now() + Duration::from_secs(10);
         while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
-            assert!(Instant::now() < deadline, "mosquitto did not listen");
+            let exited = self
+                .child
+                .as_mut()
+                .and_then(|c| c.try_wait().ok().flatten());
+            assert!(
+                exited.is_none() && Instant::now() < deadline,
+                "mosquitto did not listen on {} ({exited:?}); its log:\n{}",
+                self.port,
+                self.log()
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -109,13 +132,19 @@ impl Drop for Broker {
 }
 
 /// What a subscriber to `weldvision/#` received: (topic, body, retained).
-type Inbox = Arc<Mutex<Vec<(String, Value, bool)>>>;
+pub(crate) type Inbox = Arc<Mutex<Vec<(String, Value, bool)>>>;
 
 /// A subscriber with a persistent session (the broker keeps its QoS 1 messages while it is
 /// away, and over the broker's own restart).
 fn subscribe(port: u16) -> Inbox {
     let mut options = MqttOptions::new("weldvision-e2e-subscriber", "127.0.0.1", port);
     options.set_clean_session(false);
+    subscribe_with(options)
+}
+
+/// A subscriber to `weldvision/#` connecting with `options` (TLS, credentials as the caller
+/// set them); it keeps retrying while the broker is away.
+pub(crate) fn subscribe_with(mut options: MqttOptions) -> Inbox {
     options.set_keep_alive(Duration::from_secs(5));
     let (client, mut eventloop) = AsyncClient::new(options, 64);
     let inbox: Inbox = Arc::default();
@@ -136,6 +165,25 @@ fn subscribe(port: u16) -> Inbox {
         }
     });
     inbox
+}
+
+/// What a subscriber that comes after the weld gets at once on `topic`: (retained, body).
+pub(crate) async fn retained(mut options: MqttOptions, topic: &str) -> (bool, Value) {
+    options.set_clean_session(true);
+    let (client, mut eventloop) = AsyncClient::new(options, 16);
+    client.subscribe(topic, QoS::AtLeastOnce).await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        assert!(Instant::now() < deadline, "no retained message on {topic}");
+        if let Ok(Ok(Event::Incoming(Incoming::Publish(p)))) =
+            tokio::time::timeout(Duration::from_secs(1), eventloop.poll()).await
+        {
+            return (
+                p.retain,
+                serde_json::from_slice::<Value>(&p.payload).unwrap(),
+            );
+        }
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -270,27 +318,11 @@ async fn events_and_the_verdict_reach_mqtt_through_a_broker_outage() {
     );
 
     // A subscriber that comes later gets the verdict at once: it is retained.
-    let late = {
-        let mut options = MqttOptions::new("weldvision-e2e-late", "127.0.0.1", broker.port);
-        options.set_clean_session(true);
-        let (client, mut eventloop) = AsyncClient::new(options, 16);
-        client
-            .subscribe(topic("verdict"), QoS::AtLeastOnce)
-            .await
-            .unwrap();
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            assert!(Instant::now() < deadline, "no retained verdict");
-            if let Ok(Ok(Event::Incoming(Incoming::Publish(p)))) =
-                tokio::time::timeout(Duration::from_secs(1), eventloop.poll()).await
-            {
-                break (
-                    p.retain,
-                    serde_json::from_slice::<Value>(&p.payload).unwrap(),
-                );
-            }
-        }
-    };
+    let late = retained(
+        MqttOptions::new("weldvision-e2e-late", "127.0.0.1", broker.port),
+        &topic("verdict"),
+    )
+    .await;
     assert!(late.0, "retained");
     assert_eq!(late.1["weld_id"], weld_id);
     let metrics = server.metrics().await;
