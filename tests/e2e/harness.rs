@@ -126,6 +126,19 @@ impl Server {
         assert!(ok, "kill -{name} {}", self.child.id());
     }
 
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Kills the process with SIGKILL, as a node that fails would (no drain, nothing flushed),
+    /// and reaps it.
+    pub fn kill9(&mut self) {
+        // std's Child::kill is SIGKILL on Unix.
+        self.child.kill().expect("kill -9");
+        let _ = self.child.wait();
+    }
+
     /// The exit status once the process has ended, waiting at most `limit`; `None` while it
     /// still runs.
     pub fn exited_within(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {

@@ -4,6 +4,7 @@
 mod auth;
 mod bad_input;
 mod circles;
+mod deployment;
 mod docs;
 mod harness;
 mod hostile;

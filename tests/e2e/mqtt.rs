@@ -21,15 +21,15 @@ use crate::stream::{beads, calibrated_and_posed, seeds, started};
 use crate::welds::{band_and_events, envelope, weld_path, MIN_FRAMES};
 
 /// A mosquitto of our own: config, persistence and port in a temporary folder.
-struct Broker {
+pub(crate) struct Broker {
     child: Option<Child>,
     conf: PathBuf,
-    port: u16,
+    pub(crate) port: u16,
     _dir: tempfile::TempDir,
 }
 
 /// Debian's mosquitto, or why the test cannot run (a failure under CI, which installs it).
-fn mosquitto() -> Option<PathBuf> {
+pub(crate) fn mosquitto() -> Option<PathBuf> {
     let found = ["/usr/sbin/mosquitto", "/usr/bin/mosquitto"]
         .iter()
         .map(PathBuf::from)
@@ -45,7 +45,7 @@ fn mosquitto() -> Option<PathBuf> {
 }
 
 impl Broker {
-    fn start(bin: &Path) -> Self {
+    pub(crate) fn start(bin: &Path) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let port = TcpListener::bind("127.0.0.1:0")
             .unwrap()

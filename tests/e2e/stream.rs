@@ -27,6 +27,11 @@ pub(crate) fn png(img: &opencv::core::Mat) -> Vec<u8> {
 /// Calibrates the rig's camera from synthetic views and sets its pose from a grid image, over
 /// HTTP as a client would; returns the model id.
 pub(crate) async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> String {
+    calibrated_and_posed_at(&server.url, rig).await
+}
+
+/// [`calibrated_and_posed`] through any base URL (a load balancer in front of replicas).
+pub(crate) async fn calibrated_and_posed_at(base: &str, rig: &TorchRig) -> String {
     let http = reqwest::Client::new();
     let target = weldvision_synth::target::for_pattern(&rig.grid).unwrap();
     let renderer = Renderer::new(rig.camera.clone(), rig.width, rig.height, 2);
@@ -50,7 +55,7 @@ pub(crate) async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> Str
         );
     }
     let model: Value = http
-        .post(server.at("/v1/models/calibrate"))
+        .post(format!("{base}/v1/models/calibrate"))
         .multipart(form)
         .send()
         .await
@@ -70,7 +75,7 @@ pub(crate) async fn calibrated_and_posed(server: &Server, rig: &TorchRig) -> Str
         )
         .text("machine", serde_json::to_string(&rig.machine()).unwrap());
     let res = http
-        .post(server.at(&format!("/v1/models/{id}/extrinsics")))
+        .post(format!("{base}/v1/models/{id}/extrinsics"))
         .multipart(form)
         .send()
         .await
