@@ -45,7 +45,7 @@ pub(crate) fn mosquitto() -> Option<PathBuf> {
 }
 
 impl Broker {
-    fn start(bin: &Path) -> Self {
+    pub(crate) fn start(bin: &Path) -> Self {
         Self::start_with(bin, |dir, port| {
             format!(
                 "listener {port} 127.0.0.1\nallow_anonymous true\npersistence true\npersistence_location {}/\nautosave_interval 1\n",
