@@ -70,9 +70,13 @@ spec:
             - --images-in-db
             - --log-format=json
             - --drain-seconds=840
-            # --rate-limit (default 50 requests/s per client IP) counts the TCP peer: behind an
-            # ingress or proxy that is the proxy, so all clients share one budget. Raise it or
-            # pass --rate-limit=0 there and limit at the ingress.
+            # Recordings in the database too (with --images-in-db), and every pod's sessions
+            # listed and watchable from any pod, over PostgreSQL's LISTEN/NOTIFY.
+            # --rate-limit (default 50 requests/s per client address) counts the TCP peer
+            # unless it is one of --trusted-proxies: behind an ingress add
+            # --trusted-proxies=<the ingress pods' CIDR> so each client (from X-Forwarded-For)
+            # has its own budget; --token-rate-limit (200/s) bounds each token whatever its
+            # address.
           env:
             # The store: `postgres://USER:PASSWORD@HOST:5432/DB`, the SAME database for every
             # replica (SQLite would give each pod its own store in its emptyDir). Never logged.

@@ -1,13 +1,10 @@
 //! A rolling update for real: three replicas of the binary on one PostgreSQL behind Debian's
 //! HAProxy (round robin, health checks on `/readyz`), weld streams through it while one replica
 //! drains on SIGTERM and another dies of SIGKILL, the killed weld continued on a survivor; every
-//! frame counted, every record judged, every verdict retained on a private mosquitto. Owns the
-//! HAProxy process and this scenario.
+//! frame counted, every record judged, every verdict retained on a private mosquitto, a weld
+//! watched through a replica that does not run it. Owns this scenario (HAProxy is haproxy.rs's).
 
 use std::collections::BTreeMap;
-use std::net::TcpListener;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -20,6 +17,7 @@ use tokio_tungstenite::tungstenite::{self, Message};
 use weldvision_api::{encode_envelope, FrameHeader};
 use weldvision_synth::torch::TorchRig;
 
+use crate::haproxy::{haproxy, Haproxy};
 use crate::harness::Server;
 use crate::mqtt::{mosquitto, Broker};
 use crate::stream::{beads, calibrated_and_posed_at, png, seeds, Ws};
@@ -37,161 +35,6 @@ const CONTINUED: u64 = 60;
 /// How long a record's dead writer keeps it `running` (weld::STALE_MS), less a margin for the
 /// heartbeat's age at the kill (a live writer beats at least every second).
 const STALE_AT_LEAST: Duration = Duration::from_secs(4);
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// Debian's HAProxy, or why the test cannot run (a failure under CI: scripts/test installs it).
-fn haproxy() -> Option<PathBuf> {
-    let bin = PathBuf::from("/usr/sbin/haproxy");
-    if bin.exists() {
-        return Some(bin);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "haproxy is not installed and CI is set: scripts/test installs it"
-    );
-    eprintln!("SKIPPED deployment e2e: haproxy is not installed (apt-get install haproxy)");
-    None
-}
-
-/// An HAProxy of our own in front of the replicas: its config, log and ports in a temporary
-/// folder; killed on drop.
-struct Haproxy {
-    child: Child,
-    port: u16,
-    stats_port: u16,
-    log: PathBuf,
-    _dir: tempfile::TempDir,
-}
-
-impl Haproxy {
-    /// Starts it over `replicas` (name, base URL) and waits until it has checked every one UP.
-    fn start(bin: &Path, replicas: &[(&str, &str)]) -> Self {
-        let dir = tempfile::tempdir().unwrap();
-        let (port, stats_port) = (free_port(), free_port());
-        let servers: String = replicas
-            .iter()
-            .map(|(name, url)| {
-                format!(
-                    "    server {name} {} check\n",
-                    url.trim_start_matches("http://")
-                )
-            })
-            .collect();
-        let conf = dir.path().join("haproxy.cfg");
-        std::fs::write(
-            &conf,
-            format!(
-                "global\n    maxconn 512\n\n\
-                 defaults\n    mode http\n    timeout connect 2s\n    timeout client 30s\n    \
-                 timeout server 30s\n    timeout tunnel 60s\n    option forwardfor\n    \
-                 retries 3\n    option redispatch 1\n\n\
-                 frontend weldvision\n    bind 127.0.0.1:{port}\n    default_backend replicas\n\n\
-                 backend replicas\n    balance roundrobin\n    option httpchk GET /readyz\n    \
-                 http-check expect status 200\n    default-server inter 250ms fall 1 rise 2\n    \
-                 http-response set-header X-Replica %s\n{servers}\n\
-                 listen stats\n    bind 127.0.0.1:{stats_port}\n    stats enable\n    \
-                 stats uri /stats\n"
-            ),
-        )
-        .unwrap();
-        let log = dir.path().join("haproxy.log");
-        let child = Command::new(bin)
-            .arg("-db")
-            .arg("-f")
-            .arg(&conf)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .expect("start haproxy");
-        let mut proxy = Self {
-            child,
-            port,
-            stats_port,
-            log,
-            _dir: dir,
-        };
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            if let Ok(Some(status)) = proxy.child.try_wait() {
-                panic!("haproxy exited ({status}): {}", proxy.said());
-            }
-            let states = proxy.states_blocking();
-            if states.len() == replicas.len() && states.values().all(|s| s == "UP") {
-                return proxy;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "haproxy did not check every replica UP within 30 s: {states:?}; {}",
-                proxy.said()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    fn url(&self) -> String {
-        format!("http://127.0.0.1:{}", self.port)
-    }
-
-    fn ws_url(&self) -> String {
-        format!("ws://127.0.0.1:{}/v1/stream", self.port)
-    }
-
-    fn stats_url(&self) -> String {
-        format!("http://127.0.0.1:{}/stats;csv", self.stats_port)
-    }
-
-    /// What HAProxy wrote on stderr (its server state changes among it).
-    fn said(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    fn states_blocking(&self) -> BTreeMap<String, String> {
-        reqwest::blocking::get(self.stats_url())
-            .and_then(|r| r.text())
-            .map(|csv| server_states(&csv))
-            .unwrap_or_default()
-    }
-
-    /// Each backend server's status in HAProxy's statistics (`UP`, `DOWN`, ...).
-    async fn states(&self) -> BTreeMap<String, String> {
-        match reqwest::get(self.stats_url()).await {
-            Ok(r) => server_states(&r.text().await.unwrap_or_default()),
-            Err(_) => BTreeMap::new(),
-        }
-    }
-}
-
-impl Drop for Haproxy {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// The servers of the `replicas` backend and their status, from HAProxy's CSV statistics.
-fn server_states(csv: &str) -> BTreeMap<String, String> {
-    let mut lines = csv.lines();
-    let Some(header) = lines.next() else {
-        return BTreeMap::new();
-    };
-    let columns: Vec<&str> = header.trim_start_matches("# ").split(',').collect();
-    let at = |name: &str| columns.iter().position(|c| *c == name);
-    let (Some(px), Some(sv), Some(st)) = (at("pxname"), at("svname"), at("status")) else {
-        return BTreeMap::new();
-    };
-    lines
-        .map(|l| l.split(',').collect::<Vec<_>>())
-        .filter(|f| f.len() > st && f[px] == "replicas" && f[sv] != "BACKEND")
-        .map(|f| (f[sv].to_string(), f[st].to_string()))
-        .collect()
-}
 
 /// The bead frames every stream sends, encoded once: PNGs, and the seeds at frame 0.
 struct Frames {
@@ -232,6 +75,7 @@ struct Refusal {
 struct Opened {
     ws: Ws,
     replica: String,
+    session_id: String,
     refusals: Vec<Refusal>,
 }
 
@@ -272,6 +116,7 @@ async fn open(url: &str, start: &Value) -> Opened {
                 return Opened {
                     ws,
                     replica,
+                    session_id: first["session_id"].as_str().unwrap().to_string(),
                     refusals,
                 };
             }
@@ -315,6 +160,7 @@ struct Outcome {
 struct Running {
     weld_id: String,
     replica: String,
+    session_id: String,
     refusals: Vec<Refusal>,
     sent: Arc<AtomicU64>,
     answered: Arc<AtomicU64>,
@@ -421,6 +267,7 @@ fn drive(opened: Opened, weld_id: &str, frames: Arc<Frames>) -> Running {
     Running {
         weld_id: weld_id.to_string(),
         replica: opened.replica,
+        session_id: opened.session_id,
         refusals: opened.refusals,
         sent,
         answered,
@@ -460,6 +307,22 @@ struct Row {
     verdict: String,
 }
 
+impl Row {
+    /// A stream's row: what its client saw beside its record `w` as stored.
+    fn of(weld_id: &str, role: &'static str, replica: &str, o: &Outcome, w: &Value) -> Self {
+        Self {
+            weld_id: weld_id.to_string(),
+            role,
+            replica: replica.to_string(),
+            sent: o.sent,
+            answered: o.answered,
+            stored: w["frames"].as_u64().unwrap(),
+            status: w["status"].as_str().unwrap().into(),
+            verdict: w["verdict"].as_str().unwrap().into(),
+        }
+    }
+}
+
 /// Asserts a stopped stream lost nothing and its record is `done` with a verdict, the summary's
 /// the same; the table's row.
 async fn finished_cleanly(
@@ -495,16 +358,7 @@ async fn finished_cleanly(
         summary["record"]["verdict"], w["verdict"],
         "{summary} vs {w}"
     );
-    Row {
-        weld_id: weld_id.clone(),
-        role,
-        replica: replica.clone(),
-        sent: o.sent,
-        answered: o.answered,
-        stored: w["frames"].as_u64().unwrap(),
-        status: w["status"].as_str().unwrap().into(),
-        verdict: w["verdict"].as_str().unwrap().into(),
-    }
+    Row::of(weld_id, role, replica, o, &w)
 }
 
 /// Every retained verdict under `weldvision/welds/` as a new subscriber gets it: weld_id → body.
@@ -533,6 +387,63 @@ async fn retained_verdicts(port: u16, want: &[String]) -> BTreeMap<String, Value
         }
     }
     got
+}
+
+/// Watches `stream` through `server` for 3 s (after its `watching`): the frame images seen (each
+/// checked against the one sent with its seq) and the measurements.
+async fn watch_through(server: &Server, stream: &Running, frames: &Frames) -> (usize, usize) {
+    let listed: Value = reqwest::get(server.at("/v1/sessions"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        listed
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s["session_id"] == stream.session_id.as_str()),
+        "{} is not listed by a replica that does not run it: {listed}",
+        stream.weld_id
+    );
+    let url = server.url.replace("http://", "ws://")
+        + &format!("/v1/sessions/{}/watch", stream.session_id);
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let (mut images, mut measurements, mut announced) = (0, 0, None);
+    let mut until: Option<Instant> = None;
+    while until.is_none_or(|t| Instant::now() < t) {
+        let wait = until.map_or(Duration::from_secs(10), |t| {
+            t.saturating_duration_since(Instant::now())
+        });
+        let Ok(Some(Ok(msg))) = tokio::time::timeout(wait, ws.next()).await else {
+            break;
+        };
+        match msg {
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                match v["type"].as_str() {
+                    Some("watching") => until = Some(Instant::now() + Duration::from_secs(3)),
+                    Some("frame") => announced = v["seq"].as_u64(),
+                    Some("measurement") => measurements += 1,
+                    other => panic!("the watch said {other:?}: {v}"),
+                }
+            }
+            Message::Binary(b) => {
+                let seq = announced
+                    .take()
+                    .expect("a frame is announced before its image");
+                assert_eq!(
+                    b.as_ref(),
+                    frames.pngs[seq as usize % frames.pngs.len()].as_slice(),
+                    "frame {seq} as the camera sent it"
+                );
+                images += 1;
+            }
+            _ => {}
+        }
+    }
+    (images, measurements)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -633,6 +544,26 @@ async fn a_rolling_update_behind_haproxy_keeps_every_weld() {
         streams.iter().all(|s| s.answered() >= WARM)
     })
     .await;
+
+    // The dashboard's watch of a weld through a replica that does not run it: listed there,
+    // its frames (as the camera sent them) and measurements arrive over the shared database.
+    let watched = &streams[0];
+    let through = replicas
+        .keys()
+        .find(|n| **n != watched.replica)
+        .unwrap()
+        .clone();
+    let seen = watch_through(&replicas[&through], watched, &frames).await;
+    eprintln!(
+        "watch of {} (on {}) through {through}: {} frames, {} measurements in 3 s",
+        watched.weld_id, watched.replica, seen.0, seen.1
+    );
+    assert!(
+        seen.0 >= 5 && seen.1 >= 5,
+        "the watch through {through} saw {} frames and {} measurements",
+        seen.0,
+        seen.1
+    );
 
     // 3. SIGTERM A mid-weld: not ready within a second, asked directly.
     let a_url = replicas[&a].at("/readyz");
@@ -852,16 +783,7 @@ async fn a_rolling_update_behind_haproxy_keeps_every_weld() {
             o.summary.as_ref().unwrap()["record"]["verdict"],
             w["verdict"]
         );
-        rows.push(Row {
-            weld_id: id.clone(),
-            role: "B continued",
-            replica: replica.clone(),
-            sent: o.sent,
-            answered: o.answered,
-            stored: w["frames"].as_u64().unwrap(),
-            status: w["status"].as_str().unwrap().into(),
-            verdict: w["verdict"].as_str().unwrap().into(),
-        });
+        rows.push(Row::of(&id, "B continued", &replica, &o, &w));
         continued.push((id, replica, refusals, o));
     }
     for d in &new_done {

@@ -1,5 +1,6 @@
-//! Traffic limits against the real binary: requests per client address (behind a trusted proxy
-//! the forwarded one; a forged header from anyone else ignored), per token, and concurrent
+//! Traffic limits against the real binary: requests per client address (behind a trusted proxy,
+//! the test's own and a real HAProxy, the forwarded one; a forged header from anyone else
+//! ignored), per token, and concurrent
 //! streams, each answered 429 problem+json naming the limit. Owns no product code.
 
 use std::time::Duration;
@@ -45,6 +46,15 @@ fn client_from(source: &str) -> reqwest::blocking::Client {
         .local_address(Some(source.parse().unwrap()))
         .timeout(Duration::from_secs(30))
         .build()
+        .unwrap()
+}
+
+fn metrics(server: &Server) -> String {
+    client()
+        .get(server.at("/metrics"))
+        .send()
+        .unwrap()
+        .text()
         .unwrap()
 }
 
@@ -109,12 +119,7 @@ fn behind_a_trusted_proxy_each_client_has_its_own_limit_and_forgeries_are_ignore
     let res = direct.get(server.at("/v1/models")).answer();
     assert!(res.body["detail"].as_str().unwrap().contains("127.0.0.2"));
 
-    let text = client()
-        .get(server.at("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
+    let text = metrics(&server);
     assert!(
         metric(&text, "weldvision_forwarded_ignored_total") >= 6.0,
         "{text}"
@@ -124,6 +129,59 @@ fn behind_a_trusted_proxy_each_client_has_its_own_limit_and_forgeries_are_ignore
         "{text}"
     );
     assert!(metric(&text, "weldvision_rate_limit_clients") >= 3.0);
+}
+
+/// The same through a real HAProxy (`option forwardfor`): two clients on their own addresses
+/// behind it, one throttled and the other not; a forged header through it and from a peer
+/// beside it not believed.
+#[test]
+fn behind_haproxy_two_clients_have_their_own_limits() {
+    let Some(bin) = crate::haproxy::haproxy() else {
+        return;
+    };
+    let server = Server::start_with(&[
+        "--rate-limit=2",
+        "--rate-burst=3",
+        "--trusted-proxies=127.0.0.1/32",
+        "--token-rate-limit=0",
+    ]);
+    let proxy = crate::haproxy::Haproxy::start(&bin, &[("r1", server.url.as_str())]);
+    std::thread::sleep(Duration::from_millis(1600));
+    let (busy, quiet) = (client_from("127.0.0.2"), client_from("127.0.0.3"));
+    let get = |c: &reqwest::blocking::Client, forged: Option<&str>| {
+        let mut r = c.get(format!("{}/v1/models", proxy.url()));
+        if let Some(f) = forged {
+            r = r.header("x-forwarded-for", f);
+        }
+        let res = r.answer();
+        (res.status.as_u16(), res.body)
+    };
+    let statuses: Vec<u16> = (0..6).map(|_| get(&busy, None).0).collect();
+    assert_eq!(&statuses[..3], &[200, 200, 200], "{statuses:?}");
+    assert!(statuses[3..].iter().all(|&s| s == 429), "{statuses:?}");
+    let other: Vec<u16> = (0..3).map(|_| get(&quiet, None).0).collect();
+    assert_eq!(other, [200, 200, 200], "the other client behind HAProxy");
+    // The busy client claims another address: HAProxy appends the one it saw.
+    let (status, body) = get(&busy, Some("192.0.2.99"));
+    assert_eq!(status, 429, "{body}");
+    assert!(
+        body["detail"].as_str().unwrap().contains("127.0.0.2"),
+        "{body}"
+    );
+    // A peer beside the proxy, forging the header: its own address is counted.
+    let beside = client_from("127.0.0.4");
+    let forged: Vec<u16> = (0..5)
+        .map(|i| {
+            beside
+                .get(server.at("/v1/models"))
+                .header("x-forwarded-for", format!("127.0.0.{}", 10 + i))
+                .answer()
+                .status
+                .as_u16()
+        })
+        .collect();
+    assert_eq!(&forged[..3], &[200, 200, 200], "{forged:?}");
+    assert!(forged[3..].iter().all(|&s| s == 429), "{forged:?}");
 }
 
 #[test]
@@ -166,12 +224,7 @@ fn one_token_shares_its_limit_across_addresses_and_others_keep_theirs() {
         200,
         "another token keeps its own"
     );
-    let text = client()
-        .get(server.at("/metrics"))
-        .send()
-        .unwrap()
-        .text()
-        .unwrap();
+    let text = metrics(&server);
     assert!(
         metric(&text, "weldvision_token_requests_total{token=\"cell\"}") >= 7.0,
         "{text}"

@@ -6,6 +6,7 @@ mod bad_input;
 mod circles;
 mod deployment;
 mod docs;
+mod haproxy;
 mod harness;
 mod hostile;
 mod laser;

@@ -134,6 +134,16 @@ fn on_postgres(test: &str) -> bool {
     on
 }
 
+/// `GET /v1/sessions` of `server`.
+async fn sessions(server: &Server) -> Value {
+    reqwest::get(server.at("/v1/sessions"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_another() {
     use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send};
@@ -172,14 +182,7 @@ async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_a
     let http = reqwest::Client::new();
     let deadline = Instant::now() + Duration::from_secs(5);
     let listed = loop {
-        let running: Value = http
-            .get(b.at("/v1/sessions"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let running = sessions(&b).await;
         if let Some(s) = running
             .as_array()
             .unwrap()
@@ -267,14 +270,7 @@ async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_a
     assert_eq!(closed, Some(1000), "closed when the session ended");
 
     // Ended: listed nowhere; its recording is served by B from the database.
-    let running: Value = http
-        .get(b.at("/v1/sessions"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let running = sessions(&b).await;
     assert!(
         running
             .as_array()

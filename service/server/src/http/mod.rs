@@ -298,7 +298,11 @@ pub fn router(state: AppState) -> Router {
                     .and_then(|v| v.to_str().ok())
                     .unwrap_or("");
                 tracing::info_span!("request", method = %req.method(), path = %req.uri().path(), request_id = %id)
-            }),
+            })
+            // A 5xx is logged where it is made (ApiError, at ERROR, but a draining replica's
+            // 503s at INFO: a load balancer polls /readyz several times a second while one
+            // drains); the layer's own ERROR line per failure would repeat it.
+            .on_failure(()),
         )
         .layer(axum::middleware::from_fn(ops::request_id))
         .with_state(state)
