@@ -1,7 +1,7 @@
 //! Weld records end to end over a real WebSocket against the real binary: a bead stream with a
 //! tolerance its frames cross, judged as the frames' truth says, the same numbers in the summary,
 //! over REST and in the CSV; a weld_id taken once unless appended; a service killed mid-weld
-//! leaves the record interrupted with every frame of its last batch. Owns only these checks.
+//! leaves the record interrupted with every frame it answered. Owns only these checks.
 
 use std::time::Duration;
 
@@ -261,7 +261,7 @@ async fn a_weld_is_recorded_judged_and_served_as_its_frames_truth_says() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_batch() {
+async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_every_answered_frame() {
     let data = tempfile::tempdir().unwrap();
     let dir = data.path().to_path_buf();
     let server = tokio::task::spawn_blocking(move || Server::start_in(&dir, &[]))
@@ -279,7 +279,7 @@ async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_b
             .unwrap();
         assert_eq!(recv(&mut ws).await.unwrap()["seq"], i);
     }
-    // Past the batch boundary (250 ms), then more frames in flight, then kill -9.
+    // A pause, then more frames in flight (sent, not yet answered), then kill -9.
     tokio::time::sleep(Duration::from_millis(1200)).await;
     for i in 30..36u64 {
         ws.send(Message::Binary(envelope(&scene, i as usize, i).into()))
@@ -306,6 +306,7 @@ async fn a_service_killed_mid_weld_leaves_the_record_interrupted_with_its_last_b
     }
     assert_eq!(weld["status"], "interrupted", "{weld}");
     let frames = weld["frames"].as_u64().unwrap();
+    // The 30 answered frames are stored; of the 6 in flight, those measured before the kill may be.
     assert!((30..=36).contains(&frames), "{frames} frames kept");
     // The scene's 12 frames over and over: where it starts again the tracker may doubt a frame.
     let (measured, doubtful) = (
