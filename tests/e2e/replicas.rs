@@ -147,7 +147,7 @@ async fn sessions(server: &Server) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_another() {
     use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send};
-    use futures_util::{SinkExt, StreamExt};
+    use futures_util::SinkExt;
     use std::time::{Duration, Instant};
     use tokio_tungstenite::tungstenite::Message;
 
@@ -206,35 +206,7 @@ async fn a_stream_on_one_replica_is_listed_watched_and_its_recording_served_by_a
     let hello = recv(&mut watcher).await.unwrap();
     assert_eq!(hello["type"], "watching", "{hello}");
     assert_eq!(hello["session"]["session_id"], session.as_str());
-    let watching = tokio::spawn(async move {
-        let (mut images, mut measurements, mut summary) = (Vec::new(), Vec::new(), None);
-        let mut announced = None;
-        let mut closed = None;
-        while let Ok(Some(msg)) =
-            tokio::time::timeout(Duration::from_secs(30), watcher.next()).await
-        {
-            match msg.unwrap() {
-                Message::Text(t) => {
-                    let v: Value = serde_json::from_str(&t).unwrap();
-                    match v["type"].as_str().unwrap() {
-                        "frame" => announced = v["seq"].as_u64(),
-                        "measurement" => measurements.push(v),
-                        "summary" => summary = Some(v),
-                        other => panic!("unexpected {other}: {v}"),
-                    }
-                }
-                Message::Binary(b) => {
-                    images.push((announced.take().expect("announced"), b.to_vec()))
-                }
-                Message::Close(c) => {
-                    closed = c.map(|c| u16::from(c.code));
-                    break;
-                }
-                _ => {}
-            }
-        }
-        (images, measurements, summary, closed)
-    });
+    let watching = tokio::spawn(crate::watch::watch_to_end(watcher));
     for f in &frames {
         feeder
             .send(Message::Binary(f.clone().into()))

@@ -11,6 +11,39 @@ use weldvision_synth::torch::TorchRig;
 use crate::harness::Server;
 use crate::stream::{beads, calibrated_and_posed, connect, png, recv, seeds, send};
 
+/// What a watcher got until the socket closed (or 30 s of silence): each frame's seq and image
+/// as sent, the measurements, the summary, and the close code.
+pub(crate) type Watched = (Vec<(u64, Vec<u8>)>, Vec<Value>, Option<Value>, Option<u16>);
+
+/// Reads a watch socket after its `watching` to its end; any other message fails the test.
+pub(crate) async fn watch_to_end<S>(mut watcher: S) -> Watched
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let (mut images, mut measurements, mut summary) = (Vec::new(), Vec::new(), None);
+    let (mut announced, mut closed) = (None, None);
+    while let Ok(Some(msg)) = tokio::time::timeout(Duration::from_secs(30), watcher.next()).await {
+        match msg.unwrap() {
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                match v["type"].as_str().unwrap() {
+                    "frame" => announced = v["seq"].as_u64(),
+                    "measurement" => measurements.push(v),
+                    "summary" => summary = Some(v),
+                    other => panic!("unexpected {other}: {v}"),
+                }
+            }
+            Message::Binary(b) => images.push((announced.take().expect("announced"), b.to_vec())),
+            Message::Close(c) => {
+                closed = c.map(|c| u16::from(c.code));
+                break;
+            }
+            _ => {}
+        }
+    }
+    (images, measurements, summary, closed)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_watcher_sees_the_frames_and_measurements_of_a_session_it_does_not_feed() {
     let server = tokio::task::spawn_blocking(Server::start).await.unwrap();
@@ -58,24 +91,7 @@ async fn a_watcher_sees_the_frames_and_measurements_of_a_session_it_does_not_fee
     assert_eq!(recv(&mut feeder).await.unwrap()["type"], "summary");
 
     // The watcher got each frame (announced, then the image as sent) and each measurement.
-    let (mut images, mut measurements, mut summary) = (Vec::new(), Vec::new(), None);
-    let mut announced = None;
-    while let Ok(Some(msg)) = tokio::time::timeout(Duration::from_secs(30), watcher.next()).await {
-        match msg.unwrap() {
-            Message::Text(t) => {
-                let v: Value = serde_json::from_str(&t).unwrap();
-                match v["type"].as_str().unwrap() {
-                    "frame" => announced = v["seq"].as_u64(),
-                    "measurement" => measurements.push(v),
-                    "summary" => summary = Some(v),
-                    other => panic!("unexpected {other}: {v}"),
-                }
-            }
-            Message::Binary(b) => images.push((announced.take().expect("announced"), b.to_vec())),
-            Message::Close(_) => break,
-            _ => {}
-        }
-    }
+    let (images, measurements, summary, _) = watch_to_end(watcher).await;
     assert_eq!(images.len(), 3);
     for (i, (seq, bytes)) in images.iter().enumerate() {
         assert_eq!(*seq, i as u64);

@@ -251,19 +251,16 @@ impl SqlStore {
 
     /// Deletes the oldest kept recordings beyond `keep`; how many went.
     pub async fn prune_recordings(&self, keep: usize) -> Result<u64, StoreError> {
-        let done = sqlx::query(
+        // Everything after the newest `keep`: SQLite needs a LIMIT before OFFSET (-1: none),
+        // PostgreSQL has no LIMIT -1 and takes OFFSET alone.
+        let sql = if self.carries_live_feed() {
             "DELETE FROM recordings WHERE session_id IN (SELECT session_id FROM recordings \
-             ORDER BY finished_ms DESC, session_id DESC LIMIT -1 OFFSET $1)",
-        );
-        // PostgreSQL has no LIMIT -1: ALL is its spelling.
-        let done = if self.carries_live_feed() {
-            sqlx::query(
-                "DELETE FROM recordings WHERE session_id IN (SELECT session_id FROM recordings \
-                 ORDER BY finished_ms DESC, session_id DESC OFFSET $1)",
-            )
+             ORDER BY finished_ms DESC, session_id DESC OFFSET $1)"
         } else {
-            done
+            "DELETE FROM recordings WHERE session_id IN (SELECT session_id FROM recordings \
+             ORDER BY finished_ms DESC, session_id DESC LIMIT -1 OFFSET $1)"
         };
+        let done = sqlx::query(sql);
         let r = done.bind(keep as i64).execute(self.pool()).await?;
         Ok(r.rows_affected())
     }
