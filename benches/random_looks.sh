@@ -11,8 +11,13 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [[ -z "${CARGO_TARGET_DIR:-}" && -d /var/cache/weldvision/target ]]; then
   export CARGO_TARGET_DIR=/var/cache/weldvision/target
 fi
-cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
-BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
+# WELDVISION_BIN measures with that binary (for comparing two builds) instead of building one.
+if [[ -n "${WELDVISION_BIN:-}" ]]; then
+  BIN="$WELDVISION_BIN"
+else
+  cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
+  BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
+fi
 FIRST=${1:-101}; LOOKS=${2:-20}; FRAMES=${3:-60}
 # RANDOM_LOOKS_DIR keeps the rendered looks (and reuses them on the next run: only the
 # measuring is redone, for trying a change to the tracker).
