@@ -25,14 +25,10 @@ const SEEDS: std::ops::RangeInclusive<u64> = 201..=220;
 
 /// Looks measured on fewer than 95 % of their frames today (seeded, or found automatically),
 /// with why; each is checked to be still short, so that this list shrinks when the tracker gets
-/// better. Their frames still count in every other figure.
-const SHORT_LOOKS: [(u64, bool, &str); 2] = [
-    (218, true, FAINT_UNDER_GLOW),
-    (218, false, FAINT_UNDER_GLOW),
-];
-
-const FAINT_UNDER_GLOW: &str = "a dark bead 0.1 of full scale below the plate under sensor noise \
-    σ 16.6 and a glow over half the view: the band is barely visible outside the glow";
+/// better. Their frames still count in every other figure. Empty since look 218 (a faint dark
+/// bead under a glow over half the view) is searched near its seeds in the frame its seeds fail
+/// in, and followed over runs a quarter of its width long.
+const SHORT_LOOKS: [(u64, bool, &str); 0] = [];
 
 /// Families whose u_mm is smaller than their errors, with the largest RMS z allowed and why
 /// (none since the clipping at black beside a dark bead is undone, `vision/width/clip.rs`).

@@ -164,13 +164,16 @@ pub(super) fn implausible(prev: &Edge, new: &EdgeCurve, fresh: bool) -> Option<S
 
 /// Sub-pixel points along the whole visible edge and the robust curve through them. The trace
 /// starts at the coarse segment's point next to the last landmark (or, tracking, at the last
-/// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels.
+/// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels. `lit`:
+/// the band is known to be at the sensor's top inside, so a saturated bright side is the band's
+/// (not a glare's outline, see [`trace::Reach::lit`]).
 pub(super) fn refine_edge<P: Sample>(
     img: &GreyView<P>,
     e: &Edge,
     seg: Option<&Segment>,
     knot: f64,
     guided: bool,
+    lit: bool,
 ) -> Option<EdgeCurve> {
     let diagonal = ((img.width * img.width + img.height * img.height) as f64).sqrt();
     let (frame, start, slope0, guide_curve) = match (&e.curve, seg) {
@@ -212,6 +215,7 @@ pub(super) fn refine_edge<P: Sample>(
         max_miss: if guide_curve.is_some() { 12 } else { 8 },
         max_s: diagonal,
         declip: None,
+        lit,
     };
     let polarity = match e.polarity {
         Some(p) => p,

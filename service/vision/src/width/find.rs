@@ -150,11 +150,13 @@ impl Finder {
     }
 
     /// Bead candidates at the orientations of `pass`, best first; empty when nothing looks
-    /// like one.
+    /// like one. With `lit`, only bright bands saturated inside (the finder's last resort, see
+    /// [`best_band`]), without it only bands that are not.
     pub(crate) fn find(
         &self,
         candidates: &mut Vec<Segment>,
         pass: Pass,
+        lit: bool,
     ) -> Result<Vec<Found>, VisionError> {
         find_beads(
             &self.blur,
@@ -162,20 +164,20 @@ impl Finder {
             self.f,
             self.size,
             candidates,
-            pass,
+            (pass, lit),
         )
     }
 }
 
 /// Finds bead candidates in the reduced, blurred frame `blur` (reduced `f` times from a `w`×`h`
-/// frame) at the orientations of `pass`, best first.
+/// frame) at the orientations of `pass`, best first (lit bands only with `lit`).
 fn find_beads(
     blur: &Mat,
     dominant: &[f64],
     f: i32,
     (w, h): (i32, i32),
     candidates: &mut Vec<Segment>,
-    pass: Pass,
+    (pass, lit): (Pass, bool),
 ) -> Result<Vec<Found>, VisionError> {
     let view = GreyView::of(blur)?;
     let grey = blur.data_bytes()?;
@@ -186,7 +188,7 @@ fn find_beads(
     // many angles and must not crowd out the bead's one (the caller probes each candidate).
     let mut kept: Vec<Band> = Vec::new();
     for theta in orientations(dominant, pass) {
-        let mut bands = bands_across(grey, sw, sh, theta, side);
+        let mut bands = bands_across(grey, sw, sh, theta, side, lit);
         bands.sort_by(|x, y| y.score.total_cmp(&x.score));
         let mut here: Vec<Band> = Vec::new();
         for b in bands {
@@ -438,8 +440,9 @@ impl Lines {
 }
 
 /// The bands across orientation θ: for each of [`WINDOWS`], the median grey along each line
-/// over that part of the frame as a profile over ρ = x·n, and the best band in it.
-fn bands_across(grey: &[u8], w: usize, h: usize, theta: f64, side: f64) -> Vec<Band> {
+/// over that part of the frame as a profile over ρ = x·n, and the best band in it (lit bands
+/// only with `lit`).
+fn bands_across(grey: &[u8], w: usize, h: usize, theta: f64, side: f64, lit: bool) -> Vec<Band> {
     let n = V2::new(theta.cos(), theta.sin());
     let dir = V2::new(n.y, -n.x);
     let lines = Lines::new(grey, w, h, n, dir);
@@ -466,7 +469,14 @@ fn bands_across(grey: &[u8], w: usize, h: usize, theta: f64, side: f64) -> Vec<B
                     }
                 })
                 .unzip();
-            best_band(&prof, &counts, lines.rmin, theta, side, window, along)
+            best_band(
+                &prof,
+                &counts,
+                lines.rmin,
+                (theta, side, lit),
+                window,
+                along,
+            )
         })
         .collect()
 }
@@ -477,8 +487,7 @@ fn best_band(
     prof: &[f64],
     counts: &[usize],
     rmin: f64,
-    theta: f64,
-    side: f64,
+    (theta, side, lit): (f64, f64, bool),
     window: (f64, f64),
     (a0, a1): (f64, f64),
 ) -> Option<Band> {
@@ -557,8 +566,16 @@ fn best_band(
                 continue;
             }
             let contrast = (pol * (inside - lo)).min(pol * (inside - hi));
-            // A saturated inside is the pool or the arc, not a bead.
-            if contrast < MIN_BAND_CONTRAST || inside >= SATURATED {
+            // A saturated inside is the pool or the arc, most often, not a bead; but a bright
+            // bead near the pool may be lit to the sensor's top too, so a `lit` search (the
+            // last resort) takes bright bands saturated inside, and only those.
+            let saturated = inside >= SATURATED;
+            let admitted = if lit {
+                saturated && pol > 0.0
+            } else {
+                !saturated
+            };
+            if contrast < MIN_BAND_CONTRAST || !admitted {
                 continue;
             }
             // Sharp edges and a strong band; a band seen over more of the frame a little more.
@@ -591,11 +608,11 @@ mod tests {
     use super::*;
     use opencv::core::{Point, Scalar, Vector, CV_8UC1};
 
-    fn find(img: &Mat, c: &mut Vec<Segment>, pass: Pass) -> Vec<Found> {
+    fn find(img: &Mat, c: &mut Vec<Segment>, pass: Pass, lit: bool) -> Vec<Found> {
         let finder = Finder::new(img)
             .unwrap()
             .expect("a frame large enough to search");
-        finder.find(c, pass).unwrap()
+        finder.find(c, pass, lit).unwrap()
     }
 
     #[test]
@@ -610,8 +627,8 @@ mod tests {
         ]);
         imgproc::fill_convex_poly(&mut img, &pts, Scalar::all(160.0), imgproc::LINE_8, 0).unwrap();
         let mut c = Vec::new();
-        let mut found = find(&img, &mut c, Pass::Dominant);
-        found.extend(find(&img, &mut c, Pass::Sweep));
+        let mut found = find(&img, &mut c, Pass::Dominant, false);
+        found.extend(find(&img, &mut c, Pass::Sweep, false));
         // The bead's band is among the candidates (the caller probes each; the sweep's
         // orientations also give bands where the bead's ends cross their lines).
         let f = found
@@ -636,7 +653,7 @@ mod tests {
         .unwrap();
         // Across the step the sweep's oblique lines give short bands where their quarter of
         // the frame meets the border; the tracker's probes refuse them: no width from the step.
-        let windowed = find(&step, &mut Vec::new(), Pass::Sweep);
+        let windowed = find(&step, &mut Vec::new(), Pass::Sweep, false);
         let mut t = super::super::WidthTracker::new(Default::default(), 400, 300).unwrap();
         let r = t.measure(&step).unwrap();
         assert!(
@@ -647,7 +664,7 @@ mod tests {
         );
         let blank = Mat::new_rows_cols_with_default(300, 400, CV_8UC1, Scalar::all(70.0)).unwrap();
         for pass in [Pass::Dominant, Pass::Sweep] {
-            assert!(find(&blank, &mut Vec::new(), pass).is_empty());
+            assert!(find(&blank, &mut Vec::new(), pass, false).is_empty());
         }
     }
 }

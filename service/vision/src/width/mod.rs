@@ -92,6 +92,16 @@ pub struct WidthTracker {
     /// The edges were found by the finder (at the start of an automatic tracker, or again
     /// near the seeds), not put at the seeds.
     from_finder: bool,
+    /// The bead was found without seeds as a bright band saturated inside (the finder's last
+    /// resort): its runs admit sections lit to the sensor's top, and its frames say they are
+    /// not to be trusted ([`LIT_CONFIDENCE`]).
+    lit: bool,
+    /// Frames in a row an automatic tracker measured below [`WEAK`]: past
+    /// [`REACQUIRE_AFTER`] it looks at the frame's candidates again (it may be following
+    /// texture), and takes one that is not weak and scores better than its last frame did
+    /// (`score`).
+    weak: u32,
+    score: f64,
     /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
     capture: bool,
     /// What the last frame's measurement read (the next frames' decode region).
@@ -114,6 +124,17 @@ const REGION_MARGIN: usize = 24;
 /// Frames with an edge lost after which a tracker looks for the bead afresh (near its seeds, if
 /// it has them).
 const REACQUIRE_AFTER: u32 = 3;
+
+/// The most confidence a frame gets whose run, found without seeds, is lit to the sensor's top
+/// inside: a bright bead near the pool is, but so is a white chessboard square, a lit column or
+/// a glare between two edges, and one frame cannot tell them apart. The width is given, with
+/// `low_confidence` and what to do (give seeds), never as a confident one.
+const LIT_CONFIDENCE: f64 = 0.4;
+
+/// Confidence under which an automatic tracker's frame counts as weak: what it follows is
+/// barely a band (texture, a tint stripe), and after [`REACQUIRE_AFTER`] such frames in a row
+/// the frame's own candidates are looked at again (the frame wins over the prior).
+const WEAK: f64 = 0.5 * LIT_CONFIDENCE;
 
 /// The confidence of a frame, 0..1: the product of
 /// - the inlier share of the traced points (1 at ≥ 80 %, 0 at ≤ 40 %), the worse edge;
@@ -178,19 +199,39 @@ pub(crate) fn frame_confidence(
     .min((coverage - 0.1) / 0.15)
     .min(if seeded { 1.0 } else { (crossing - 0.5) / 0.25 })
     .clamp(0.0, 1.0);
+    let lit = if !seeded && r.lit_share > 0.0 {
+        LIT_CONFIDENCE
+    } else {
+        1.0
+    };
     let shape = 1.0 / (1.0 + (spread / 0.12).powi(2));
     let density = |c: &EdgeCurve, (lo, hi): (f64, f64)| {
         let found = c.s_in.iter().filter(|&&s| s >= lo && s <= hi).count() as f64;
         let d = found * trace::STEP / (hi - lo + trace::STEP);
         ((d - 0.45) / 0.4).clamp(0.0, 1.0)
     };
-    density(a, r.s_range[0]).min(density(b, r.s_range[1]))
+    let product = density(a, r.s_range[0]).min(density(b, r.s_range[1]))
         * share(a).min(share(b))
         * resid(a).min(resid(b))
         * contrast(a).min(contrast(b))
         * band
         * length
-        * shape
+        * shape;
+    product.min(lit)
+}
+
+/// What a low-confidence frame adds when its run, found without seeds, is lit to the sensor's
+/// top inside ([`LIT_CONFIDENCE`]); empty otherwise.
+fn lit_note(lit_share: f64, seeded: bool) -> String {
+    if seeded || lit_share <= 0.0 {
+        return String::new();
+    }
+    format!(
+        "; the band is at the sensor's top inside over {:.0} % of the run: a bright bead near the pool \
+         can be, but so can a white chessboard square or a lit surface, so found without seeds it is \
+         not trusted; give two seeds, one on each bead edge",
+        100.0 * lit_share
+    )
 }
 
 /// The mean distance between the run's matched edge points (pixels), and their standard
@@ -300,6 +341,16 @@ fn seed_edges([pa, pb]: [V2; 2]) -> [Edge; 2] {
     [Edge::at(pa, d, m, None), Edge::at(pb, d, -m, None)]
 }
 
+/// What [`WidthTracker::acquire`] found: the edges to follow, whether the band is lit to the
+/// sensor's top inside, its confidence and its score (confidence × run in widths, up to
+/// [`RUN_WIDTHS`]).
+struct Acquired {
+    edges: [Edge; 2],
+    lit: bool,
+    confidence: f64,
+    score: f64,
+}
+
 /// Share of the best candidate's score a wider band behind a seam needs to be taken instead.
 const SEAM_SCORE: f64 = 0.8;
 
@@ -315,10 +366,19 @@ struct Candidate {
     dir: V2,
     /// Each edge's line through the run's first and last points on it: (point, unit direction).
     lines: [(V2, V2); 2],
+    /// Found by the finder's last resort: a bright band saturated inside.
+    lit: bool,
 }
 
 impl Candidate {
-    fn new(score: f64, confidence: f64, edges: [Edge; 2], width_px: f64, r: &run::Run) -> Self {
+    fn new(
+        score: f64,
+        confidence: f64,
+        edges: [Edge; 2],
+        width_px: f64,
+        r: &run::Run,
+        lit: bool,
+    ) -> Self {
         let n = r.curves[0].len();
         let dir = (r.mid(n - 1) - r.mid(0))
             .try_normalize(1e-9)
@@ -335,6 +395,7 @@ impl Candidate {
             pool_end: r.pool_seen.then(|| r.mid(0)),
             dir,
             lines: [line(&r.curves[0]), line(&r.curves[1])],
+            lit,
         }
     }
 
@@ -407,6 +468,9 @@ impl WidthTracker {
             edges: seeds.map(seed_edges),
             fresh: true,
             from_finder: false,
+            lit: false,
+            weak: 0,
+            score: 0.0,
             capture: false,
             reads: Reads::new(height as usize),
         })
@@ -430,17 +494,23 @@ impl WidthTracker {
         mat: &Mat,
         view: &GreyView<P>,
         debug: &mut WidthDebug,
-    ) -> Result<Option<[Edge; 2]>, VisionError> {
+    ) -> Result<Option<Acquired>, VisionError> {
         let Some(finder) = find::Finder::new(mat)? else {
             return Ok(None);
         };
         let mut found: Vec<Candidate> = Vec::new();
-        for pass in [find::Pass::Dominant, find::Pass::Sweep] {
+        let passes = [
+            (find::Pass::Dominant, false),
+            (find::Pass::Sweep, false),
+            (find::Pass::Dominant, true),
+            (find::Pass::Sweep, true),
+        ];
+        for (pass, lit) in passes {
             if found.iter().any(|c| c.confidence >= 0.5) {
                 break;
             }
-            for f in finder.find(&mut debug.candidate_lines, pass)? {
-                if let Some(c) = self.probe(view, &f) {
+            for f in finder.find(&mut debug.candidate_lines, pass, lit)? {
+                if let Some(c) = self.probe(view, &f, lit) {
                     if self.seeds.is_none_or(|s| c.agrees_with(&s)) {
                         found.push(c);
                     }
@@ -455,21 +525,33 @@ impl WidthTracker {
             .filter(|c| c.score >= SEAM_SCORE * best.score && c.follows_seam(best))
             .max_by(|x, y| x.width_px.total_cmp(&y.width_px))
             .unwrap_or(best);
-        Ok(Some(bead.edges.clone()))
+        Ok(Some(Acquired {
+            edges: bead.edges.clone(),
+            lit: bead.lit,
+            confidence: bead.confidence,
+            score: bead.score,
+        }))
     }
 
-    /// One of the finder's candidates traced as a first frame would be; `None` where its edges
-    /// or its run are not found, or it scores nothing.
-    fn probe<P: Sample>(&self, view: &GreyView<P>, f: &find::Found) -> Option<Candidate> {
+    /// One of the finder's candidates traced as a first frame would be (a `lit` one's run
+    /// admitting sections saturated inside); `None` where its edges or its run are not found,
+    /// or it scores nothing.
+    fn probe<P: Sample>(
+        &self,
+        view: &GreyView<P>,
+        f: &find::Found,
+        lit: bool,
+    ) -> Option<Candidate> {
         let m = perp(f.dir);
         let edges = [
             Edge::at(f.seeds[0], f.dir, m, Some(f.polarity)),
             Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
         ];
         let knot = knot_for(&edges);
-        let a = refine_edge(view, &edges[0], None, knot, false)?;
-        let b = refine_edge(view, &edges[1], None, knot, false)?;
-        let r = run::measuring_run(view, &a, &b, false).ok()?;
+        let a = refine_edge(view, &edges[0], None, knot, false, lit)?;
+        let b = refine_edge(view, &edges[1], None, knot, false, lit)?;
+        let admit = run::Admit { short: false, lit };
+        let r = run::measuring_run(view, &a, &b, admit).ok()?;
         // A bead runs on for several of its widths; a pool or a light column does not
         // (counted up to [`RUN_WIDTHS`]).
         let run_px = polyline_length(&r.curves[0]);
@@ -477,7 +559,7 @@ impl WidthTracker {
         let width_px = width_spread(&r).0;
         let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeds.is_some());
         let score = confidence * (run_px / width_px).min(RUN_WIDTHS);
-        (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r))
+        (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r, lit))
     }
 
     /// The coarse line near `e` (the PAW paper's steps), logged into `debug`.
@@ -529,7 +611,7 @@ impl WidthTracker {
     ) -> Result<Result<EdgeCurve, String>, VisionError> {
         let tracking = !self.fresh && e.lost == 0 && e.curve.is_some();
         if tracking {
-            if let Some(c) = refine_edge(view, e, None, knot, true) {
+            if let Some(c) = refine_edge(view, e, None, knot, true, self.lit) {
                 if implausible(e, &c, false).is_none() {
                     return Ok(Ok(c));
                 }
@@ -537,7 +619,7 @@ impl WidthTracker {
         }
         // Just found by the finder: its line is the start (its probe traced from it).
         if self.fresh && self.from_finder {
-            if let Some(c) = refine_edge(view, e, None, knot, false) {
+            if let Some(c) = refine_edge(view, e, None, knot, false, self.lit) {
                 if implausible(e, &c, true).is_none() {
                     return Ok(Ok(c));
                 }
@@ -548,8 +630,18 @@ impl WidthTracker {
             return Err(VisionError::PartialFrame);
         }
         let seg = self.coarse_line(mat, e, debug)?;
-        let found = refine_edge(view, e, seg.as_ref(), knot, false)
-            .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false)));
+        let trace = |lit: bool| {
+            refine_edge(view, e, seg.as_ref(), knot, false, lit)
+                .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false, lit)))
+        };
+        // Seeds on a bright bead lit to the sensor's top inside: its edges have saturated grey
+        // beside them all along, as a glare's outline has, so where none was found otherwise
+        // the seeds' word is taken that this is the band's.
+        let found = trace(self.lit).or_else(|| {
+            (self.seeds.is_some() && !self.lit)
+                .then(|| trace(true))
+                .flatten()
+        });
         Ok(match found {
             None => Err(match seg {
                 Some(_) => "too few sub-pixel edge points were found along the edge".into(),
@@ -640,7 +732,26 @@ impl WidthTracker {
 
     /// One frame's measurement from its 8-bit image `mat` and the view the edges are read in
     /// (the same pixels, or the frame at its full depth); reads are tallied in the view's.
+    /// Started from the seeds and not measured, the frame is searched near them at once (under
+    /// glare a seed's own edge may show the glow's gradient, not the bead's).
     fn measure_view<P: Sample>(
+        &mut self,
+        mat: &Mat,
+        view: &GreyView<P>,
+    ) -> Result<WidthFrame, VisionError> {
+        let from_seeds = self.seeds.is_some() && self.fresh && !self.from_finder;
+        let out = self.measure_once(mat, view)?;
+        if !from_seeds || out.curves.is_some() {
+            return Ok(out);
+        }
+        self.edges = None;
+        let again = self.measure_once(mat, view)?;
+        // Nothing near the seeds either: the first answer's reasons stand.
+        Ok(if again.curves.is_some() { again } else { out })
+    }
+
+    /// [`WidthTracker::measure_view`] once: from the edges carried over, or acquired afresh.
+    fn measure_once<P: Sample>(
         &mut self,
         mat: &Mat,
         view: &GreyView<P>,
@@ -655,19 +766,31 @@ impl WidthTracker {
             warnings: Vec::new(),
             debug: WidthDebug::default(),
         };
-        if self.edges.is_none() {
+        // An automatic tracker that measured only weakly for a few frames looks at the frame's
+        // own candidates again, and keeps what it follows only when they offer nothing.
+        let look_again = self.edges.is_some() && self.weak >= REACQUIRE_AFTER;
+        if look_again {
+            self.weak = 0;
+        }
+        if self.edges.is_none() || look_again {
             match self.acquire(mat, view, &mut out.debug)? {
-                Some(edges) => {
-                    self.edges = Some(edges);
+                // Looking again, only a band that is no weak one itself and scores better.
+                Some(found)
+                    if look_again && (found.confidence < WEAK || found.score <= self.score) => {}
+                Some(found) => {
+                    self.edges = Some(found.edges);
                     self.fresh = true;
                     self.from_finder = true;
+                    self.lit = found.lit;
                 }
                 // Nothing near the seeds: start from them again.
                 None if self.seeds.is_some() => {
                     self.edges = self.seeds.map(seed_edges);
                     self.fresh = true;
                     self.from_finder = false;
+                    self.lit = false;
                 }
+                None if look_again => {}
                 None => {
                     out.warnings.push((
                         "bead_not_found",
@@ -699,7 +822,11 @@ impl WidthTracker {
                     "the two edges found are {apart:.1} px apart across the bead; not a bead"
                 ))
             } else {
-                run::measuring_run(view, a, b, self.seeds.is_some())
+                let admit = run::Admit {
+                    short: true,
+                    lit: self.seeds.is_some() || self.lit,
+                };
+                run::measuring_run(view, a, b, admit)
             };
             match found {
                 Ok(r) => run = Some(r),
@@ -753,6 +880,7 @@ impl WidthTracker {
                 }
             }
         }
+        self.score = 0.0;
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
             let (width_px, spread) = width_spread(&r);
             let run_px = polyline_length(&r.curves[0]);
@@ -760,6 +888,7 @@ impl WidthTracker {
             out.coverage = view_of_run.coverage;
             out.confidence =
                 frame_confidence(a, b, &r, view_of_run, self.seeds.is_some()).clamp(0.0, 1.0);
+            self.score = out.confidence * (run_px / width_px.max(1.0)).min(RUN_WIDTHS);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;
@@ -773,14 +902,23 @@ impl WidthTracker {
                          width {width_px:.1} px ± {:.0} %",
                         out.confidence, a.inliers, a.attempted, b.inliers, b.attempted, a.rms, b.rms,
                         a.contrast, b.contrast, r.band_contrast, run_px, 100.0 * spread
-                    ),
+                    ) + &lit_note(r.lit_share, self.seeds.is_some()),
                 ));
             }
             self.fresh = false;
         }
+        if self.seeds.is_none() {
+            self.weak = if out.confidence < WEAK {
+                self.weak + 1
+            } else {
+                0
+            };
+        }
         // Lost for a few frames, a tracker looks for the bead afresh (a seeded one near its
-        // seeds): the frame's evidence wins over the last curve.
-        let give_up = next.iter().any(|e| e.lost >= REACQUIRE_AFTER);
+        // seeds): the frame's evidence wins over the last curve. One that has measured nothing
+        // since its start (or its last acquisition) has no curve to hold on to: the next frame.
+        let after = if self.fresh { 1 } else { REACQUIRE_AFTER };
+        let give_up = next.iter().any(|e| e.lost >= after);
         self.edges = if give_up { None } else { Some(next) };
         Ok(out)
     }

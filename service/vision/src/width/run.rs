@@ -21,6 +21,22 @@ pub(crate) struct Run {
     pub pool_seen: bool,
     /// What lies beyond each of the run's two ends (its first, its last).
     pub ends: [End; 2],
+    /// The share of the run's sections whose inside is at the sensor's top (0 unless bright
+    /// bands lit to the top were admitted, see [`Admit`]).
+    pub lit_share: f64,
+}
+
+/// Which bands a run may be measured on, beyond those unlike both sides and not saturated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct Admit {
+    /// A run over a quarter of the width is a measurement (not half): the user gave the edges,
+    /// or a tracker follows the bead it found in earlier frames (see [`measuring_run`]).
+    pub short: bool,
+    /// A bright band may be saturated inside: a bright bead near the pool is often lit to the
+    /// sensor's top. Always with seeds; found without them only as the finder's last resort,
+    /// whose frames then say they are not to be trusted (a white chessboard square or a lit
+    /// column looks the same).
+    pub lit: bool,
 }
 
 /// What lies beyond an end of the run (up to one and a half bead widths).
@@ -153,8 +169,9 @@ fn section_greys<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2) -> Option<Section
     })
 }
 
-/// One section's row: (s on edge 1, its point, s on edge 2, its point, band contrast, width).
-type Row = (f64, V2, f64, V2, f64, f64);
+/// One section's row: (s on edge 1, its point, s on edge 2, its point, band contrast, width,
+/// whether its inside is saturated).
+type Row = (f64, V2, f64, V2, f64, f64, bool);
 
 /// The stretches of measured sections as index ranges: a gap of more than [`MAX_GAP`] sections,
 /// or a jump of the width between neighbours by more than a fifth (at least 4 px), ends one.
@@ -186,14 +203,12 @@ fn stretches(rows: &[Option<Row>]) -> Vec<(usize, usize)> {
 /// Finds the run; `Err` says why there is none. A section is measured where both curves are
 /// data and bound a band brighter (or darker, as the edges say) than both sides by at least
 /// [`MIN_SIDE_CONTRAST`], or a weak one inside a run that is mostly such, and not saturated
-/// inside, unless `seeded` and the band is bright: a bright bead near the pool is often lit
-/// to the sensor's top, and with its edges given it is that bead (found without seeds, a
-/// saturated band is as likely glare, a light column or a white chessboard square).
+/// inside, unless `admit.lit` and the band is bright (see [`Admit`]).
 pub(crate) fn measuring_run<P: Sample>(
     img: &GreyView<P>,
     a: &EdgeCurve,
     b: &EdgeCurve,
-    seeded: bool,
+    admit: Admit,
 ) -> Result<Run, String> {
     if a.polarity != b.polarity {
         return Err(
@@ -223,7 +238,8 @@ pub(crate) fn measuring_run<P: Sample>(
         ));
     }
     let n = ((x1 - x0) / STEP).floor() as usize + 1;
-    let bright_seeded = seeded && a.polarity > 0.0;
+    let bright_lit = admit.lit && a.polarity > 0.0;
+    let saturated = SATURATED * img.headroom;
     // Per section: the two points, their s, the band test and the local width.
     let mut rows: Vec<Option<Row>> = Vec::with_capacity(n);
     for k in 0..n {
@@ -236,14 +252,13 @@ pub(crate) fn measuring_run<P: Sample>(
                     && along_axis(b, sb, axis) =>
             {
                 // A band the wrong way round (the pool's light inside a dark bead) or saturated
-                // (but a seeded bright bead's) is no bead; a weak one (a tint stripe across it)
-                // may be, if its stretch is mostly clear (see `stretches`).
+                // (but an admitted bright one's) is no bead; a weak one (a tint stripe across
+                // it) may be, if its stretch is mostly clear (see `stretches`).
                 band_at(img, qa, qb, a.polarity)
                     .filter(|&(c, inside)| {
-                        c > -MIN_SIDE_CONTRAST
-                            && (bright_seeded || inside < SATURATED * img.headroom)
+                        c > -MIN_SIDE_CONTRAST && (bright_lit || inside < saturated)
                     })
-                    .map(|(c, _)| (sa, qa, sb, qb, c, (qb - qa).norm()))
+                    .map(|(c, inside)| (sa, qa, sb, qb, c, (qb - qa).norm(), inside >= saturated))
             }
             _ => None,
         };
@@ -282,12 +297,12 @@ pub(crate) fn measuring_run<P: Sample>(
         return Err("no stretch of bead where both edges bound a band unlike both sides".into());
     };
     let kept: Vec<&Row> = keep.iter().filter_map(|&i| rows[i].as_ref()).collect();
-    // A bead seen over less than half its width is a guess, not a measurement; with seeds (the
-    // user's word that these are its edges) a quarter: a wide bead near the pool, its middle
-    // under glare, shows both edges over a short stretch only, and the frame's confidence
-    // then says how little of it was seen.
+    // A band seen over less than half its width is a guess, not a bead found; a bead already
+    // known (given by seeds, or followed from earlier frames) a quarter: a wide bead near the
+    // pool, its middle under glare, shows both edges over a short stretch only, and the
+    // frame's confidence then says how little of it was seen.
     let seen = kept.len() as f64 * STEP;
-    let (least, share) = if seeded {
+    let (least, share) = if admit.short {
         (0.25, "a quarter")
     } else {
         (0.5, "half")
@@ -297,6 +312,7 @@ pub(crate) fn measuring_run<P: Sample>(
             "the two edges bound a band over {seen:.0} px only, less than {share} its width ({med:.0} px)"
         ));
     }
+    let lit_share = kept.iter().filter(|r| r.6).count() as f64 / kept.len() as f64;
     let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
     contrasts.sort_by(|x, y| x.total_cmp(y));
     let band_contrast = contrasts[contrasts.len() / 2];
@@ -363,9 +379,7 @@ pub(crate) fn measuring_run<P: Sample>(
         let beyond = |len: f64| {
             let go = axis * (out * len);
             match band_at(img, r.1 + go, r.3 + go, a.polarity) {
-                Some((_, inside))
-                    if inside >= SATURATED * img.headroom || inside > brightest() + 10.0 =>
-                {
+                Some((_, inside)) if inside >= saturated || inside > brightest() + 10.0 => {
                     Some(End::Bright)
                 }
                 Some((c, _)) if c < 0.5 * band_contrast => Some(End::Closed),
@@ -412,6 +426,7 @@ pub(crate) fn measuring_run<P: Sample>(
         band_contrast,
         pool_seen,
         ends,
+        lit_share,
     })
 }
 
@@ -421,7 +436,7 @@ mod tests {
 
     #[test]
     fn stretches_bridge_short_gaps_and_split_at_width_jumps() {
-        let row = |w: f64| Some((0.0, V2::zeros(), 0.0, V2::zeros(), 10.0, w));
+        let row = |w: f64| Some((0.0, V2::zeros(), 0.0, V2::zeros(), 10.0, w, false));
         let rows = |s: &str| -> Vec<Option<Row>> {
             s.chars()
                 .map(|c| match c {

@@ -7,6 +7,17 @@ use opencv::core::{Scalar, Size, BORDER_REPLICATE};
 /// A band between the lines n·x = c0 and n·x = c1 (n at `angle_deg` + 90°), brighter than the
 /// ground, with a 1-px linear ramp at each edge and a little blur: edges exactly at c0, c1.
 fn band(w: i32, h: i32, angle_deg: f64, c0: f64, c1: f64) -> Mat {
+    band_of(w, h, angle_deg, (c0, c1), (70.0, 160.0))
+}
+
+/// [`band`] with its greys: the ground's and the band's.
+fn band_of(
+    w: i32,
+    h: i32,
+    angle_deg: f64,
+    (c0, c1): (f64, f64),
+    (ground, bead): (f64, f64),
+) -> Mat {
     let a = angle_deg.to_radians();
     let n = V2::new(-a.sin(), a.cos());
     let buf: Vec<u8> = (0..w * h)
@@ -14,7 +25,7 @@ fn band(w: i32, h: i32, angle_deg: f64, c0: f64, c1: f64) -> Mat {
             let p = V2::new((i % w) as f64, (i / w) as f64);
             let t = p.dot(&n);
             let m = ((t - c0 + 0.5).clamp(0.0, 1.0)).min((c1 - t + 0.5).clamp(0.0, 1.0));
-            (70.0 + 90.0 * m).round() as u8
+            (ground + (bead - ground) * m).round() as u8
         })
         .collect();
     let img = Mat::from_slice(&buf)
@@ -195,6 +206,40 @@ fn without_seeds_the_band_is_found_and_a_blank_frame_warns() {
     assert!(ea < 0.1 && eb < 0.1, "auto edges off by {ea}, {eb}");
 }
 
+/// A bright band lit to the sensor's top inside, found without seeds: measured (its edges where
+/// they are drawn) but never confident, with what to do; with seeds, the user's word, it is.
+#[test]
+fn a_band_saturated_inside_found_without_seeds_is_measured_but_not_trusted() {
+    let img = band_of(400, 300, 15.0, (90.0, 200.0), (80.0, 255.0));
+    let mut t = WidthTracker::new(WidthConfig::default(), 400, 300).unwrap();
+    for _ in 0..3 {
+        let f = t.measure(&img).unwrap();
+        let [a, b] = f.edges.unwrap_or_else(|| panic!("{:?}", f.warnings));
+        let (ea, eb) = (worst_off(&a, 15.0, 90.0), worst_off(&b, 15.0, 200.0));
+        assert!(ea < 0.2 && eb < 0.2, "edges off by {ea}, {eb}");
+        assert!(
+            f.confidence <= LIT_CONFIDENCE,
+            "confidence {}",
+            f.confidence
+        );
+        let (code, why) = &f.warnings[0];
+        assert_eq!(*code, "low_confidence");
+        assert!(why.contains("give two seeds"), "{why}");
+    }
+    let at = V2::new(200.0, 150.0);
+    let config = WidthConfig {
+        seeds: Some(seeds(15.0, 90.0, 200.0, at)),
+    };
+    let mut t = WidthTracker::new(config, 400, 300).unwrap();
+    let f = t.measure(&img).unwrap();
+    assert!(
+        f.confidence >= 0.5,
+        "seeded: {} {:?}",
+        f.confidence,
+        f.warnings
+    );
+}
+
 /// Stage costs on a rendered 800×600 bead frame; a printout, not an assertion. Run with
 /// `cargo test --release -p weldvision --lib stage_costs -- --ignored --nocapture`.
 #[test]
@@ -235,7 +280,7 @@ fn stage_costs() {
     // Tracking: each edge traced along its last curve, then the curve fitted.
     let fine_us = time(&mut || {
         for e in &prev {
-            std::hint::black_box(refine_edge(&view, e, None, knot, true));
+            std::hint::black_box(refine_edge(&view, e, None, knot, true, false));
         }
     });
     let all_us = time(&mut || {

@@ -54,6 +54,10 @@ pub(crate) struct Reach {
     pub max_s: f64,
     /// The undoing of noise clipped at black on the edge's dark side, where it shows.
     pub declip: Option<Declip>,
+    /// The band is at the sensor's top inside (found so, see `run::Admit::lit`): walking out
+    /// from the anchor, an edge with saturated grey beside it is the band's, not a glare's
+    /// outline.
+    pub lit: bool,
 }
 
 /// Spacing of the profiles along the edge, pixels.
@@ -288,7 +292,7 @@ pub(crate) fn trace<P: Sample>(
                     && p.1 <= ceiling
                     && p.2 > 0.0
                     && p.2 >= shape_floor * p.1
-                    && !(walking && glare_outline(p.0))
+                    && !(walking && !reach.lit && glare_outline(p.0))
             }) {
                 Some((dt, y, st)) => {
                     let t = pred + dt;
@@ -369,6 +373,7 @@ mod tests {
             max_miss: 6,
             max_s: 400.0,
             declip: None,
+            lit: false,
         };
         let pts = trace(&img, &f, (0.0, upper(100.0) - 40.0), 0.0, 1.0, None, &reach);
         assert!(pts.len() > 55, "{} points", pts.len());
