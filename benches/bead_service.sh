@@ -6,8 +6,13 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [[ -z "${CARGO_TARGET_DIR:-}" && -d /var/cache/weldvision/target ]]; then
   export CARGO_TARGET_DIR=/var/cache/weldvision/target
 fi
-cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
-BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
+# WELDVISION_BIN runs that binary (for comparing two builds) instead of building one.
+if [[ -n "${WELDVISION_BIN:-}" ]]; then
+  BIN="$WELDVISION_BIN"
+else
+  cargo build --release --bin weldvision --manifest-path "$ROOT/Cargo.toml"
+  BIN="${CARGO_TARGET_DIR:-$ROOT/target}/release/weldvision"
+fi
 WORK="$(mktemp -d)"
 PORT=$((20000 + RANDOM % 20000))
 cleanup() { [[ -n "${PID:-}" ]] && kill "$PID" 2>/dev/null; rm -rf "$WORK"; }
