@@ -4,18 +4,9 @@
 //! servers' states from its statistics. Owns the process; killed on drop.
 
 use std::collections::BTreeMap;
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-pub(crate) fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use std::time::Duration;
 
 /// Debian's HAProxy, or why the test cannot run (a failure under CI: scripts/test installs it).
 pub(crate) fn haproxy() -> Option<PathBuf> {
@@ -45,7 +36,7 @@ impl Haproxy {
     /// Starts it over `replicas` (name, base URL) and waits until it has checked every one UP.
     pub(crate) fn start(bin: &Path, replicas: &[(&str, &str)]) -> Self {
         let dir = tempfile::tempdir().unwrap();
-        let (port, stats_port) = (free_port(), free_port());
+        let (port, stats_port) = (crate::harness::free_port(), crate::harness::free_port());
         let servers: String = replicas
             .iter()
             .map(|(name, url)| {
@@ -88,22 +79,24 @@ impl Haproxy {
             log,
             _dir: dir,
         };
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
+        let up = crate::harness::poll(Duration::from_secs(30), Duration::from_millis(50), || {
             if let Ok(Some(status)) = proxy.child.try_wait() {
                 panic!("haproxy exited ({status}): {}", proxy.said());
             }
             let states = proxy.states_blocking();
             if states.len() == replicas.len() && states.values().all(|s| s == "UP") {
-                return proxy;
+                Ok(())
+            } else {
+                Err(states)
             }
-            assert!(
-                Instant::now() < deadline,
+        });
+        if let Err(states) = up {
+            panic!(
                 "haproxy did not check every replica UP within 30 s: {states:?}; {}",
                 proxy.said()
             );
-            std::thread::sleep(Duration::from_millis(50));
         }
+        proxy
     }
 
     pub(crate) fn url(&self) -> String {

@@ -89,11 +89,7 @@ impl Server {
     }
 
     fn launch_with(data: &Path, configure: impl FnOnce(&mut Command)) -> Self {
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let url = format!("http://127.0.0.1:{port}");
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_weldvision"));
         cmd.arg("serve")
@@ -113,16 +109,19 @@ impl Server {
             log: None,
             _temp: None,
         };
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while Instant::now() < deadline {
-            if let Ok(r) = reqwest::blocking::get(format!("{}/readyz", server.url)) {
-                if r.status().is_success() {
-                    return server;
-                }
-            }
-            std::thread::sleep(Duration::from_millis(50));
+        let ready =
+            poll(
+                Duration::from_secs(30),
+                Duration::from_millis(50),
+                || match reqwest::blocking::get(format!("{}/readyz", server.url)) {
+                    Ok(r) if r.status().is_success() => Ok(()),
+                    _ => Err(()),
+                },
+            );
+        if ready.is_err() {
+            panic!("weldvision did not become ready at {}", server.url);
         }
-        panic!("weldvision did not become ready at {}", server.url);
+        server
     }
 
     pub fn at(&self, path: &str) -> String {
@@ -272,6 +271,32 @@ pub struct Answer {
 
 /// The two ways the tests send a request: for its answer whatever the status (`answer`), or for
 /// the JSON of a call that must succeed (`ok_json`, which names the status and body when not).
+/// A loopback port free at the moment of asking.
+pub(crate) fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Calls `check` every `every` until it gives `Ok`, for at most `within`; then the last `Err`
+/// (what was still missing), for the caller to say with its own context.
+pub fn poll<T, E>(
+    within: Duration,
+    every: Duration,
+    mut check: impl FnMut() -> Result<T, E>,
+) -> Result<T, E> {
+    let deadline = Instant::now() + within;
+    loop {
+        match check() {
+            Ok(v) => return Ok(v),
+            Err(e) if Instant::now() >= deadline => return Err(e),
+            Err(_) => std::thread::sleep(every),
+        }
+    }
+}
+
 pub trait Call {
     /// Sends the request and reads the answer; panics only when the service cannot be reached.
     fn answer(self) -> Answer;

@@ -58,6 +58,31 @@ fn metrics(server: &Server) -> String {
         .unwrap()
 }
 
+/// The statuses of a GET of `url` from `client`, one per X-Forwarded-For value in `forwarded`.
+fn forwarded_statuses(
+    client: &reqwest::blocking::Client,
+    url: &str,
+    forwarded: impl IntoIterator<Item = String>,
+) -> Vec<u16> {
+    forwarded
+        .into_iter()
+        .map(|f| {
+            client
+                .get(url)
+                .header("x-forwarded-for", f)
+                .answer()
+                .status
+                .as_u16()
+        })
+        .collect()
+}
+
+/// A burst of three answered (`--rate-burst=3`), then every further request refused with 429.
+fn assert_burst_then_refused(statuses: &[u16]) {
+    assert_eq!(&statuses[..3], &[200, 200, 200], "{statuses:?}");
+    assert!(statuses[3..].iter().all(|&s| s == 429), "{statuses:?}");
+}
+
 fn metric(text: &str, name: &str) -> f64 {
     text.lines()
         .find_map(|l| l.strip_prefix(name)?.trim().parse().ok())
@@ -76,18 +101,10 @@ fn behind_a_trusted_proxy_each_client_has_its_own_limit_and_forgeries_are_ignore
     // The proxy (127.0.0.1, trusted) forwards two clients: the busy one is throttled, the
     // other is not.
     let proxy = client_from("127.0.0.1");
-    let via = |client: &str| {
-        proxy
-            .get(server.at("/v1/models"))
-            .header("x-forwarded-for", client)
-            .answer()
-            .status
-            .as_u16()
-    };
-    let busy: Vec<u16> = (0..6).map(|_| via("192.0.2.10")).collect();
-    assert_eq!(&busy[..3], &[200, 200, 200], "{busy:?}");
-    assert!(busy[3..].iter().all(|&s| s == 429), "{busy:?}");
-    let quiet: Vec<u16> = (0..3).map(|_| via("192.0.2.20")).collect();
+    let url = server.at("/v1/models");
+    let busy = forwarded_statuses(&proxy, &url, (0..6).map(|_| "192.0.2.10".to_string()));
+    assert_burst_then_refused(&busy);
+    let quiet = forwarded_statuses(&proxy, &url, (0..3).map(|_| "192.0.2.20".to_string()));
     assert_eq!(quiet, [200, 200, 200], "the other client behind the proxy");
     // A client that forges the header through the proxy: the proxy appends the address it
     // saw, and that is the one counted.
@@ -104,18 +121,8 @@ fn behind_a_trusted_proxy_each_client_has_its_own_limit_and_forgeries_are_ignore
     // A peer that is not a trusted proxy: its X-Forwarded-For is ignored, a new forged address
     // each time does not give it a new bucket.
     let direct = client_from("127.0.0.2");
-    let forged: Vec<u16> = (0..6)
-        .map(|i| {
-            direct
-                .get(server.at("/v1/models"))
-                .header("x-forwarded-for", format!("198.51.100.{i}"))
-                .answer()
-                .status
-                .as_u16()
-        })
-        .collect();
-    assert_eq!(&forged[..3], &[200, 200, 200], "{forged:?}");
-    assert!(forged[3..].iter().all(|&s| s == 429), "{forged:?}");
+    let forged = forwarded_statuses(&direct, &url, (0..6).map(|i| format!("198.51.100.{i}")));
+    assert_burst_then_refused(&forged);
     let res = direct.get(server.at("/v1/models")).answer();
     assert!(res.body["detail"].as_str().unwrap().contains("127.0.0.2"));
 
@@ -157,8 +164,7 @@ fn behind_haproxy_two_clients_have_their_own_limits() {
         (res.status.as_u16(), res.body)
     };
     let statuses: Vec<u16> = (0..6).map(|_| get(&busy, None).0).collect();
-    assert_eq!(&statuses[..3], &[200, 200, 200], "{statuses:?}");
-    assert!(statuses[3..].iter().all(|&s| s == 429), "{statuses:?}");
+    assert_burst_then_refused(&statuses);
     let other: Vec<u16> = (0..3).map(|_| get(&quiet, None).0).collect();
     assert_eq!(other, [200, 200, 200], "the other client behind HAProxy");
     // The busy client claims another address: HAProxy appends the one it saw.
@@ -170,18 +176,9 @@ fn behind_haproxy_two_clients_have_their_own_limits() {
     );
     // A peer beside the proxy, forging the header: its own address is counted.
     let beside = client_from("127.0.0.4");
-    let forged: Vec<u16> = (0..5)
-        .map(|i| {
-            beside
-                .get(server.at("/v1/models"))
-                .header("x-forwarded-for", format!("127.0.0.{}", 10 + i))
-                .answer()
-                .status
-                .as_u16()
-        })
-        .collect();
-    assert_eq!(&forged[..3], &[200, 200, 200], "{forged:?}");
-    assert!(forged[3..].iter().all(|&s| s == 429), "{forged:?}");
+    let url = server.at("/v1/models");
+    let forged = forwarded_statuses(&beside, &url, (0..5).map(|i| format!("127.0.0.{}", 10 + i)));
+    assert_burst_then_refused(&forged);
 }
 
 #[test]

@@ -39,14 +39,6 @@ impl Server {
     }
 }
 
-pub(crate) fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 pub(crate) fn http() -> reqwest::blocking::Client {
     reqwest::blocking::Client::builder()
         .timeout(Duration::from_secs(10))
@@ -94,7 +86,7 @@ pub(crate) fn start_as_deployed(m: &Manifests) -> Server {
     std::fs::create_dir(&data).unwrap();
     let store = dir.path().join("store.db");
     let sqlite = format!("sqlite://{}?mode=rwc", store.display());
-    let port = free_port();
+    let port = crate::harness::free_port();
     let mut cmd = Command::new(BIN);
     cmd.arg("serve");
     for (flag, value) in options {
@@ -156,26 +148,22 @@ pub(crate) fn start_as_deployed(m: &Manifests) -> Server {
         _dir: dir,
     };
     let http = http();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
+    let ready = crate::harness::poll(Duration::from_secs(60), Duration::from_millis(100), || {
         if let Some(status) = server.child.0.try_wait().unwrap() {
             panic!(
                 "weldvision exited ({status}) with the Deployment's arguments:\n{}",
                 server.log()
             );
         }
-        if let Ok(r) = http.get(server.at("/readyz")).send() {
-            if r.status().is_success() {
-                return server;
-            }
+        match http.get(server.at("/readyz")).send() {
+            Ok(r) if r.status().is_success() => Ok(()),
+            _ => Err(()),
         }
-        assert!(
-            Instant::now() < deadline,
-            "weldvision not ready in 60 s:\n{}",
-            server.log()
-        );
-        std::thread::sleep(Duration::from_millis(100));
+    });
+    if ready.is_err() {
+        panic!("weldvision not ready in 60 s:\n{}", server.log());
     }
+    server
 }
 
 #[test]
