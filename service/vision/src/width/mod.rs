@@ -199,7 +199,7 @@ pub(crate) fn frame_confidence(
     .min((coverage - 0.1) / 0.15)
     .min(if seeded { 1.0 } else { (crossing - 0.5) / 0.25 })
     .clamp(0.0, 1.0);
-    let lit = if !seeded && r.lit_share > 0.0 {
+    let lit = if held_lit(r.lit_share, seeded) {
         LIT_CONFIDENCE
     } else {
         1.0
@@ -220,10 +220,22 @@ pub(crate) fn frame_confidence(
     product.min(lit)
 }
 
+/// Whether a frame's confidence is held at [`LIT_CONFIDENCE`]: found without seeds, its run is
+/// lit to the sensor's top inside somewhere.
+fn held_lit(lit_share: f64, seeded: bool) -> bool {
+    !seeded && lit_share > 0.0
+}
+
+/// A frame's score among candidates: its confidence × its run in bead widths (up to
+/// [`RUN_WIDTHS`]: a bead runs on for several of its widths, a pool or a light column does not).
+fn score(confidence: f64, run_px: f64, width_px: f64) -> f64 {
+    confidence * (run_px / width_px.max(1.0)).min(RUN_WIDTHS)
+}
+
 /// What a low-confidence frame adds when its run, found without seeds, is lit to the sensor's
 /// top inside ([`LIT_CONFIDENCE`]); empty otherwise.
 fn lit_note(lit_share: f64, seeded: bool) -> String {
-    if seeded || lit_share <= 0.0 {
+    if !held_lit(lit_share, seeded) {
         return String::new();
     }
     format!(
@@ -552,13 +564,11 @@ impl WidthTracker {
         let b = refine_edge(view, &edges[1], None, knot, false, lit)?;
         let admit = run::Admit { short: false, lit };
         let r = run::measuring_run(view, &a, &b, admit).ok()?;
-        // A bead runs on for several of its widths; a pool or a light column does not
-        // (counted up to [`RUN_WIDTHS`]).
         let run_px = polyline_length(&r.curves[0]);
         let view_of_run = run_in_view(&r, (self.width, self.height));
         let width_px = width_spread(&r).0;
         let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeds.is_some());
-        let score = confidence * (run_px / width_px).min(RUN_WIDTHS);
+        let score = score(confidence, run_px, width_px);
         (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r, lit))
     }
 
@@ -888,7 +898,7 @@ impl WidthTracker {
             out.coverage = view_of_run.coverage;
             out.confidence =
                 frame_confidence(a, b, &r, view_of_run, self.seeds.is_some()).clamp(0.0, 1.0);
-            self.score = out.confidence * (run_px / width_px.max(1.0)).min(RUN_WIDTHS);
+            self.score = score(out.confidence, run_px, width_px);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;
