@@ -300,8 +300,39 @@ fn frames_with_no_bead_answer_no_width_with_a_warning() {
     }
 }
 
-/// One reference column: x, the band's top edge y, its width (px).
-type Column = (f64, f64, f64);
+/// One reference column: x, and the band's top edge y and width (px) by each of the reference's
+/// two edge definitions (`xiris_reference.py`).
+struct Column {
+    x: f64,
+    /// The steepest fall and rise of grey.
+    steepest: (f64, f64),
+    /// The half-level crossings.
+    half: (f64, f64),
+}
+
+/// What a reference column's width is taken to be.
+#[derive(Clone, Copy, Debug)]
+enum Definition {
+    Steepest,
+    HalfLevel,
+    /// The two definitions' mean: what the tracker is held to, since where they differ (an edge
+    /// that falls as a ramp several px long) either is as good a reading of the edge.
+    Mean,
+}
+
+impl Column {
+    /// (top y, width) by `d`.
+    fn by(&self, d: Definition) -> (f64, f64) {
+        match d {
+            Definition::Steepest => self.steepest,
+            Definition::HalfLevel => self.half,
+            Definition::Mean => (
+                0.5 * (self.steepest.0 + self.half.0),
+                0.5 * (self.steepest.1 + self.half.1),
+            ),
+        }
+    }
+}
 
 /// The reference widths of the Xiris frames (`tests/reference/xiris_reference.json`).
 struct Reference {
@@ -321,12 +352,13 @@ fn xiris_reference() -> Reference {
                 .as_array()
                 .unwrap()
                 .iter()
-                .map(|c| {
-                    (
-                        c["x"].as_f64().unwrap(),
-                        c["top"].as_f64().unwrap(),
-                        c["width_px"].as_f64().unwrap(),
-                    )
+                .map(|c| Column {
+                    x: c["x"].as_f64().unwrap(),
+                    steepest: (c["top"].as_f64().unwrap(), c["width_px"].as_f64().unwrap()),
+                    half: (
+                        c["half_top"].as_f64().unwrap(),
+                        c["half_width_px"].as_f64().unwrap(),
+                    ),
                 })
                 .collect();
             (f["frame"].as_u64().unwrap() as usize, cols)
@@ -335,14 +367,21 @@ fn xiris_reference() -> Reference {
     Reference { frames }
 }
 
+/// Per reference frame, the mean |tracker − reference| over the reference columns the run
+/// covers (None when it covers none), by each definition.
+struct XirisErrors {
+    steepest: Vec<Option<f64>>,
+    half: Vec<Option<f64>>,
+    mean: Vec<Option<f64>>,
+}
+
 /// Tracks the whole clip (turned a quarter when `turned`); returns the share of frames with a
-/// width and, per reference frame, the mean |tracker − reference| over the reference columns
-/// the run covers (None when it covers none).
+/// width and the errors against the reference frames.
 fn xiris_run(
     dir: &std::path::Path,
     seeds: Option<[[f64; 2]; 2]>,
     turned: bool,
-) -> (f64, Vec<Option<f64>>) {
+) -> (f64, XirisErrors) {
     let files = weldvision_testkit::jpgs(dir);
     assert_eq!(files.len(), 150);
     let reference = xiris_reference();
@@ -360,7 +399,11 @@ fn xiris_run(
     let mut tracker = WidthTracker::new(WidthConfig { seeds }, size.0, size.1).unwrap();
     let model = nominal_model(size.0, size.1);
     let mut measured = 0usize;
-    let mut errors = Vec::new();
+    let mut errors = XirisErrors {
+        steepest: Vec::new(),
+        half: Vec::new(),
+        mean: Vec::new(),
+    };
     for (k, path) in files.iter().enumerate() {
         let mut img = read_grey(path);
         if turned {
@@ -381,37 +424,44 @@ fn xiris_run(
         };
         let Some(p) = p else {
             eprintln!("reference frame {k}: no width ({:?})", f.warnings);
-            errors.push(None);
+            errors.steepest.push(None);
+            errors.half.push(None);
+            errors.mean.push(None);
             continue;
         };
         // Each reference column against the section whose middle is nearest it.
-        let mut diffs = Vec::new();
-        for &(x, top, width) in cols {
-            let at = turn([x, top + width / 2.0]);
-            let nearest = p
-                .sections
-                .iter()
-                .map(|s| {
-                    let m = crate::common::section_mid(&s.edges_px);
-                    (
-                        ((m[0] - at[0]).powi(2) + (m[1] - at[1]).powi(2)).sqrt(),
-                        s.px,
-                    )
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            if let Some((d, px)) = nearest.filter(|n| n.0 < 8.0) {
-                let _ = d;
-                diffs.push(px - width);
+        let error = |d: Definition| {
+            let mut diffs = Vec::new();
+            for c in cols {
+                let (top, width) = c.by(d);
+                let at = turn([c.x, top + width / 2.0]);
+                let nearest = p
+                    .sections
+                    .iter()
+                    .map(|s| {
+                        let m = crate::common::section_mid(&s.edges_px);
+                        (
+                            ((m[0] - at[0]).powi(2) + (m[1] - at[1]).powi(2)).sqrt(),
+                            s.px,
+                        )
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                if let Some((_, px)) = nearest.filter(|n| n.0 < 8.0) {
+                    diffs.push(px - width);
+                }
             }
-        }
-        let e = (!diffs.is_empty()).then(|| (mean(&diffs)).abs());
-        if e.is_none_or(|e| e > 2.0) {
-            eprintln!(
-                "reference frame {k}: off by {e:?} px ({diffs:?}), confidence {:.2}",
-                f.confidence
-            );
-        }
-        errors.push(e);
+            let e = (!diffs.is_empty()).then(|| (mean(&diffs)).abs());
+            if e.is_none_or(|e| e > 2.0) {
+                eprintln!(
+                    "reference frame {k}, {d:?}: off by {e:?} px ({diffs:?}), confidence {:.2}",
+                    f.confidence
+                );
+            }
+            e
+        };
+        errors.steepest.push(error(Definition::Steepest));
+        errors.half.push(error(Definition::HalfLevel));
+        errors.mean.push(error(Definition::Mean));
     }
     (measured as f64 / files.len() as f64, errors)
 }
@@ -438,19 +488,19 @@ fn xiris_check(name: &str, seeds: Option<[[f64; 2]; 2]>, turned: bool) {
         return;
     };
     let (share, errors) = xiris_run(&dir, seeds, turned);
-    let within = errors
-        .iter()
-        .filter(|e| e.is_some_and(|e| e <= 2.0))
-        .count() as f64
-        / errors.len() as f64;
-    let found: Vec<f64> = errors.iter().flatten().cloned().collect();
+    let within = |e: &[Option<f64>]| {
+        e.iter().filter(|e| e.is_some_and(|e| e <= 2.0)).count() as f64 / e.len() as f64
+    };
+    let found: Vec<f64> = errors.mean.iter().flatten().cloned().collect();
     eprintln!(
         "Xiris {name}: a width on {:.1} % of 150 frames; within 2 px of the reference on {:.1} % of {} reference frames \
-         (mean |error| {:.2} px where compared)",
+         (mean |error| {:.2} px where compared; by the steepest edges alone {:.1} %, by the half-level ones {:.1} %)",
         100.0 * share,
-        100.0 * within,
-        errors.len(),
-        mean(&found)
+        100.0 * within(&errors.mean),
+        errors.mean.len(),
+        mean(&found),
+        100.0 * within(&errors.steepest),
+        100.0 * within(&errors.half),
     );
     let need = if seeds.is_some() { 0.97 } else { 0.90 };
     assert!(
@@ -459,9 +509,9 @@ fn xiris_check(name: &str, seeds: Option<[[f64; 2]; 2]>, turned: bool) {
         100.0 * share
     );
     assert!(
-        within >= 0.90,
+        within(&errors.mean) >= 0.97,
         "{name}: within 2 px on {:.1} %",
-        100.0 * within
+        100.0 * within(&errors.mean)
     );
 }
 
