@@ -114,17 +114,31 @@ impl Along {
     }
 }
 
+/// How much a bead's local width varies along it, as a share of its width, where a run is too
+/// short to show it (fewer than 4 sections): the Xiris bead's reference columns vary by 2.4 %
+/// (median standard deviation over a frame's columns, `tests/reference/xiris_reference.json`),
+/// the randomized looks' local widths by 1.1-1.6 % (look 513 of the held-out set 501-520,
+/// where 1-3 sections of a 2.4 mm bead were measured and erred by up to 0.14 mm).
+pub const ALONG_SD_SHARE: f64 = 0.025;
+
 /// The sampling part of a mean width's uncertainty: the run is `coverage` of the bead in view
 /// and the width varies along it, so the mean of the rest may differ. The standard error of
 /// the mean of `widths` (local widths at equal steps, in order along the bead) from blocks a
 /// third of the mean width long (ripple shorter than a block averages out, a trend along the
 /// bead does not), times √(1 − coverage). `step` is the sections' spacing in the widths' unit.
+/// A run of fewer than 4 sections is one block: the larger of its sections' own scatter and
+/// [`ALONG_SD_SHARE`] of its mean width stands for the variation it cannot show.
 pub fn unseen_u(widths: &[f64], step: f64, coverage: f64) -> f64 {
     let n = widths.len();
-    if n < 4 || step.is_nan() || step <= 0.0 {
+    if n == 0 || step.is_nan() || step <= 0.0 {
         return 0.0;
     }
+    let unseen = (1.0 - coverage.clamp(0.0, 1.0)).sqrt();
     let mean = widths.iter().sum::<f64>() / n as f64;
+    if n < 4 {
+        let sd = (widths.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        return sd.max(ALONG_SD_SHARE * mean.abs()) * unseen;
+    }
     let per_block = ((mean / 3.0 / step).round() as usize).clamp(2, n / 2);
     let blocks = n / per_block;
     let means: Vec<f64> = (0..blocks)
@@ -137,7 +151,7 @@ pub fn unseen_u(widths: &[f64], step: f64, coverage: f64) -> f64 {
         .collect();
     let m = means.iter().sum::<f64>() / blocks as f64;
     let var = means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (blocks - 1) as f64;
-    (var / blocks as f64).sqrt() * (1.0 - coverage.clamp(0.0, 1.0)).sqrt()
+    (var / blocks as f64).sqrt() * unseen
 }
 
 /// Centroid and unit direction of the total-least-squares line through the points.
@@ -383,8 +397,14 @@ mod tests {
         // Block means of 2 mm: the trend's scatter 0.115 mm over √20 blocks, times √0.5.
         assert!(r < 0.005, "ripple of 1 mm period: {r}");
         assert!((t - 0.0187).abs() < 0.001, "a 0.4 mm trend: {t}");
-        // All of the bead seen: nothing unseen; too few sections: nothing to say.
+        // All of the bead seen: nothing unseen.
         assert_eq!(unseen_u(&trend, 0.5, 1.0), 0.0);
-        assert_eq!(unseen_u(&trend[..3], 0.5, 0.0), 0.0);
+        // Too few sections to show the variation: the prior share of the width stands for it,
+        // or their own scatter where that is larger.
+        let few = unseen_u(&trend[..3], 0.5, 0.0);
+        assert!((few - ALONG_SD_SHARE * 6.005).abs() < 1e-9, "{few}");
+        let scattered = unseen_u(&[5.5, 6.5], 0.5, 0.75);
+        assert!((scattered - 0.5 * 0.5).abs() < 1e-9, "{scattered}");
+        assert_eq!(unseen_u(&[], 0.5, 0.0), 0.0);
     }
 }

@@ -559,9 +559,16 @@ fn confidence_falls_as_the_error_grows() {
     for (noise, conf, mae, lost) in &rows {
         eprintln!("noise σ {noise:>4}: mean confidence {conf:.2}, mean width MAE {mae:.4} mm, {lost} lost");
     }
-    // More noise, less confidence, at every step; the error grows overall.
+    // More noise, less confidence, at every step until there is none left (under 0.05: both
+    // steps are doubtful frames; noisy edges traced with the wider along-edge mean are measured
+    // at σ 40 where they were lost, at 0.01-0.03); the error grows overall.
     for w in rows.windows(2) {
-        assert!(w[1].1 < w[0].1, "confidence {:.2} → {:.2}", w[0].1, w[1].1);
+        assert!(
+            w[1].1 < w[0].1 || w[0].1.max(w[1].1) < 0.05,
+            "confidence {:.2} → {:.2}",
+            w[0].1,
+            w[1].1
+        );
     }
     assert!(
         rows[3].2 > rows[0].2,

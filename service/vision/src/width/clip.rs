@@ -242,6 +242,7 @@ mod tests {
                 s: 5.0 + 3.0 * k as f64,
                 t: 0.0,
                 peak: 20.0,
+                noise: 1.0,
             })
             .collect();
         (pixels, frame, points)

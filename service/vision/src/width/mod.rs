@@ -102,6 +102,9 @@ pub struct WidthTracker {
     /// (`score`).
     weak: u32,
     score: f64,
+    /// The width the last frame measured, px (0 when it measured none): what a second look's
+    /// candidate is held against ([`LOOK_AGAIN_WIDTH`]).
+    width_px: f64,
     /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
     capture: bool,
     /// What the last frame's measurement read (the next frames' decode region).
@@ -135,6 +138,13 @@ const LIT_CONFIDENCE: f64 = 0.4;
 /// barely a band (texture, a tint stripe), and after [`REACQUIRE_AFTER`] such frames in a row
 /// the frame's own candidates are looked at again (the frame wins over the prior).
 const WEAK: f64 = 0.5 * LIT_CONFIDENCE;
+
+/// Relative change of width past which a second look's candidate, not confident itself, is
+/// not taken for the bead the tracker follows: a bead's width moves by a few per cent a frame
+/// (the randomized looks' by at most 0.4 mm), and on look 403 a glow's bright extent 390 px
+/// wide, held at [`LIT_CONFIDENCE`], replaced the 240 px bead being followed and stayed 10 mm
+/// off for 18 frames. A confident candidate of another width is taken: the frame wins.
+const LOOK_AGAIN_WIDTH: f64 = 0.3;
 
 /// The confidence of a frame, 0..1: the product of
 /// - the inlier share of the traced points (1 at ≥ 80 %, 0 at ≤ 40 %), the worse edge;
@@ -361,6 +371,7 @@ struct Acquired {
     lit: bool,
     confidence: f64,
     score: f64,
+    width_px: f64,
 }
 
 /// Share of the best candidate's score a wider band behind a seam needs to be taken instead.
@@ -483,6 +494,7 @@ impl WidthTracker {
             lit: false,
             weak: 0,
             score: 0.0,
+            width_px: 0.0,
             capture: false,
             reads: Reads::new(height as usize),
         })
@@ -542,6 +554,7 @@ impl WidthTracker {
             lit: bead.lit,
             confidence: bead.confidence,
             score: bead.score,
+            width_px: bead.width_px,
         }))
     }
 
@@ -560,8 +573,8 @@ impl WidthTracker {
             Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
         ];
         let knot = knot_for(&edges);
-        let a = refine_edge(view, &edges[0], None, knot, false, lit)?;
-        let b = refine_edge(view, &edges[1], None, knot, false, lit)?;
+        let a = refine_edge(view, &edges[0], None, knot, false, lit, false)?;
+        let b = refine_edge(view, &edges[1], None, knot, false, lit, false)?;
         let admit = run::Admit { short: false, lit };
         let r = run::measuring_run(view, &a, &b, admit).ok()?;
         let run_px = polyline_length(&r.curves[0]);
@@ -621,7 +634,7 @@ impl WidthTracker {
     ) -> Result<Result<EdgeCurve, String>, VisionError> {
         let tracking = !self.fresh && e.lost == 0 && e.curve.is_some();
         if tracking {
-            if let Some(c) = refine_edge(view, e, None, knot, true, self.lit) {
+            if let Some(c) = refine_edge(view, e, None, knot, true, self.lit, true) {
                 if implausible(e, &c, false).is_none() {
                     return Ok(Ok(c));
                 }
@@ -629,7 +642,7 @@ impl WidthTracker {
         }
         // Just found by the finder: its line is the start (its probe traced from it).
         if self.fresh && self.from_finder {
-            if let Some(c) = refine_edge(view, e, None, knot, false, self.lit) {
+            if let Some(c) = refine_edge(view, e, None, knot, false, self.lit, true) {
                 if implausible(e, &c, true).is_none() {
                     return Ok(Ok(c));
                 }
@@ -641,8 +654,8 @@ impl WidthTracker {
         }
         let seg = self.coarse_line(mat, e, debug)?;
         let trace = |lit: bool| {
-            refine_edge(view, e, seg.as_ref(), knot, false, lit)
-                .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false, lit)))
+            refine_edge(view, e, seg.as_ref(), knot, false, lit, true)
+                .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false, lit, true)))
         };
         // Seeds on a bright bead lit to the sensor's top inside: its edges have saturated grey
         // beside them all along, as a glare's outline has, so where none was found otherwise
@@ -784,9 +797,16 @@ impl WidthTracker {
         }
         if self.edges.is_none() || look_again {
             match self.acquire(mat, view, &mut out.debug)? {
-                // Looking again, only a band that is no weak one itself and scores better.
+                // Looking again, only a band that is no weak one itself, scores better and, when
+                // not confident, is about as wide as what is followed.
                 Some(found)
-                    if look_again && (found.confidence < WEAK || found.score <= self.score) => {}
+                    if look_again
+                        && (found.confidence < WEAK
+                            || found.score <= self.score
+                            || (found.confidence < 0.5
+                                && self.width_px > 0.0
+                                && (found.width_px / self.width_px - 1.0).abs()
+                                    > LOOK_AGAIN_WIDTH)) => {}
                 Some(found) => {
                     self.edges = Some(found.edges);
                     self.fresh = true;
@@ -891,8 +911,10 @@ impl WidthTracker {
             }
         }
         self.score = 0.0;
+        self.width_px = 0.0;
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
             let (width_px, spread) = width_spread(&r);
+            self.width_px = width_px;
             let run_px = polyline_length(&r.curves[0]);
             let view_of_run = run_in_view(&r, (self.width, self.height));
             out.coverage = view_of_run.coverage;

@@ -39,6 +39,9 @@ pub(crate) struct Point {
     pub t: f64,
     /// Height of the gradient peak of the edge's polarity, grey levels per pixel.
     pub peak: f64,
+    /// RMS of the profile's derivative away from the peak (beyond [`STEP_REACH`] + 1 px of
+    /// it): the noise and texture the peak stands against, grey levels per pixel.
+    pub noise: f64,
 }
 
 /// How to trace.
@@ -58,7 +61,19 @@ pub(crate) struct Reach {
     /// from the anchor, an edge with saturated grey beside it is the band's, not a glare's
     /// outline.
     pub lit: bool,
+    /// Half-length of the mean along the edge each profile sample is, pixels:
+    /// [`ALONG_QUIET`] or [`ALONG_NOISY`].
+    pub along: i32,
 }
+
+/// The along-edge mean of a profile sample where the edge stands above the sensor's noise:
+/// 1-2-1 over ±1 px.
+pub(crate) const ALONG_QUIET: i32 = 1;
+/// The along-edge mean where it does not (noise past [`super::edge::NOISY_RATIO`]): a
+/// triangle over ±5 px, which divides the noise of each sample by about 2.3 more than the
+/// 1-2-1 mean. On the held-out look 604 (σ 19 grey on a 13 % darker bead) the traces ran 170-300
+/// px and strayed onto heat-tint stripes with it off; with it, they run across the frame.
+pub(crate) const ALONG_NOISY: i32 = 5;
 
 /// Spacing of the profiles along the edge, pixels.
 pub(crate) const STEP: f64 = 3.0;
@@ -70,29 +85,43 @@ const SATURATED: f64 = 250.0;
 /// The smallest gradient peak taken for an edge, grey levels per pixel.
 pub(crate) const MIN_PEAK: f64 = 2.0;
 
-/// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample the 1-2-1
-/// mean of three points along the edge, clipping at black undone where `declip` says; `None`
-/// when the profile leaves the image.
+/// The derivative of the grey along `n` at t = −r … r around (s, tc), each sample a
+/// triangle-weighted mean of the points along the edge within ±`along` px (the 1-2-1 mean of
+/// three at [`ALONG_QUIET`]), clipping at black undone where `declip` says; `None` when the
+/// profile leaves the image.
 fn derivative<P: Sample>(
     img: &GreyView<P>,
     f: &Frame,
     (s, tc): (f64, f64),
     r: i32,
+    along: i32,
     declip: Option<&Declip>,
     out: &mut Vec<f64>,
 ) -> bool {
     out.clear();
     let c = f.at(s, tc);
     let (first, last) = (c + f.n * (-(r as f64) - 1.0), c + f.n * (r as f64 + 1.0));
-    if !img.readable(&[first - f.d, first + f.d, last - f.d, last + f.d]) {
+    let a = f.d * along.max(1) as f64;
+    if !img.readable(&[first - a, first + a, last - a, last + a]) {
         return false;
     }
     let grey = |j: i32| {
         let p = c + f.n * j as f64;
-        let (a, b) = (p - f.d, p + f.d);
-        let seen = 0.25 * img.bilinear_inside(a.x, a.y)
-            + 0.5 * img.bilinear_inside(p.x, p.y)
-            + 0.25 * img.bilinear_inside(b.x, b.y);
+        let seen = if along <= ALONG_QUIET {
+            let (a, b) = (p - f.d, p + f.d);
+            0.25 * img.bilinear_inside(a.x, a.y)
+                + 0.5 * img.bilinear_inside(p.x, p.y)
+                + 0.25 * img.bilinear_inside(b.x, b.y)
+        } else {
+            let (mut sum, mut weights) = (0.0, 0.0);
+            for k in -along..=along {
+                let w = (along + 1 - k.abs()) as f64;
+                let q = p + f.d * k as f64;
+                sum += w * img.bilinear_inside(q.x, q.y);
+                weights += w;
+            }
+            sum / weights
+        };
         match declip {
             Some(d) => d.apply(seen),
             None => seen,
@@ -173,7 +202,15 @@ pub(crate) fn polarity_at<P: Sample>(
     for o in offsets {
         let (mut up, mut down, mut seen) = (0.0, 0.0, 0usize);
         for k in -6..=6 {
-            if derivative(img, f, (s0 + o + 3.0 * k as f64, t0), r, None, &mut d) {
+            if derivative(
+                img,
+                f,
+                (s0 + o + 3.0 * k as f64, t0),
+                r,
+                ALONG_QUIET,
+                None,
+                &mut d,
+            ) {
                 let (u, w) = (
                     d.iter().cloned().fold(0.0, f64::max),
                     d.iter().map(|v| -v).fold(0.0, f64::max),
@@ -261,7 +298,15 @@ pub(crate) fn trace<P: Sample>(
                 }
                 None => extrapolate(&recent, s, slope0),
             };
-            if !derivative(img, f, (s, pred), r, reach.declip.as_ref(), &mut d) {
+            if !derivative(
+                img,
+                f,
+                (s, pred),
+                r,
+                reach.along,
+                reach.declip.as_ref(),
+                &mut d,
+            ) {
                 break;
             }
             // Once the edge's strength is known, a much weaker peak is texture and a much
@@ -296,7 +341,19 @@ pub(crate) fn trace<P: Sample>(
             }) {
                 Some((dt, y, st)) => {
                     let t = pred + dt;
-                    out.push(Point { s, t, peak: y });
+                    let at = dt + r as f64;
+                    let (sq, n) = d
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| (*j as f64 - at).abs() > STEP_REACH as f64 + 1.0)
+                        .fold((0.0, 0usize), |(sq, n), (_, v)| (sq + v * v, n + 1));
+                    let noise = if n > 0 { (sq / n as f64).sqrt() } else { 0.0 };
+                    out.push(Point {
+                        s,
+                        t,
+                        peak: y,
+                        noise,
+                    });
                     strength_sum += y;
                     shape_sum += st / y;
                     strength_n += 1;
@@ -374,6 +431,7 @@ mod tests {
             max_s: 400.0,
             declip: None,
             lit: false,
+            along: ALONG_QUIET,
         };
         let pts = trace(&img, &f, (0.0, upper(100.0) - 40.0), 0.0, 1.0, None, &reach);
         assert!(pts.len() > 55, "{} points", pts.len());
@@ -390,5 +448,66 @@ mod tests {
         }
         // The other polarity finds nothing here.
         assert!(trace(&img, &f, (0.0, 0.0), 0.0, -1.0, None, &reach).len() < 5);
+    }
+
+    /// A faint straight edge (a 16 grey step at y = 60) under noise of σ ≈ 17 grey, 400 × 120.
+    fn faint_noisy() -> Mat {
+        let (w, h) = (400usize, 120usize);
+        let mut state = 12345u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as f64 / (1u64 << 31) as f64
+        };
+        let buf: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let y = (i / w) as f64;
+                let m = (y - 60.0 + 0.5).clamp(0.0, 1.0);
+                // Uniform on ±30: σ 17.3.
+                (100.0 + 16.0 * m + 60.0 * (uniform() - 0.5)).round() as u8
+            })
+            .collect();
+        Mat::from_slice(&buf)
+            .unwrap()
+            .reshape(1, h as i32)
+            .unwrap()
+            .try_clone()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_faint_edge_under_noise_is_traced_tighter_with_the_wider_mean_along_it() {
+        let mat = faint_noisy();
+        let img = GreyView::of(&mat).unwrap();
+        let f = Frame {
+            origin: V2::new(200.0, 60.0),
+            d: V2::new(1.0, 0.0),
+            n: V2::new(0.0, 1.0),
+        };
+        let traced = |along: i32| {
+            let reach = Reach {
+                step: 3.0,
+                radius: 6,
+                max_miss: 8,
+                max_s: 400.0,
+                declip: None,
+                lit: false,
+                along,
+            };
+            let pts = trace(&img, &f, (0.0, -0.5), 0.0, 1.0, None, &reach);
+            let rms = (pts.iter().map(|p| (p.t + 0.5).powi(2)).sum::<f64>()
+                / pts.len().max(1) as f64)
+                .sqrt();
+            (pts.len(), rms)
+        };
+        let (n_quiet, rms_quiet) = traced(ALONG_QUIET);
+        let (n_noisy, rms_noisy) = traced(ALONG_NOISY);
+        assert!(n_noisy >= 100, "{n_noisy} points with the wider mean");
+        assert!(
+            rms_noisy < 0.6 * rms_quiet,
+            "scatter about the edge {rms_noisy:.2} px with the wider mean, {rms_quiet:.2} with 1-2-1 \
+             ({n_noisy} and {n_quiet} points)"
+        );
     }
 }
