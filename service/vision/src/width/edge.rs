@@ -4,7 +4,7 @@
 use super::clip;
 use super::coarse::Segment;
 use super::curve::{self, Curve};
-use super::lines::V2;
+use super::lines::{median, V2};
 use super::trace::{self, Frame, Reach};
 use crate::grey::{GreyView, Sample};
 
@@ -83,12 +83,9 @@ pub(crate) const NOISY_RATIO: f64 = 0.35;
 
 /// [`NOISY_RATIO`]'s measure of traced points: median off-peak noise over median peak.
 fn noise_ratio(pts: &[trace::Point]) -> f64 {
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.get(v.len() / 2).copied().unwrap_or(0.0)
-    };
-    let noise = median(pts.iter().map(|p| p.noise).collect());
-    let peak = median(pts.iter().map(|p| p.peak).collect());
+    let median_of = |mut v: Vec<f64>| median(&mut v).unwrap_or(0.0);
+    let noise = median_of(pts.iter().map(|p| p.noise).collect());
+    let peak = median_of(pts.iter().map(|p| p.peak).collect());
     noise / peak.max(1e-9)
 }
 

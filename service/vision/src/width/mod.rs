@@ -102,9 +102,9 @@ pub struct WidthTracker {
     /// (`score`).
     weak: u32,
     score: f64,
-    /// The width the last frame measured, px (0 when it measured none): what a second look's
-    /// candidate is held against ([`LOOK_AGAIN_WIDTH`]).
-    width_px: f64,
+    /// The width the last frame measured, px (`None` when it measured none): what a second
+    /// look's candidate is held against ([`LOOK_AGAIN_WIDTH`]).
+    width_px: Option<f64>,
     /// Keep each window's filtered image and edge map in [`WidthDebug::images`].
     capture: bool,
     /// What the last frame's measurement read (the next frames' decode region).
@@ -494,7 +494,7 @@ impl WidthTracker {
             lit: false,
             weak: 0,
             score: 0.0,
-            width_px: 0.0,
+            width_px: None,
             capture: false,
             reads: Reads::new(height as usize),
         })
@@ -556,6 +556,16 @@ impl WidthTracker {
             score: bead.score,
             width_px: bead.width_px,
         }))
+    }
+
+    /// Whether a candidate found on a second look replaces what the tracker follows: a band
+    /// that is no weak one itself, scores better than the last frame did and, when not
+    /// confident, is within [`LOOK_AGAIN_WIDTH`] of the width followed.
+    fn takes_on_a_second_look(&self, found: &Acquired) -> bool {
+        let as_wide = self.width_px.is_none_or(|w| {
+            found.confidence >= 0.5 || (found.width_px / w - 1.0).abs() <= LOOK_AGAIN_WIDTH
+        });
+        found.confidence >= WEAK && found.score > self.score && as_wide
     }
 
     /// One of the finder's candidates traced as a first frame would be (a `lit` one's run
@@ -797,16 +807,7 @@ impl WidthTracker {
         }
         if self.edges.is_none() || look_again {
             match self.acquire(mat, view, &mut out.debug)? {
-                // Looking again, only a band that is no weak one itself, scores better and, when
-                // not confident, is about as wide as what is followed.
-                Some(found)
-                    if look_again
-                        && (found.confidence < WEAK
-                            || found.score <= self.score
-                            || (found.confidence < 0.5
-                                && self.width_px > 0.0
-                                && (found.width_px / self.width_px - 1.0).abs()
-                                    > LOOK_AGAIN_WIDTH)) => {}
+                Some(found) if look_again && !self.takes_on_a_second_look(&found) => {}
                 Some(found) => {
                     self.edges = Some(found.edges);
                     self.fresh = true;
@@ -911,10 +912,10 @@ impl WidthTracker {
             }
         }
         self.score = 0.0;
-        self.width_px = 0.0;
+        self.width_px = None;
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
             let (width_px, spread) = width_spread(&r);
-            self.width_px = width_px;
+            self.width_px = Some(width_px);
             let run_px = polyline_length(&r.curves[0]);
             let view_of_run = run_in_view(&r, (self.width, self.height));
             out.coverage = view_of_run.coverage;

@@ -450,22 +450,17 @@ mod tests {
         assert!(trace(&img, &f, (0.0, 0.0), 0.0, -1.0, None, &reach).len() < 5);
     }
 
-    /// A faint straight edge (a 16 grey step at y = 60) under noise of σ ≈ 17 grey, 400 × 120.
-    fn faint_noisy() -> Mat {
+    /// A faint straight edge (a 16 grey step at y = 60) under uniform noise of σ ≈ 11.5 grey
+    /// (the project's seeded draw `seed`), 400 × 120.
+    fn faint_noisy(seed: u64) -> Mat {
         let (w, h) = (400usize, 120usize);
-        let mut state = 12345u64;
-        let mut uniform = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 33) as f64 / (1u64 << 31) as f64
-        };
+        let mut rng = weldvision_geometry::rng::Rng::new(seed);
         let buf: Vec<u8> = (0..w * h)
             .map(|i| {
                 let y = (i / w) as f64;
                 let m = (y - 60.0 + 0.5).clamp(0.0, 1.0);
-                // Uniform on ±30: σ 17.3.
-                (100.0 + 16.0 * m + 60.0 * (uniform() - 0.5)).round() as u8
+                // Uniform on ±20: σ 11.5.
+                (100.0 + 16.0 * m + 40.0 * (rng.uniform() - 0.5)).round() as u8
             })
             .collect();
         Mat::from_slice(&buf)
@@ -478,36 +473,61 @@ mod tests {
 
     #[test]
     fn a_faint_edge_under_noise_is_traced_tighter_with_the_wider_mean_along_it() {
-        let mat = faint_noisy();
-        let img = GreyView::of(&mat).unwrap();
         let f = Frame {
             origin: V2::new(200.0, 60.0),
             d: V2::new(1.0, 0.0),
             n: V2::new(0.0, 1.0),
         };
-        let traced = |along: i32| {
-            let reach = Reach {
-                step: 3.0,
-                radius: 6,
-                max_miss: 8,
-                max_s: 400.0,
-                declip: None,
-                lit: false,
-                along,
+        // (points, RMS about the true edge) with the 1-2-1 mean and with the wider one, over
+        // eight noise draws.
+        let mut quiet = Vec::new();
+        let mut noisy = Vec::new();
+        for seed in 1..=8 {
+            let mat = faint_noisy(seed);
+            let img = GreyView::of(&mat).unwrap();
+            let traced = |along: i32| {
+                let reach = Reach {
+                    step: 3.0,
+                    radius: 6,
+                    max_miss: 8,
+                    max_s: 400.0,
+                    declip: None,
+                    lit: false,
+                    along,
+                };
+                let pts = trace(&img, &f, (0.0, -0.5), 0.0, 1.0, None, &reach);
+                let rms = (pts.iter().map(|p| (p.t + 0.5).powi(2)).sum::<f64>()
+                    / pts.len().max(1) as f64)
+                    .sqrt();
+                (pts.len(), rms)
             };
-            let pts = trace(&img, &f, (0.0, -0.5), 0.0, 1.0, None, &reach);
-            let rms = (pts.iter().map(|p| (p.t + 0.5).powi(2)).sum::<f64>()
-                / pts.len().max(1) as f64)
-                .sqrt();
-            (pts.len(), rms)
+            let (q, n) = (traced(ALONG_QUIET), traced(ALONG_NOISY));
+            // Every draw: at least as long a trace, and a tighter one.
+            assert!(
+                n.0 >= q.0 && n.1 < q.1,
+                "draw {seed}: {} points at {:.2} px with the wider mean, {} at {:.2} with 1-2-1",
+                n.0,
+                n.1,
+                q.0,
+                q.1
+            );
+            quiet.push(q);
+            noisy.push(n);
+        }
+        let median = |v: &[(usize, f64)], k: fn(&(usize, f64)) -> f64| {
+            let mut x: Vec<f64> = v.iter().map(k).collect();
+            x.sort_by(f64::total_cmp);
+            x[x.len() / 2]
         };
-        let (n_quiet, rms_quiet) = traced(ALONG_QUIET);
-        let (n_noisy, rms_noisy) = traced(ALONG_NOISY);
-        assert!(n_noisy >= 100, "{n_noisy} points with the wider mean");
+        let (rms_quiet, rms_noisy) = (median(&quiet, |p| p.1), median(&noisy, |p| p.1));
+        let n_noisy = median(&noisy, |p| p.0 as f64);
+        assert!(
+            n_noisy >= 100.0,
+            "{n_noisy} points with the wider mean (median)"
+        );
         assert!(
             rms_noisy < 0.6 * rms_quiet,
-            "scatter about the edge {rms_noisy:.2} px with the wider mean, {rms_quiet:.2} with 1-2-1 \
-             ({n_noisy} and {n_quiet} points)"
+            "median scatter about the edge {rms_noisy:.2} px with the wider mean, {rms_quiet:.2} with 1-2-1"
         );
     }
 }
