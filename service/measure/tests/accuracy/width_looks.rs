@@ -239,6 +239,27 @@ fn easy_looks_are_measured_to_five_microns_and_confidently() {
     assert!((0.5..=2.0).contains(&z), "easy: RMS z {z:.2}");
 }
 
+/// Look 702, held out until it failed: a bright bead 240 px wide under a large glare (too little
+/// of it in view to be confident, seeded or not) on a plate of diagonal stripes. Found
+/// automatically, one stripe 57 px wide was measured at confidence 0.5-0.6 on 34-41 of its 60
+/// frames, 12 mm off. A stripe with like stripes on both sides is not trusted: whatever band is
+/// followed, no frame erring by more than 0.1 mm says it is confident.
+#[test]
+fn a_stripe_of_a_striped_plate_is_not_confidently_taken_for_the_bead() {
+    let look = RandomLook::draw(702);
+    let scene = BeadScene::generate(20, 702, look.angle_deg, &look.options).unwrap();
+    let l = measure_look(&scene, look.jpeg_quality, false);
+    let wrong: Vec<&Scored> = l.scored.iter().filter(|s| s.error.abs() > 0.1).collect();
+    let confident = wrong.iter().filter(|s| s.confidence >= 0.5).count();
+    eprintln!(
+        "look 702, automatic: {} of {} frames measured, {} off by > 0.1 mm, {confident} of them confident",
+        l.scored.len(),
+        l.frames,
+        wrong.len()
+    );
+    assert_eq!(confident, 0, "confident frames off by > 0.1 mm");
+}
+
 /// Lowers the family's worst share of frames with a width to `share`.
 fn lower_worst_share(
     families: &mut BTreeMap<&'static str, Family>,

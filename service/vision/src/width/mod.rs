@@ -8,14 +8,17 @@
 //! through their sub-pixel gradient peaks ([`curve`]): real edges ripple. The measuring run
 //! ([`run`]) is where both curves are data and bound a band; both edges go out sampled at
 //! matched sections from the pool end, and `width_profile` turns them into local widths on the
-//! work surface. Without seeds the bead is found first ([`find`]).
+//! work surface; how sure the frame is of its width is [`confidence`]'s. Without seeds the bead
+//! is found first ([`find`]).
 
 mod clip;
 pub mod coarse;
+mod confidence;
 mod curve;
 mod edge;
 mod find;
 mod lines;
+mod repeat;
 mod run;
 mod trace;
 
@@ -24,6 +27,10 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use self::coarse::Prior;
+use self::confidence::{
+    beside, beside_note, frame_confidence, lit_note, polyline_length, run_in_view, score,
+    width_spread, width_u_px, LIT_CONFIDENCE,
+};
 use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
 use self::lines::V2;
 use crate::grey::{GreyView, Sample};
@@ -111,13 +118,6 @@ pub struct WidthTracker {
     reads: Reads,
 }
 
-/// Bead widths of run past which a candidate's run counts no more (the finder's score): a bead
-/// runs on for several of its widths, and past that a longer run is no more a bead. Capped at
-/// 8, a tint stripe 34 px wide crossing the frame (19 of its widths, confidence 0.5) outscored
-/// the 190 px bead it crossed (3.7, confidence 0.9) on look 302; at 3 a noisy look's narrow
-/// bead (7 of its widths) lost to texture on some frames (look 112); at 5 both are found.
-const RUN_WIDTHS: f64 = 5.0;
-
 /// Side of the coarse window, pixels (grows while an edge is lost).
 const WINDOW: i32 = 128;
 /// Rows the decode region reaches beyond what the last frame read, above and below: what the
@@ -127,12 +127,6 @@ const REGION_MARGIN: usize = 24;
 /// Frames with an edge lost after which a tracker looks for the bead afresh (near its seeds, if
 /// it has them).
 const REACQUIRE_AFTER: u32 = 3;
-
-/// The most confidence a frame gets whose run, found without seeds, is lit to the sensor's top
-/// inside: a bright bead near the pool is, but so is a white chessboard square, a lit column or
-/// a glare between two edges, and one frame cannot tell them apart. The width is given, with
-/// `low_confidence` and what to do (give seeds), never as a confident one.
-const LIT_CONFIDENCE: f64 = 0.4;
 
 /// Confidence under which an automatic tracker's frame counts as weak: what it follows is
 /// barely a band (texture, a tint stripe), and after [`REACQUIRE_AFTER`] such frames in a row
@@ -146,213 +140,10 @@ const WEAK: f64 = 0.5 * LIT_CONFIDENCE;
 /// off for 18 frames. A confident candidate of another width is taken: the frame wins.
 const LOOK_AGAIN_WIDTH: f64 = 0.3;
 
-/// The confidence of a frame, 0..1: the product of
-/// - the inlier share of the traced points (1 at ≥ 80 %, 0 at ≤ 40 %), the worse edge;
-/// - how densely the edge was found along the run (1 when at least 85 % of the profiles there
-///   have a point on the curve, 0 at ≤ 45 %), the worse edge: texture is found in patches;
-/// - the scatter about the curves: 1 / (1 + (RMS / 1.5 px)²), the worse edge (a curve through
-///   texture scatters; a real soft edge's points scatter by a few tenths);
-/// - the edge contrast against the profiles' noise (1 at ≥ 4 grey levels per pixel of
-///   gradient, 0 at ≤ 1), the worse edge;
-/// - the band's contrast against both sides (1 at ≥ 10 grey levels, 0 at ≤ 3);
-/// - the run's length in bead widths: a bead runs on for several of its widths, out of view,
-///   into the pool or under glare; a chessboard square, a dot or a stripe ends where its sides
-///   go on ([`run::End`]). 1 at ≥ 1.5 widths (0 at ≤ 0.5) with neither end closed, or when the
-///   run covers ≥ 80 % of the bead's chord through the image (0 at ≤ 30 %); with one end
-///   closed 1 at ≥ 3 (0 at ≤ 1); with both, 1 at ≥ 4 (0 at ≤ 2). Where the bead was found
-///   automatically (no seeds to say it is one, as a tack weld seen whole) a closed end needs the
-///   pool or glare at the other, else 0: a band lying in view (a board's printed bar, a pen, a
-///   cabinet's shaded side running in from the border) stops inside the image, a weld bead
-///   runs into the pool or under glare there. On the Xiris footage every confident frame has
-///   the pool at one end; of the randomized looks' confident frames 3 of 2700 have a closed
-///   end with the border at the other (look 112), none both closed. And at most what a quarter
-///   of the chord gives (0 at ≤ 10 %): a weld bead crosses the view behind the pool (on the
-///   Xiris footage the run covers 25–37 % of it), a pen or a cable end held in view does not.
-///   Found automatically, also 0 with the pool or glare at both ends: a bead has one pool and
-///   runs from it out of view; a band bright beyond both ends lies between two bright things (a
-///   gap between a white board and a white cabinet, ending at a bright floor and a bright
-///   desk); of the randomized looks' 2649 candidates 3 had both ends bright, all below 0.02.
-///   And found automatically, at most what the chord's crossing of the view gives (0 at ≤ half
-///   the image's smaller side, 1 at ≥ three quarters): a weld camera is aimed at the weld, so the
-///   bead's line crosses its view (every confident candidate of the randomized looks crosses ≥ 1
-///   smaller side, the Xiris bead 1.33), a bar cutting a corner of the view does not (0.40–0.42
-///   on a robot cell's photo);
-/// - the band's shape: 1 / (1 + (spread / 0.12)²) with spread the local widths' standard
-///   deviation over their mean (a bead's ripple is a few per cent of its width; a pool's
-///   outline or a column of arc light widens and narrows by tens of per cent).
-pub(crate) fn frame_confidence(
-    a: &EdgeCurve,
-    b: &EdgeCurve,
-    r: &run::Run,
-    InView { coverage, crossing }: InView,
-    seeded: bool,
-) -> f64 {
-    let (width_px, spread) = width_spread(r);
-    let run_px = polyline_length(&r.curves[0]);
-    let band = r.band_contrast;
-    let share = |c: &EdgeCurve| {
-        let s = c.inliers as f64 / c.attempted.max(1) as f64;
-        ((s - 0.4) / 0.4).clamp(0.0, 1.0)
-    };
-    let resid = |c: &EdgeCurve| 1.0 / (1.0 + (c.rms / 1.5).powi(2));
-    let contrast = |c: &EdgeCurve| ((c.contrast - 1.0) / 3.0).clamp(0.0, 1.0);
-    let band = ((band - 3.0) / 7.0).clamp(0.0, 1.0);
-    let widths = run_px / width_px.max(1.0);
-    let lying = !seeded && r.closed_ends() > 0 && !r.ends.contains(&run::End::Bright);
-    let between_lights = !seeded && r.ends.iter().all(|e| *e == run::End::Bright);
-    let length = match r.closed_ends() {
-        _ if lying || between_lights => 0.0,
-        0 => ((widths - 0.5) / 1.0).max((coverage - 0.3) / 0.5),
-        1 => (widths - 1.0) / 2.0,
-        _ => (widths - 2.0) / 2.0,
-    }
-    .min((coverage - 0.1) / 0.15)
-    .min(if seeded { 1.0 } else { (crossing - 0.5) / 0.25 })
-    .clamp(0.0, 1.0);
-    let lit = if held_lit(r.lit_share, seeded) {
-        LIT_CONFIDENCE
-    } else {
-        1.0
-    };
-    let shape = 1.0 / (1.0 + (spread / 0.12).powi(2));
-    let density = |c: &EdgeCurve, (lo, hi): (f64, f64)| {
-        let found = c.s_in.iter().filter(|&&s| s >= lo && s <= hi).count() as f64;
-        let d = found * trace::STEP / (hi - lo + trace::STEP);
-        ((d - 0.45) / 0.4).clamp(0.0, 1.0)
-    };
-    let product = density(a, r.s_range[0]).min(density(b, r.s_range[1]))
-        * share(a).min(share(b))
-        * resid(a).min(resid(b))
-        * contrast(a).min(contrast(b))
-        * band
-        * length
-        * shape;
-    product.min(lit)
-}
-
-/// Whether a frame's confidence is held at [`LIT_CONFIDENCE`]: found without seeds, its run is
-/// lit to the sensor's top inside somewhere.
-fn held_lit(lit_share: f64, seeded: bool) -> bool {
-    !seeded && lit_share > 0.0
-}
-
-/// A frame's score among candidates: its confidence × its run in bead widths (up to
-/// [`RUN_WIDTHS`]: a bead runs on for several of its widths, a pool or a light column does not).
-fn score(confidence: f64, run_px: f64, width_px: f64) -> f64 {
-    confidence * (run_px / width_px.max(1.0)).min(RUN_WIDTHS)
-}
-
-/// What a low-confidence frame adds when its run, found without seeds, is lit to the sensor's
-/// top inside ([`LIT_CONFIDENCE`]); empty otherwise.
-fn lit_note(lit_share: f64, seeded: bool) -> String {
-    if !held_lit(lit_share, seeded) {
-        return String::new();
-    }
-    format!(
-        "; the band is at the sensor's top inside over {:.0} % of the run: a bright bead near the pool \
-         can be, but so can a white chessboard square or a lit surface, so found without seeds it is \
-         not trusted; give two seeds, one on each bead edge",
-        100.0 * lit_share
-    )
-}
-
-/// The mean distance between the run's matched edge points (pixels), and their standard
-/// deviation over the mean.
-fn width_spread(r: &run::Run) -> (f64, f64) {
-    let w: Vec<f64> = r.curves[0]
-        .iter()
-        .zip(&r.curves[1])
-        .map(|(p, q)| ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt())
-        .collect();
-    let n = w.len().max(1) as f64;
-    let mean = w.iter().sum::<f64>() / n;
-    let var = w.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt() / mean.max(1e-9))
-}
-
-/// Each edge's systematic localisation error, pixels: what the sub-pixel gradient peak misses
-/// beyond what the fit's scatter says (JPEG blocks, blur, the edge's own profile). Measured on
-/// the randomized looks (`benches/random_looks.sh`), the fits' scatter already accounts for the
-/// errors (RMS z 0.8–1.1 with no floor; 1.3–1.9 on the dark-plain family, since the clipping
-/// at black beside a dark bead is undone, [`clip`]); on
-/// clean easy frames (errors ≈ 0.015 px) a floor of 0.05 px made u 4× the error, so it is small.
-const EDGE_FLOOR_PX: f64 = 0.01;
-
-/// The standard uncertainty of the mean width from the edges, pixels, of three parts: the
-/// edge fits' statistical part (each curve's residual over the square root of its points,
-/// neighbouring profiles counted as one: they share blur and the 1-2-1 mean), each edge's
-/// systematic floor, [`EDGE_FLOOR_PX`], and where an edge's bright side is clipped at the
-/// sensor's top, the part of its ramp the peak may have moved by ([`clip::clipped_ramp_u_px`]).
-/// What the run leaves unseen is the caller's ([`WidthFrame::coverage`]): only on the work
-/// surface is a trend along the bead a width's.
-fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
-    let se2 = |c: &EdgeCurve| 2.0 * c.rms * c.rms / c.inliers.max(1) as f64;
-    (se2(a) + se2(b) + 2.0 * EDGE_FLOOR_PX.powi(2) + a.clipped_px.powi(2) + b.clipped_px.powi(2))
-        .sqrt()
-}
-
-/// Where a run lies in the image: the share of the bead's chord through the image (the line
-/// through the run's ends) that the run covers, 0..1, and that chord's length over the image's
-/// smaller side (a line through the middle crosses ≥ 1, one cutting a corner less).
-fn run_in_view(r: &run::Run, size: (u32, u32)) -> InView {
-    let run_px = polyline_length(&r.curves[0]);
-    let n = r.curves[0].len();
-    let none = InView {
-        coverage: 0.0,
-        crossing: 0.0,
-    };
-    if n < 2 {
-        return none;
-    }
-    match (r.mid(n - 1) - r.mid(0)).try_normalize(1e-9) {
-        Some(d) => {
-            let chord = chord_px(r.mid(0), d, size).max(1.0);
-            InView {
-                coverage: (run_px / chord).min(1.0),
-                crossing: chord / size.0.min(size.1).max(1) as f64,
-            }
-        }
-        None => none,
-    }
-}
-
-/// See [`run_in_view`].
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct InView {
-    /// The share of the bead's chord through the image the run covers, 0..1.
-    pub coverage: f64,
-    /// The chord's length over the image's smaller side.
-    pub crossing: f64,
-}
-
-/// The length of the line through `p` along unit `d` inside a `size` image, pixels.
-fn chord_px(p: V2, d: V2, (w, h): (u32, u32)) -> f64 {
-    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-    for (o, v, max) in [(p.x, d.x, w as f64), (p.y, d.y, h as f64)] {
-        if v.abs() < 1e-12 {
-            if o < 0.0 || o > max {
-                return 0.0;
-            }
-            continue;
-        }
-        let (t0, t1) = ((0.0 - o) / v, (max - o) / v);
-        lo = lo.max(t0.min(t1));
-        hi = hi.min(t0.max(t1));
-    }
-    (hi - lo).max(0.0)
-}
-
 /// The knot spacing of the edge curves for a bead whose edges are at these landmarks: about a
 /// twelfth of its width, 10 to 32 px (ripple a few millimetres long is followed, noise is not).
 fn knot_for(edges: &[Edge; 2]) -> f64 {
     (0.08 * (edges[1].p - edges[0].p).norm()).clamp(10.0, 32.0)
-}
-
-/// The length of a polyline, pixels.
-fn polyline_length(p: &[[f64; 2]]) -> f64 {
-    p.windows(2)
-        .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
-        .sum()
 }
 
 /// The two edges at the user's seeds: each along the perpendicular of the line between them,
@@ -365,7 +156,7 @@ fn seed_edges([pa, pb]: [V2; 2]) -> [Edge; 2] {
 
 /// What [`WidthTracker::acquire`] found: the edges to follow, whether the band is lit to the
 /// sensor's top inside, its confidence and its score (confidence × run in widths, up to
-/// [`RUN_WIDTHS`]).
+/// `confidence::RUN_WIDTHS`).
 struct Acquired {
     edges: [Edge; 2],
     lit: bool,
@@ -590,7 +381,9 @@ impl WidthTracker {
         let run_px = polyline_length(&r.curves[0]);
         let view_of_run = run_in_view(&r, (self.width, self.height));
         let width_px = width_spread(&r).0;
-        let confidence = frame_confidence(&a, &b, &r, view_of_run, self.seeds.is_some());
+        let seeded = self.seeds.is_some();
+        let like = beside(view, &r, a.polarity, seeded);
+        let confidence = frame_confidence(&a, &b, &r, view_of_run, (seeded, like));
         let score = score(confidence, run_px, width_px);
         (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r, lit))
     }
@@ -919,8 +712,10 @@ impl WidthTracker {
             let run_px = polyline_length(&r.curves[0]);
             let view_of_run = run_in_view(&r, (self.width, self.height));
             out.coverage = view_of_run.coverage;
+            let seeded = self.seeds.is_some();
+            let like = beside(view, &r, a.polarity, seeded);
             out.confidence =
-                frame_confidence(a, b, &r, view_of_run, self.seeds.is_some()).clamp(0.0, 1.0);
+                frame_confidence(a, b, &r, view_of_run, (seeded, like)).clamp(0.0, 1.0);
             self.score = score(out.confidence, run_px, width_px);
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
@@ -935,7 +730,8 @@ impl WidthTracker {
                          width {width_px:.1} px ± {:.0} %",
                         out.confidence, a.inliers, a.attempted, b.inliers, b.attempted, a.rms, b.rms,
                         a.contrast, b.contrast, r.band_contrast, run_px, 100.0 * spread
-                    ) + &lit_note(r.lit_share, self.seeds.is_some()),
+                    ) + &lit_note(r.lit_share, seeded)
+                        + &beside_note(like),
                 ));
             }
             self.fresh = false;
