@@ -184,9 +184,11 @@ pub(super) fn implausible(prev: &Edge, new: &EdgeCurve, fresh: bool) -> Option<S
 /// starts at the coarse segment's point next to the last landmark (or, tracking, at the last
 /// curve, which then guides every profile); `knot` is the curve's knot spacing, pixels. `lit`:
 /// the band is known to be at the sensor's top inside, so a saturated bright side is the band's
-/// (not a glare's outline, see [`trace::Reach::lit`]). `retrace_noisy`: a noisy edge is traced
-/// again with the wider along-edge mean ([`NOISY_RATIO`]); the finder's probes do not (on the
-/// held-out looks 310 and 401 its smoothing let texture stripes outscore the bead).
+/// (not a glare's outline, see [`trace::Reach::lit`]). A noisy edge is traced again with the
+/// wider along-edge mean ([`NOISY_RATIO`]), in the finder's probes too: there its smoothing let
+/// texture stripes outscore the bead on the held-out looks 310 and 401 until a stripe with like
+/// stripes beside it lost its confidence (`confidence::LIKE_NEIGHBOURS`); since, it finds look
+/// 604's faint bead (0 → 54 of 60 frames).
 pub(super) fn refine_edge<P: Sample>(
     img: &GreyView<P>,
     e: &Edge,
@@ -194,7 +196,6 @@ pub(super) fn refine_edge<P: Sample>(
     knot: f64,
     guided: bool,
     lit: bool,
-    retrace_noisy: bool,
 ) -> Option<EdgeCurve> {
     let diagonal = ((img.width * img.width + img.height * img.height) as f64).sqrt();
     let (frame, start, slope0, guide_curve) = match (&e.curve, seg) {
@@ -270,7 +271,7 @@ pub(super) fn refine_edge<P: Sample>(
     // mean along it, in this frame only.
     let quiet = traced(reach)?;
     let kept = |c: &Curve| c.inliers.iter().filter(|&&k| k).count();
-    let (pts, c) = if retrace_noisy && noise_ratio(&quiet.0) > NOISY_RATIO {
+    let (pts, c) = if noise_ratio(&quiet.0) > NOISY_RATIO {
         match traced(Reach {
             along: trace::ALONG_NOISY,
             ..reach

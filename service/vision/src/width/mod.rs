@@ -374,8 +374,8 @@ impl WidthTracker {
             Edge::at(f.seeds[1], f.dir, -m, Some(f.polarity)),
         ];
         let knot = knot_for(&edges);
-        let a = refine_edge(view, &edges[0], None, knot, false, lit, false)?;
-        let b = refine_edge(view, &edges[1], None, knot, false, lit, false)?;
+        let a = refine_edge(view, &edges[0], None, knot, false, lit)?;
+        let b = refine_edge(view, &edges[1], None, knot, false, lit)?;
         let admit = run::Admit { short: false, lit };
         let r = run::measuring_run(view, &a, &b, admit).ok()?;
         let run_px = polyline_length(&r.curves[0]);
@@ -437,7 +437,7 @@ impl WidthTracker {
     ) -> Result<Result<EdgeCurve, String>, VisionError> {
         let tracking = !self.fresh && e.lost == 0 && e.curve.is_some();
         if tracking {
-            if let Some(c) = refine_edge(view, e, None, knot, true, self.lit, true) {
+            if let Some(c) = refine_edge(view, e, None, knot, true, self.lit) {
                 if implausible(e, &c, false).is_none() {
                     return Ok(Ok(c));
                 }
@@ -445,7 +445,7 @@ impl WidthTracker {
         }
         // Just found by the finder: its line is the start (its probe traced from it).
         if self.fresh && self.from_finder {
-            if let Some(c) = refine_edge(view, e, None, knot, false, self.lit, true) {
+            if let Some(c) = refine_edge(view, e, None, knot, false, self.lit) {
                 if implausible(e, &c, true).is_none() {
                     return Ok(Ok(c));
                 }
@@ -457,8 +457,8 @@ impl WidthTracker {
         }
         let seg = self.coarse_line(mat, e, debug)?;
         let trace = |lit: bool| {
-            refine_edge(view, e, seg.as_ref(), knot, false, lit, true)
-                .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false, lit, true)))
+            refine_edge(view, e, seg.as_ref(), knot, false, lit)
+                .or_else(|| seg.and_then(|_| refine_edge(view, e, None, knot, false, lit)))
         };
         // Seeds on a bright bead lit to the sensor's top inside: its edges have saturated grey
         // beside them all along, as a glare's outline has, so where none was found otherwise

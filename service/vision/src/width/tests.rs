@@ -280,7 +280,7 @@ fn stage_costs() {
     // Tracking: each edge traced along its last curve, then the curve fitted.
     let fine_us = time(&mut || {
         for e in &prev {
-            std::hint::black_box(refine_edge(&view, e, None, knot, true, false, true));
+            std::hint::black_box(refine_edge(&view, e, None, knot, true, false));
         }
     });
     let all_us = time(&mut || {
