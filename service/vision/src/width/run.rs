@@ -170,8 +170,8 @@ fn section_greys<P: Sample>(img: &GreyView<P>, pa: V2, pb: V2) -> Option<Section
 }
 
 /// One section's row: (s on edge 1, its point, s on edge 2, its point, band contrast, width,
-/// whether its inside is saturated).
-type Row = (f64, V2, f64, V2, f64, f64, bool);
+/// inside grey).
+type Row = (f64, V2, f64, V2, f64, f64, f64);
 
 /// The stretches of measured sections as index ranges: a gap of more than [`MAX_GAP`] sections,
 /// or a jump of the width between neighbours by more than a fifth (at least 4 px), ends one.
@@ -258,7 +258,7 @@ pub(crate) fn measuring_run<P: Sample>(
                     .filter(|&(c, inside)| {
                         c > -MIN_SIDE_CONTRAST && (bright_lit || inside < saturated)
                     })
-                    .map(|(c, inside)| (sa, qa, sb, qb, c, (qb - qa).norm(), inside >= saturated))
+                    .map(|(c, inside)| (sa, qa, sb, qb, c, (qb - qa).norm(), inside))
             }
             _ => None,
         };
@@ -312,10 +312,23 @@ pub(crate) fn measuring_run<P: Sample>(
             "the two edges bound a band over {seen:.0} px only, less than {share} its width ({med:.0} px)"
         ));
     }
-    let lit_share = kept.iter().filter(|r| r.6).count() as f64 / kept.len() as f64;
+    let lit_share = kept.iter().filter(|r| r.6 >= saturated).count() as f64 / kept.len() as f64;
     let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
     contrasts.sort_by(|x, y| x.total_cmp(y));
     let band_contrast = contrasts[contrasts.len() / 2];
+    // The same against the brighter of band and sides (Weber's contrast): vignetting or a glow
+    // dims a band's steps with its light, so an end is read against this (see `end`). Held to
+    // the grey step, look 604's bead (σ 19 grey, 16 grey deep, vignetting 0.26), whose run
+    // ends where its faint edges are lost in the noise, read "closed" a width or so on, its
+    // step there under half the run's in the darkened side of the view, and was taken for a
+    // band lying in view on 6 of 60 frames found automatically (none now).
+    let relative = |c: f64, inside: f64| {
+        let light = if a.polarity > 0.0 { inside } else { inside + c };
+        c / light.max(1.0)
+    };
+    let mut relatives: Vec<f64> = kept.iter().map(|r| relative(r.4, r.6)).collect();
+    relatives.sort_by(|x, y| x.total_cmp(y));
+    let band_relative = relatives[relatives.len() / 2];
     // The pool: the end beyond which the band's middle is brighter (an end at the image's
     // border is the bead running out of view, not the pool).
     let brightness_beyond = |r: &Row, out: f64| -> Option<f64> {
@@ -382,7 +395,7 @@ pub(crate) fn measuring_run<P: Sample>(
                 Some((_, inside)) if inside >= saturated || inside > brightest() + 10.0 => {
                     Some(End::Bright)
                 }
-                Some((c, _)) if c < 0.5 * band_contrast => Some(End::Closed),
+                Some((c, inside)) if relative(c, inside) < 0.5 * band_relative => Some(End::Closed),
                 _ => None,
             }
         };
@@ -436,7 +449,7 @@ mod tests {
 
     #[test]
     fn stretches_bridge_short_gaps_and_split_at_width_jumps() {
-        let row = |w: f64| Some((0.0, V2::zeros(), 0.0, V2::zeros(), 10.0, w, false));
+        let row = |w: f64| Some((0.0, V2::zeros(), 0.0, V2::zeros(), 10.0, w, 100.0));
         let rows = |s: &str| -> Vec<Option<Row>> {
             s.chars()
                 .map(|c| match c {
