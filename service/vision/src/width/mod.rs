@@ -558,8 +558,12 @@ impl WidthTracker {
 
     /// One frame's measurement from its 8-bit image `mat` and the view the edges are read in
     /// (the same pixels, or the frame at its full depth); reads are tallied in the view's.
-    /// Started from the seeds and not measured, the frame is searched near them at once (under
-    /// glare a seed's own edge may show the glow's gradient, not the bead's).
+    /// Started from the seeds and not measured, or measured only weakly (under [`WEAK`]), the
+    /// frame is searched near them at once, and what scores better is kept: under glare a
+    /// seed's own edge may show the glow's gradient, not the bead's, and the trace from it the
+    /// glare's round outline (held-out look 804: seeds at the pool's rows, where the glare
+    /// spills past both edges; 8 frames at confidence 0 and 1.2 mm too wide, where the finder's
+    /// band on the seeds is the bead).
     fn measure_view<P: Sample>(
         &mut self,
         mat: &Mat,
@@ -567,13 +571,18 @@ impl WidthTracker {
     ) -> Result<WidthFrame, VisionError> {
         let from_seeds = self.seeds.is_some() && self.fresh && !self.from_finder;
         let out = self.measure_once(mat, view)?;
-        if !from_seeds || out.curves.is_some() {
+        if !from_seeds || (out.curves.is_some() && out.confidence >= WEAK) {
             return Ok(out);
         }
+        let seeded = self.clone();
         self.edges = None;
         let again = self.measure_once(mat, view)?;
-        // Nothing near the seeds either: the first answer's reasons stand.
-        Ok(if again.curves.is_some() { again } else { out })
+        // Nothing better near the seeds: the first answer (and its reasons) stands.
+        if again.curves.is_some() && (out.curves.is_none() || self.score > seeded.score) {
+            return Ok(again);
+        }
+        *self = seeded;
+        Ok(out)
     }
 
     /// [`WidthTracker::measure_view`] once: from the edges carried over, or acquired afresh.
