@@ -113,8 +113,8 @@ pub(crate) fn frame_confidence(
 /// without seeds loses nothing of its confidence, and all of it. Found automatically on look
 /// 702 (a bright bead under a large glare on a plate of diagonal stripes), one stripe 57 px
 /// wide read 0.89-1.08 on the 41 frames it was taken at confidence ≥ 0.5, 12 mm off the bead;
-/// of 5311 confident frames on the bead over 120 held-out looks, 99.9 % read under 0.63, one
-/// 0.81, and the Xiris footage's under 0.36.
+/// of 5311 confident frames on the bead over 120 looks (the suite and five held-out sets),
+/// 99.9 % read under 0.63, one 0.81, and the Xiris footage's under 0.36.
 const LIKE_NEIGHBOURS: (f64, f64) = (0.6, 0.85);
 
 /// The band's likeness to its neighbours ([`repeat::likeness_beside`]) where the bead was found
