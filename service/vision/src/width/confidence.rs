@@ -20,6 +20,50 @@ const RUN_WIDTHS: f64 = 5.0;
 /// `low_confidence` and what to do (give seeds), never as a confident one.
 pub(super) const LIT_CONFIDENCE: f64 = 0.4;
 
+/// How a frame's (or a finder's candidate's) run stands: its confidence, its score among
+/// candidates, and the figures they come from that a warning reports.
+pub(super) struct Judged {
+    /// See [`frame_confidence`], 0..1.
+    pub confidence: f64,
+    /// See [`score`].
+    pub score: f64,
+    /// The run's mean width, pixels ([`width_spread`]).
+    pub width_px: f64,
+    /// Its sections' standard deviation over that mean.
+    pub spread: f64,
+    /// The run's length along edge 1, pixels.
+    pub run_px: f64,
+    /// See [`InView::coverage`].
+    pub coverage: f64,
+    /// See [`beside`].
+    pub beside: f64,
+}
+
+/// The run `r` between edges `a` and `b` judged in a `size` image (`seeded`: the user gave
+/// the seeds).
+pub(super) fn judge<P: Sample>(
+    view: &GreyView<P>,
+    (a, b): (&EdgeCurve, &EdgeCurve),
+    r: &run::Run,
+    size: (u32, u32),
+    seeded: bool,
+) -> Judged {
+    let (width_px, spread) = width_spread(r);
+    let run_px = polyline_length(&r.curves[0]);
+    let in_view = run_in_view(r, size);
+    let like = beside(view, r, a.polarity, seeded);
+    let confidence = frame_confidence(a, b, r, in_view, (seeded, like)).clamp(0.0, 1.0);
+    Judged {
+        confidence,
+        score: score(confidence, run_px, width_px),
+        width_px,
+        spread,
+        run_px,
+        coverage: in_view.coverage,
+        beside: like,
+    }
+}
+
 /// The confidence of a frame, 0..1: the product of
 /// - the inlier share of the traced points (1 at ≥ 80 %, 0 at ≤ 40 %), the worse edge;
 /// - how densely the edge was found along the run (1 when at least 85 % of the profiles there
@@ -56,7 +100,7 @@ pub(super) const LIT_CONFIDENCE: f64 = 0.4;
 ///   outline or a column of arc light widens and narrows by tens of per cent);
 /// - found without seeds, how unlike its neighbours the band is (`beside`, see
 ///   [`repeat::likeness_beside`]): 1 at ≤ 0.6, 0 at ≥ 0.85 ([`LIKE_NEIGHBOURS`]).
-pub(crate) fn frame_confidence(
+fn frame_confidence(
     a: &EdgeCurve,
     b: &EdgeCurve,
     r: &run::Run,
@@ -119,12 +163,7 @@ const LIKE_NEIGHBOURS: (f64, f64) = (0.6, 0.85);
 
 /// The band's likeness to its neighbours ([`repeat::likeness_beside`]) where the bead was found
 /// without seeds; 0 with seeds (they say which band is the bead) or where it cannot be read.
-pub(super) fn beside<P: Sample>(
-    view: &GreyView<P>,
-    r: &run::Run,
-    polarity: f64,
-    seeded: bool,
-) -> f64 {
+fn beside<P: Sample>(view: &GreyView<P>, r: &run::Run, polarity: f64, seeded: bool) -> f64 {
     if seeded {
         return 0.0;
     }
@@ -153,7 +192,7 @@ fn held_lit(lit_share: f64, seeded: bool) -> bool {
 
 /// A frame's score among candidates: its confidence × its run in bead widths (up to
 /// [`RUN_WIDTHS`]: a bead runs on for several of its widths, a pool or a light column does not).
-pub(super) fn score(confidence: f64, run_px: f64, width_px: f64) -> f64 {
+fn score(confidence: f64, run_px: f64, width_px: f64) -> f64 {
     confidence * (run_px / width_px.max(1.0)).min(RUN_WIDTHS)
 }
 
@@ -173,7 +212,7 @@ pub(super) fn lit_note(lit_share: f64, seeded: bool) -> String {
 
 /// The mean distance between the run's matched edge points (pixels), and their standard
 /// deviation over the mean.
-pub(super) fn width_spread(r: &run::Run) -> (f64, f64) {
+fn width_spread(r: &run::Run) -> (f64, f64) {
     let w: Vec<f64> = r.curves[0]
         .iter()
         .zip(&r.curves[1])
@@ -209,7 +248,7 @@ pub(super) fn width_u_px(a: &EdgeCurve, b: &EdgeCurve) -> f64 {
 /// Where a run lies in the image: the share of the bead's chord through the image (the line
 /// through the run's ends) that the run covers, 0..1, and that chord's length over the image's
 /// smaller side (a line through the middle crosses ≥ 1, one cutting a corner less).
-pub(super) fn run_in_view(r: &run::Run, size: (u32, u32)) -> InView {
+fn run_in_view(r: &run::Run, size: (u32, u32)) -> InView {
     let run_px = polyline_length(&r.curves[0]);
     let n = r.curves[0].len();
     let none = InView {

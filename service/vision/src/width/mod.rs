@@ -27,10 +27,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 use self::coarse::Prior;
-use self::confidence::{
-    beside, beside_note, frame_confidence, lit_note, polyline_length, run_in_view, score,
-    width_spread, width_u_px, LIT_CONFIDENCE,
-};
+use self::confidence::{beside_note, judge, lit_note, width_u_px, LIT_CONFIDENCE};
 use self::edge::{implausible, perp, refine_edge, Edge, EdgeCurve};
 use self::lines::V2;
 use crate::grey::{GreyView, Sample};
@@ -378,14 +375,14 @@ impl WidthTracker {
         let b = refine_edge(view, &edges[1], None, knot, false, lit)?;
         let admit = run::Admit { short: false, lit };
         let r = run::measuring_run(view, &a, &b, admit).ok()?;
-        let run_px = polyline_length(&r.curves[0]);
-        let view_of_run = run_in_view(&r, (self.width, self.height));
-        let width_px = width_spread(&r).0;
-        let seeded = self.seeds.is_some();
-        let like = beside(view, &r, a.polarity, seeded);
-        let confidence = frame_confidence(&a, &b, &r, view_of_run, (seeded, like));
-        let score = score(confidence, run_px, width_px);
-        (score > 0.0).then(|| Candidate::new(score, confidence, edges, width_px, &r, lit))
+        let j = judge(
+            view,
+            (&a, &b),
+            &r,
+            (self.width, self.height),
+            self.seeds.is_some(),
+        );
+        (j.score > 0.0).then(|| Candidate::new(j.score, j.confidence, edges, j.width_px, &r, lit))
     }
 
     /// The coarse line near `e` (the PAW paper's steps), logged into `debug`.
@@ -716,16 +713,13 @@ impl WidthTracker {
         self.score = 0.0;
         self.width_px = None;
         if let ([Ok(a), Ok(b)], Some(r)) = (&fits, run) {
-            let (width_px, spread) = width_spread(&r);
-            self.width_px = Some(width_px);
-            let run_px = polyline_length(&r.curves[0]);
-            let view_of_run = run_in_view(&r, (self.width, self.height));
-            out.coverage = view_of_run.coverage;
             let seeded = self.seeds.is_some();
-            let like = beside(view, &r, a.polarity, seeded);
-            out.confidence =
-                frame_confidence(a, b, &r, view_of_run, (seeded, like)).clamp(0.0, 1.0);
-            self.score = score(out.confidence, run_px, width_px);
+            let j = judge(view, (a, b), &r, (self.width, self.height), seeded);
+            let (width_px, spread, run_px) = (j.width_px, j.spread, j.run_px);
+            self.width_px = Some(width_px);
+            out.coverage = j.coverage;
+            out.confidence = j.confidence;
+            self.score = j.score;
             out.u_px = width_u_px(a, b);
             out.edges = Some([a.points.clone(), b.points.clone()]);
             out.pool_seen = r.pool_seen;
@@ -740,7 +734,7 @@ impl WidthTracker {
                         out.confidence, a.inliers, a.attempted, b.inliers, b.attempted, a.rms, b.rms,
                         a.contrast, b.contrast, r.band_contrast, run_px, 100.0 * spread
                     ) + &lit_note(r.lit_share, seeded)
-                        + &beside_note(like),
+                        + &beside_note(j.beside),
                 ));
             }
             self.fresh = false;

@@ -60,25 +60,21 @@ pub(crate) fn likeness_beside<P: Sample>(img: &GreyView<P>, r: &Run, pol: f64) -
         Some(pol * (prof.get(j + 1).copied()?? - prof.get(j.checked_sub(1)?).copied()??))
     };
     let at = |t: f64| ((t * PER_WIDTH).round() as i64 - lo) as usize;
-    let steepest = |from: f64, to: f64, sign: f64| -> Option<f64> {
+    // The greatest of `step(derivative)` over t = from … to band widths.
+    let steepest = |from: f64, to: f64, step: fn(f64) -> f64| -> Option<f64> {
         (at(from)..=at(to))
-            .filter_map(|j| d(j).map(|v| sign * v))
+            .filter_map(|j| d(j).map(step))
             .reduce(f64::max)
     };
     // Into the band at edge 1 (rising for a bright band), out of it at edge 2.
-    let rise = steepest(-NEAR_EDGE, NEAR_EDGE, 1.0)?;
-    let fall = steepest(1.0 - NEAR_EDGE, 1.0 + NEAR_EDGE, -1.0)?;
+    let rise = steepest(-NEAR_EDGE, NEAR_EDGE, |v| v)?;
+    let fall = steepest(1.0 - NEAR_EDGE, 1.0 + NEAR_EDGE, |v| -v)?;
     let own = rise.min(fall);
     if own <= 0.0 {
         return None;
     }
-    let outside = |from: f64, to: f64| -> Option<f64> {
-        (at(from)..=at(to))
-            .filter_map(|j| d(j).map(f64::abs))
-            .reduce(f64::max)
-    };
-    let left = outside(-REACH + 1.0 / PER_WIDTH, -OUTSIDE)?;
-    let right = outside(1.0 + OUTSIDE, 1.0 + REACH - 1.0 / PER_WIDTH)?;
+    let left = steepest(-REACH + 1.0 / PER_WIDTH, -OUTSIDE, f64::abs)?;
+    let right = steepest(1.0 + OUTSIDE, 1.0 + REACH - 1.0 / PER_WIDTH, f64::abs)?;
     Some(left.min(right) / own)
 }
 

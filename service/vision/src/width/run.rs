@@ -3,7 +3,7 @@
 //! Owns where a width may be measured; the sections on the work surface are `width_profile`'s.
 
 use super::edge::EdgeCurve;
-use super::lines::{clip_line, V2};
+use super::lines::{clip_line, median, V2};
 use crate::grey::{GreyView, Sample};
 
 /// Both edges sampled at the same places along the bead, from the pool end.
@@ -313,9 +313,7 @@ pub(crate) fn measuring_run<P: Sample>(
         ));
     }
     let lit_share = kept.iter().filter(|r| r.6 >= saturated).count() as f64 / kept.len() as f64;
-    let mut contrasts: Vec<f64> = kept.iter().map(|r| r.4).collect();
-    contrasts.sort_by(|x, y| x.total_cmp(y));
-    let band_contrast = contrasts[contrasts.len() / 2];
+    let band_contrast = median(&mut kept.iter().map(|r| r.4).collect::<Vec<_>>()).unwrap_or(0.0);
     // The same against the brighter of band and sides (Weber's contrast): vignetting or a glow
     // dims a band's steps with its light, so an end is read against this (see `end`). Held to
     // the grey step, look 604's bead (σ 19 grey, 16 grey deep, vignetting 0.26), whose run
@@ -326,9 +324,13 @@ pub(crate) fn measuring_run<P: Sample>(
         let light = if a.polarity > 0.0 { inside } else { inside + c };
         c / light.max(1.0)
     };
-    let mut relatives: Vec<f64> = kept.iter().map(|r| relative(r.4, r.6)).collect();
-    relatives.sort_by(|x, y| x.total_cmp(y));
-    let band_relative = relatives[relatives.len() / 2];
+    // Read only where an end lies inside the image.
+    let band_relative = std::cell::OnceCell::new();
+    let band_relative = || {
+        *band_relative.get_or_init(|| {
+            median(&mut kept.iter().map(|r| relative(r.4, r.6)).collect::<Vec<_>>()).unwrap_or(0.0)
+        })
+    };
     // The pool: the end beyond which the band's middle is brighter (an end at the image's
     // border is the bead running out of view, not the pool).
     let brightness_beyond = |r: &Row, out: f64| -> Option<f64> {
@@ -395,7 +397,9 @@ pub(crate) fn measuring_run<P: Sample>(
                 Some((_, inside)) if inside >= saturated || inside > brightest() + 10.0 => {
                     Some(End::Bright)
                 }
-                Some((c, inside)) if relative(c, inside) < 0.5 * band_relative => Some(End::Closed),
+                Some((c, inside)) if relative(c, inside) < 0.5 * band_relative() => {
+                    Some(End::Closed)
+                }
                 _ => None,
             }
         };

@@ -1,6 +1,7 @@
 //! Unit tests of the width tracker on drawn bands with exactly known edges (no camera model).
 //! Owns only these tests; the rendered-truth accuracy tests live in service/measure/tests/accuracy/width.rs.
 
+use super::confidence::polyline_length;
 use super::*;
 use opencv::core::{Scalar, Size, BORDER_REPLICATE};
 

@@ -107,21 +107,15 @@ fn derivative<P: Sample>(
     }
     let grey = |j: i32| {
         let p = c + f.n * j as f64;
-        let seen = if along <= ALONG_QUIET {
-            let (a, b) = (p - f.d, p + f.d);
-            0.25 * img.bilinear_inside(a.x, a.y)
-                + 0.5 * img.bilinear_inside(p.x, p.y)
-                + 0.25 * img.bilinear_inside(b.x, b.y)
-        } else {
-            let (mut sum, mut weights) = (0.0, 0.0);
-            for k in -along..=along {
-                let w = (along + 1 - k.abs()) as f64;
-                let q = p + f.d * k as f64;
-                sum += w * img.bilinear_inside(q.x, q.y);
-                weights += w;
-            }
-            sum / weights
-        };
+        // Triangle weights along ±`along` px (1-2-1 over 4 at ALONG_QUIET).
+        let (mut sum, mut weights) = (0.0, 0.0);
+        for k in -along..=along {
+            let w = (along + 1 - k.abs()) as f64;
+            let q = p + f.d * k as f64;
+            sum += w * img.bilinear_inside(q.x, q.y);
+            weights += w;
+        }
+        let seen = sum / weights;
         match declip {
             Some(d) => d.apply(seen),
             None => seen,
@@ -515,9 +509,7 @@ mod tests {
             noisy.push(n);
         }
         let median = |v: &[(usize, f64)], k: fn(&(usize, f64)) -> f64| {
-            let mut x: Vec<f64> = v.iter().map(k).collect();
-            x.sort_by(f64::total_cmp);
-            x[x.len() / 2]
+            super::super::lines::median(&mut v.iter().map(k).collect::<Vec<_>>()).unwrap()
         };
         let (rms_quiet, rms_noisy) = (median(&quiet, |p| p.1), median(&noisy, |p| p.1));
         let n_noisy = median(&noisy, |p| p.0 as f64);
